@@ -1,0 +1,1 @@
+"""ate-jax: TE-PPO and ATE-PPO, jitted end to end."""

@@ -1,0 +1,242 @@
+"""One frozen, typed config; the paper's hyperparameter tables as presets.
+
+Field names follow the paper tables' `argument_name`s. Every field carries a
+one-line doc and its allowed range; `validate` checks them all (and the sizes
+derived from the env) before anything is traced.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+ALGOS = ("te-ppo", "ate-ppo")
+
+
+class ConfigError(ValueError):
+    """A config value is not allowed; the message names the field."""
+
+
+def _f(default, doc: str, *, gt=None, ge=None, le=None, choices=None):
+    return field(default=default, metadata=dict(doc=doc, gt=gt, ge=ge, le=le, choices=choices))
+
+
+@dataclass(frozen=True)
+class Config:
+    # --- what to train
+    env: str = _f("pointmass", "registered env name (envs.registry)")
+    algo: str = _f("ate-ppo", "te-ppo or ate-ppo", choices=ALGOS)
+    env_variant: str = _f("paper", "paper (default) or reference: the env variant of REFERENCE.md", choices=("paper", "reference"))
+    # --- general (paper tables)
+    discount: float = _f(0.99, "discount gamma", gt=0.0, le=1.0)
+    gae_lambda: float = _f(0.98, "GAE lambda (reference code: 0.98)", ge=0.0, le=1.0)
+    batch_size: int = _f(4000, "env steps per iteration = episodes x max episode length; a whole number of episodes per task", gt=0)
+    n_epochs: int = _f(600, "training iterations (garage's n_epochs); --total-steps sets it to total_steps // batch_size", gt=0)
+    # --- networks
+    enc_hidden_sizes: tuple[int, ...] = _f((20, 20), "encoder hidden sizes")
+    inf_hidden_sizes: tuple[int, ...] = _f((20, 20), "inference network hidden sizes")
+    pol_hidden_sizes: tuple[int, ...] = _f((32, 16), "policy hidden sizes")
+    hidden_nonlinearity: str = _f("tanh", "hidden activation", choices=("tanh", "relu"))
+    latent_length: int = _f(4, "skill latent dimension", gt=0)
+    inference_window: int = _f(6, "observations per inference window (forward-looking)", gt=0)
+    embedding_init_std: float = _f(0.1, "encoder initial std", gt=0.0)
+    embedding_max_std: float = _f(0.2, "encoder max std (reference: the std is pinned here)", gt=0.0)
+    embedding_min_std: float = _f(1e-6, "encoder min std (learnable std only)", gt=0.0)
+    learn_encoder_std: bool = _f(True, "learnable encoder std (paper; needed for the MI term); False pins it at embedding_max_std as the reference code")
+    policy_init_std: float = _f(1.0, "policy initial std", gt=0.0)
+    policy_max_std: float = _f(2.0, "policy max std", gt=0.0)
+    policy_min_std: float = _f(1e-6, "policy min std", gt=0.0)
+    inference_init_std: float = _f(0.1, "inference network initial std", gt=0.0)
+    inference_min_std: float = _f(1e-6, "inference network min std (no max)", gt=0.0)
+    # --- objective
+    lr_clip_range: float = _f(0.2, "PPO likelihood-ratio clip epsilon", gt=0.0, le=1.0)
+    policy_ent_coeff: float = _f(1e-3, "policy entropy bonus in the augmented reward", ge=0.0)
+    enc_ent_coeff: float = _f(1e-3, "encoder entropy bonus in the protagonist loss", ge=0.0)
+    inf_ent_coeff: float = _f(5e-2, "inference cross-entropy penalty in the augmented reward (the reference's inference_ce_coeff)", ge=0.0)
+    # --- ATE-PPO adversary
+    ad_mi_coeff: float = _f(1e-3, "alpha' on H(z) - H(z|task) in the adversary loss (the reference uses enc_ent_coeff's value)", ge=0.0)
+    adversary_steps: int = _f(1, "adversary updates (each opt_epochs epochs) per iteration", ge=0)
+    protagonist_steps: int = _f(1, "protagonist updates (each opt_epochs epochs) per iteration", gt=0)
+    mi_stop_gradient: bool = _f(False, "stop the MI term's gradient (reference code: True, so it has no effect)")
+    protagonist_old_policy: str = _f("post-adversary", "which policy is 'old' in the protagonist's ratio: post-adversary (paper) or rollout (reference)", choices=("post-adversary", "rollout"))
+    clamp_log_ratio: bool = _f(False, "clamp log-ratio at log(1+eps) before the clip (reference code)")
+    adversary_trust_region: bool = _f(True, "adversary minimises E[max(rA, clip(r)A)], bounded in the clip range; False minimises the protagonist's min(...) as the reference code")
+    reference_mode: bool = _f(False, "reproduce the authors' code: sets mi_stop_gradient, pinned encoder std, rollout old policy, clamp_log_ratio, no adversary trust region and the reference env variant")
+    # --- optimisation
+    opt_epochs: int = _f(10, "epochs over the batch per update (garage max_optimization_epochs)", gt=0)
+    pr_batch_size: int = _f(64, "protagonist minibatch, in episodes", gt=0)
+    ad_batch_size: int = _f(64, "adversary minibatch, in episodes", gt=0)
+    inf_batch_size: int = _f(64, "inference minibatch, in episodes", gt=0)
+    pr_lr: float = _f(1e-3, "protagonist (policy + encoder) Adam learning rate", gt=0.0)
+    ad_lr: float = _f(1e-4, "adversary (encoder) Adam learning rate", gt=0.0)
+    inf_lr: float = _f(1e-3, "inference network Adam learning rate", gt=0.0)
+    # --- baseline
+    baseline: str = _f("linear", "linear (reference: ridge on [obs, task, latent] features) or mlp critic", choices=("linear", "mlp"))
+    baseline_reg: float = _f(1e-5, "ridge coefficient of the linear baseline", gt=0.0)
+    vf_hidden_sizes: tuple[int, ...] = _f((32, 32), "MLP critic hidden sizes")
+    vf_lr: float = _f(1e-3, "MLP critic Adam learning rate", gt=0.0)
+    vf_batch_size: int = _f(64, "MLP critic minibatch, in episodes", gt=0)
+    # --- run
+    log_every: int = _f(10, "iterations per jitted chunk (progress, metrics, checkpoints between chunks)", gt=0)
+    eval_episodes: int = _f(10, "evaluation episodes per task (deterministic and stochastic each)", gt=0)
+
+    def replace(self, **changes) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+
+FIELDS: dict[str, dataclasses.Field] = {f.name: f for f in dataclasses.fields(Config)}
+_HINTS = typing.get_type_hints(Config)
+
+
+def field_doc(name: str) -> str:
+    return FIELDS[name].metadata["doc"]
+
+
+def resolve(config: Config) -> Config:
+    """Applies `reference_mode` (which implies every reference-code behaviour)."""
+    if not config.reference_mode:
+        return config
+    return config.replace(
+        mi_stop_gradient=True,
+        learn_encoder_std=False,
+        protagonist_old_policy="rollout",
+        clamp_log_ratio=True,
+        adversary_trust_region=False,
+        env_variant="reference",
+    )
+
+
+def _check_value(name: str, value: Any) -> None:
+    meta = FIELDS[name].metadata
+    hint = _HINTS[name]
+    if hint is bool:
+        ok = isinstance(value, bool)
+    elif hint is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif hint is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    elif hint is str:
+        ok = isinstance(value, str)
+    else:  # tuple[int, ...]
+        ok = isinstance(value, tuple) and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in value)
+    if not ok:
+        raise ConfigError(f"{name}={value!r}: expected {_type_name(hint)}")
+    if meta["choices"] is not None and value not in meta["choices"]:
+        raise ConfigError(f"{name}={value!r}: expected one of {', '.join(meta['choices'])}")
+    for bound, test, word in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="), ("le", lambda v, b: v <= b, "<=")):
+        b = meta[bound]
+        if b is not None and not test(value, b):
+            raise ConfigError(f"{name}={value!r}: must be {word} {b}")
+
+
+def _type_name(hint) -> str:
+    return {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}.get(hint, "comma-separated positive integers, e.g. 32,16")
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Sizes computed from the config and the env, validated together."""
+
+    n_tasks: int
+    episode_length: int
+    n_episodes: int  # per iteration, all tasks
+    episodes_per_task: int
+
+
+def validate(config: Config, n_tasks: int, episode_length: int) -> Derived:
+    """Checks every field and the env-dependent sizes; raises ConfigError."""
+    for name in FIELDS:
+        _check_value(name, getattr(config, name))
+    if config.batch_size % episode_length:
+        raise ConfigError(f"batch_size={config.batch_size}: must be a multiple of the episode length {episode_length}")
+    n_episodes = config.batch_size // episode_length
+    if n_episodes % n_tasks:
+        raise ConfigError(
+            f"batch_size={config.batch_size}: gives {n_episodes} episodes, not a multiple of the {n_tasks} tasks "
+            f"(use a multiple of {episode_length * n_tasks})"
+        )
+    for lo, hi in (("embedding_min_std", "embedding_max_std"), ("policy_min_std", "policy_max_std")):
+        if getattr(config, lo) > getattr(config, hi):
+            raise ConfigError(f"{lo}={getattr(config, lo)}: must be <= {hi}={getattr(config, hi)}")
+    if config.learn_encoder_std and not (config.embedding_min_std <= config.embedding_init_std <= config.embedding_max_std):
+        raise ConfigError(f"embedding_init_std={config.embedding_init_std}: must lie in [embedding_min_std, embedding_max_std]")
+    return Derived(n_tasks, episode_length, n_episodes, n_episodes // n_tasks)
+
+
+def parse_value(name: str, text: str) -> Any:
+    """A `--set name=text` value, typed by the field (checked later by validate)."""
+    if name not in FIELDS:
+        raise ConfigError(f"unknown config field {name!r}: see --help for the list")
+    hint = _HINTS[name]
+    try:
+        if hint is bool:
+            low = text.lower()
+            if low not in ("true", "false", "1", "0"):
+                raise ValueError
+            return low in ("true", "1")
+        if hint is int:
+            return int(text)
+        if hint is float:
+            return float(text)
+        if hint is str:
+            return text
+        return tuple(int(v) for v in text.replace("(", "").replace(")", "").split(",") if v.strip())
+    except ValueError:
+        raise ConfigError(f"{name}={text!r}: expected {_type_name(hint)}") from None
+
+
+# --- the paper's three hyperparameter tables (appendix), both algorithms.
+# batch_size: the paper's 4096 / 3072 / 25000 rounded to whole episodes of
+# every task (10 per task in each case); n_epochs as printed.
+_TABLES: dict[str, dict[str, dict[str, Any]]] = {
+    "pointmass": {
+        "common": dict(batch_size=4000, n_epochs=600, policy_ent_coeff=1e-3, enc_ent_coeff=1e-3, inf_ent_coeff=5e-2),
+        "te-ppo": dict(latent_length=2, pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
+        "ate-ppo": dict(latent_length=4, pr_batch_size=64, ad_batch_size=64, inf_batch_size=64, pr_lr=1e-3, ad_lr=1e-4, inf_lr=1e-3),
+    },
+    "navigation": {
+        "common": dict(batch_size=3000, n_epochs=400, latent_length=4, policy_ent_coeff=1e-3, enc_ent_coeff=1e-3, inf_ent_coeff=5e-2),
+        "te-ppo": dict(pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
+        "ate-ppo": dict(pr_batch_size=64, ad_batch_size=32, inf_batch_size=64, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
+    },
+    "mt5": {
+        "common": dict(batch_size=25000, n_epochs=1000, latent_length=4, policy_ent_coeff=2e-2, enc_ent_coeff=2e-2, inf_ent_coeff=5e-2,
+                       policy_min_std=0.5, policy_max_std=1.5),
+        "te-ppo": dict(pr_batch_size=256, inf_batch_size=256, pr_lr=1e-3, inf_lr=1e-3),
+        "ate-ppo": dict(pr_batch_size=256, ad_batch_size=256, inf_batch_size=256, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
+    },
+}
+
+
+def preset_names() -> tuple[str, ...]:
+    return tuple(f"{env}/{algo}" for env in _TABLES for algo in ALGOS)
+
+
+def preset(name: str) -> Config:
+    """`<env>/<algo>`, e.g. `pointmass/te-ppo`: the paper's table row as a Config."""
+    env, _, algo = name.partition("/")
+    if env not in _TABLES or algo not in ALGOS:
+        raise ConfigError(f"unknown preset {name!r}: expected one of {', '.join(preset_names())}")
+    table = _TABLES[env]
+    values = {**table["common"], **table[algo]}
+    # the adversary's alpha' defaults to the encoder entropy coefficient, as in the reference
+    values.setdefault("ad_mi_coeff", values["enc_ent_coeff"])
+    return Config(env=env, algo=algo, **values)
+
+
+def has_preset(env: str) -> bool:
+    return env in _TABLES
+
+
+def to_dict(config: Config) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()}
+
+
+def from_dict(values: dict[str, Any]) -> Config:
+    unknown = set(values) - set(FIELDS)
+    if unknown:
+        raise ConfigError(f"unknown config field(s) {sorted(unknown)}")
+    typed = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return Config(**typed)

@@ -1,0 +1,101 @@
+"""One jitted rollout of whole episodes, episode-major, plus inference windows.
+
+Every iteration resets all n_tasks * episodes_per_task envs and runs
+max_episode_steps steps; steps after an episode's end are masked by `valid`
+(garage's padded paths). The latent is sampled once per episode.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from ate_jax.networks import Networks, Params
+from envs.wrappers import BatchedEnv
+
+
+@struct.dataclass
+class Batch:
+    """Episodes of one iteration; E = episodes, T = max episode length."""
+
+    obs: jax.Array  # [E, T, O] observation before each action
+    actions: jax.Array  # [E, T, A] unclipped sampled actions
+    rewards: jax.Array  # [E, T] env reward, 0 where not valid
+    valid: jax.Array  # [E, T] float: 1 up to and including the episode's last step
+    terminated: jax.Array  # [E, T] bool
+    truncated: jax.Array  # [E, T] bool
+    success: jax.Array  # [E, T] bool, success flag after each step
+    task_id: jax.Array  # [E] int32
+    latent: jax.Array  # [E, D] the episode's latent
+
+
+@struct.dataclass
+class _StepOut:
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    success: jax.Array
+
+
+def valid_mask(done: jax.Array) -> jax.Array:
+    """[.., T] bool done -> [.., T] float, 1 up to and including the first done."""
+    done_before = jnp.cumsum(done.astype(jnp.int32), axis=-1) - done.astype(jnp.int32)
+    return (done_before == 0).astype(jnp.float32)
+
+
+def rollout(
+    networks: Networks,
+    params: Params,
+    env: BatchedEnv,
+    key: jax.Array,
+    sample_latent: bool = True,
+    sample_action: bool = True,
+    latent_override: jax.Array | None = None,
+) -> Batch:
+    """Runs one episode in each of env.n_envs slots.
+
+    Training samples both; deterministic evaluation uses the encoder mean and
+    the policy mean. `latent_override` [E, D] replaces the latent (analysis).
+    """
+    k_reset, k_latent, k_steps = jax.random.split(key, 3)
+    state = env.reset(k_reset)
+    embedding = networks.embed(params.encoder, env.task_ids)
+    latent = embedding.sample(k_latent) if sample_latent else embedding.mean
+    if latent_override is not None:
+        latent = latent_override
+
+    def step(state, step_key):
+        dist = networks.act(params.policy, state.obs, latent)
+        action = dist.sample(step_key) if sample_action else dist.mean
+        next_state = env.step(state, action)
+        out = _StepOut(state.obs, action, next_state.reward, next_state.terminated, next_state.truncated, next_state.success)
+        return next_state, out
+
+    keys = jax.random.split(k_steps, env.env.max_episode_steps)
+    _, traj = jax.lax.scan(step, state, keys)
+    traj = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), traj)  # [T, E, ..] -> [E, T, ..]
+    valid = valid_mask(traj.terminated | traj.truncated)
+    return Batch(
+        obs=traj.obs,
+        actions=traj.action,
+        rewards=traj.reward * valid,
+        valid=valid,
+        terminated=traj.terminated & (valid > 0),
+        truncated=traj.truncated & (valid > 0),
+        success=traj.success & (valid > 0),
+        task_id=env.task_ids,
+        latent=latent,
+    )
+
+
+def observation_windows(obs: jax.Array, valid: jax.Array, window: int) -> jax.Array:
+    """Forward windows w_t = obs[t : t+window], zero past the episode's end.
+
+    obs [T, O], valid [T] -> [T, window * O] (row-major flatten).
+    """
+    T, O = obs.shape
+    padded = jnp.concatenate([obs * valid[:, None], jnp.zeros((window - 1, O), obs.dtype)], axis=0)
+    idx = jnp.arange(T)[:, None] + jnp.arange(window)[None, :]
+    return padded[idx].reshape(T, window * O)

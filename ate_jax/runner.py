@@ -1,0 +1,111 @@
+"""The host loop: jitted chunks of iterations, with metrics, progress and checkpoints between them."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from ate_jax import checkpoint, plots
+from ate_jax.config import to_dict
+from ate_jax.evaluate import make_evaluate
+from ate_jax.logging import CsvSink, Progress, TensorBoardSink, flatten_metrics
+from ate_jax.train import Trainer, TrainState
+
+
+def checkpoint_meta(trainer: Trainer, seed: int) -> dict:
+    return {"env": trainer.config.env, "algo": trainer.config.algo, "seed": seed, "config": to_dict(trainer.config)}
+
+
+def evaluate_policy(trainer: Trainer, params, key: jax.Array) -> dict:
+    """Deterministic (encoder mean, mean action) and stochastic evaluation, per task."""
+    names = trainer.base_env.tasks.names
+    out = {}
+    for mode, deterministic in (("deterministic", True), ("stochastic", False)):
+        evaluate = jax.jit(make_evaluate(trainer.networks, trainer.base_env, trainer.config.eval_episodes, deterministic))
+        result, _ = evaluate(params, jax.random.fold_in(key, int(deterministic)))
+        result = jax.device_get(result)
+        out[mode] = {
+            "return_mean": float(np.mean(result.return_mean)),
+            "success_mean": float(np.mean(result.success)),
+            "per_task": {
+                task: {
+                    "return_mean": float(result.return_mean[k]),
+                    "return_std": float(result.return_std[k]),
+                    "success": float(result.success[k]),
+                    "episode_length": float(result.episode_length[k]),
+                }
+                for k, task in enumerate(names)
+            },
+        }
+    return out
+
+
+def run_training(trainer: Trainer, seed: int, out: Path, checkpoint_every: int | None = None) -> dict:
+    """Trains `trainer.config.n_epochs` iterations from `seed`, writing the run folder `out`."""
+    c = trainer.config
+    out = Path(out)
+    names = trainer.base_env.tasks.names
+    meta = checkpoint_meta(trainer, seed)
+    (out / "config.json").write_text(
+        json.dumps({**meta, "derived": dataclasses.asdict(trainer.derived), "tasks": list(names), "jax": jax.__version__, "backend": jax.default_backend()}, indent=1)
+    )
+    key = jax.random.PRNGKey(seed)
+    k_train, k_eval = jax.random.split(key)
+    state: TrainState = jax.jit(trainer.init)(k_train)
+    run = jax.jit(trainer.run, static_argnums=1)
+    csv_sink, tb_sink = CsvSink(out / "metrics.csv"), TensorBoardSink(out / "tb")
+    progress = Progress(c.n_epochs, c.batch_size)
+    every = checkpoint_every or 10 * c.log_every
+    t_start = time.perf_counter()
+    rows: list[dict[str, float]] = []
+    done, last_saved, stopped = 0, 0, None
+    try:
+        while done < c.n_epochs:
+            n = min(c.log_every, c.n_epochs - done)
+            state, metrics = run(state, n)
+            chunk_rows = flatten_metrics(metrics, names)
+            wall = time.perf_counter() - t_start
+            for i, row in enumerate(chunk_rows):
+                row["iteration"] = done + i + 1
+                row["wall_s"] = wall
+            done += n
+            rows += chunk_rows
+            csv_sink.write(chunk_rows)
+            tb_sink.write(chunk_rows)
+            progress.update(done, chunk_rows[-1])
+            if not all(r["all_finite"] for r in chunk_rows):
+                stopped = "non-finite loss or parameter"
+                print(f"stopping: {stopped} in iterations {done - n + 1}..{done}; last good checkpoint kept")
+                break
+            if done - last_saved >= every or done == c.n_epochs:
+                checkpoint.save(out / "checkpoints", done, state, meta)
+                last_saved = done
+    finally:
+        csv_sink.close()
+        tb_sink.close()
+    wall_s = time.perf_counter() - t_start
+    plots.learning_curve(rows, names, out / "learning_curve.png", f"{c.env} {c.algo} seed {seed}")
+    evaluation = evaluate_policy(trainer, state.params, k_eval) if stopped is None else None
+    summary = {
+        "run_dir": str(out),
+        "env": c.env,
+        "algo": c.algo,
+        "seed": seed,
+        "iterations": done,
+        "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
+        "wall_s": wall_s,
+        "machine": {"backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind), "host": platform.node()},
+        "stopped": stopped,
+        "train_return_mean": rows[-1]["train_return/mean"] if rows else None,
+        "train_success_mean": rows[-1]["train_success/mean"] if rows else None,
+        "eval_return_mean": evaluation["deterministic"]["return_mean"] if evaluation else None,
+        "eval_success_mean": evaluation["deterministic"]["success_mean"] if evaluation else None,
+        "eval": evaluation,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary

@@ -1,0 +1,378 @@
+"""make_train(config, env) -> train(key): TE-PPO / ATE-PPO as one pure function.
+
+One iteration (REFERENCE.md order):
+  rollout -> augmented reward -> baseline prediction -> GAE + per-step centring
+  -> [ATE: adversary updates of the encoder alone] -> protagonist updates of
+  policy + encoder -> inference update -> baseline refit.
+The host runs `Trainer.run(state, n)` (a lax.scan of n iterations) in chunks.
+"""
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from ate_jax import advantages, baselines, losses
+from ate_jax.config import Config, Derived, resolve, validate
+from ate_jax.networks import Networks, Params, make_networks
+from ate_jax.rollout import Batch, observation_windows, rollout
+from envs.base import Env
+from envs.wrappers import BatchedEnv, compose
+
+# How many times each jitted body was traced (tests assert one trace per config).
+TRACE_COUNT: collections.Counter = collections.Counter()
+
+
+@struct.dataclass
+class TrainState:
+    params: Params
+    pr_opt: Any  # Adam over (encoder, policy)
+    ad_opt: Any  # Adam over encoder (ATE-PPO adversary)
+    inf_opt: Any  # Adam over inference
+    baseline: baselines.BaselineState
+    key: jax.Array
+    iteration: jax.Array  # [] int32 iterations done
+    env_steps: jax.Array  # [] int32 env steps simulated (episode slots x length)
+
+
+@struct.dataclass
+class PolicyData:
+    """What the policy / encoder updates need, per episode (leading axis E)."""
+
+    obs: jax.Array  # [E, T, O]
+    actions: jax.Array  # [E, T, A]
+    task_id: jax.Array  # [E]
+    advantage: jax.Array  # [E, T] centred
+    old_logp: jax.Array  # [E, T] log pi_old(a | s, mu_old(task))
+    valid: jax.Array  # [E, T]
+
+
+@struct.dataclass
+class InferenceData:
+    windows: jax.Array  # [E, T, W*O]
+    latent: jax.Array  # [E, D]
+    valid: jax.Array  # [E, T]
+
+
+@struct.dataclass
+class ValueData:
+    features: jax.Array  # [E, T, F] critic inputs
+    target: jax.Array  # [E, T] augmented discounted returns
+    valid: jax.Array  # [E, T]
+
+
+@struct.dataclass
+class Metrics:
+    """Per-iteration figures (stacked over iterations by `run`)."""
+
+    env_steps: jax.Array
+    train_return: jax.Array  # [K] mean undiscounted env return per episode, per task
+    train_success: jax.Array  # [K] fraction of episodes with success at any step
+    augmented_return: jax.Array  # [] mean undiscounted augmented return
+    episode_length: jax.Array
+    protagonist: losses.ProtagonistMetrics
+    adversary: losses.AdversaryMetrics
+    inference_loss: jax.Array
+    inference_loglik: jax.Array
+    kl: jax.Array  # mean KL(pi_old || pi_new) on the batch after the update
+    policy_entropy: jax.Array
+    encoder_std: jax.Array  # mean encoder std over tasks and latent dims
+    mutual_information: jax.Array  # H(z) - H(z|task) estimate after the update
+    baseline_explained_variance: jax.Array
+    all_finite: jax.Array  # bool: losses and parameters all finite
+
+
+def minibatch_sgd(
+    loss_fn: Callable[[Any, Any, jax.Array], tuple[jax.Array, Any]],
+    trainable: Any,
+    opt_state: Any,
+    optimizer: optax.GradientTransformation,
+    data: Any,
+    n_epochs: int,
+    minibatch_size: int,
+    key: jax.Array,
+) -> tuple[Any, Any, Any]:
+    """`n_epochs` passes over episode minibatches (reshuffled per epoch).
+
+    As garage's BatchDataset: ceil(E / m) minibatches per epoch, the last one
+    smaller (here: padded with zero-weight episodes). `loss_fn(trainable,
+    minibatch, weight[m])` -> (loss, metrics). Returns metrics averaged over
+    the last epoch.
+    """
+    n = jax.tree.leaves(data)[0].shape[0]
+    size = min(minibatch_size, n)
+    n_mb = -(-n // size)
+    pad = n_mb * size - n
+
+    def epoch(carry, epoch_key):
+        perm = jnp.concatenate([jax.random.permutation(epoch_key, n), jnp.zeros(pad, jnp.int32)])
+        weight = jnp.concatenate([jnp.ones(n), jnp.zeros(pad)])
+
+        def update(carry, batch_index):
+            params, opt = carry
+            idx, w = batch_index
+            minibatch = jax.tree.map(lambda x: x[idx], data)
+            (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, minibatch, w)
+            updates, opt = optimizer.update(grads, opt, params)
+            return (optax.apply_updates(params, updates), opt), metrics
+
+        return jax.lax.scan(update, carry, (perm.reshape(n_mb, size), weight.reshape(n_mb, size)))
+
+    (trainable, opt_state), metrics = jax.lax.scan(epoch, (trainable, opt_state), jax.random.split(key, n_epochs))
+    return trainable, opt_state, jax.tree.map(lambda m: m[-1].mean(axis=0), metrics)
+
+
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+@dataclass(frozen=True)
+class Trainer:
+    config: Config
+    derived: Derived
+    networks: Networks
+    env: BatchedEnv  # the training batch: n_tasks x episodes_per_task, wrapped
+    base_env: Env  # the single, unwrapped env (evaluation composes its own batch)
+
+    # ---------------------------------------------------------------- pieces
+    @property
+    def use_adversary(self) -> bool:
+        return self.config.algo == "ate-ppo" and self.config.adversary_steps > 0
+
+    def optimizers(self) -> dict[str, optax.GradientTransformation]:
+        c = self.config
+        adam = optax.inject_hyperparams(optax.adam)
+        return dict(pr=adam(learning_rate=c.pr_lr), ad=adam(learning_rate=c.ad_lr), inf=adam(learning_rate=c.inf_lr), vf=adam(learning_rate=c.vf_lr))
+
+    def critic(self):
+        return baselines.make_critic(self.config.vf_hidden_sizes, self.config.hidden_nonlinearity)
+
+    def init(self, key: jax.Array) -> TrainState:
+        k_params, k_critic, key = jax.random.split(key, 3)
+        params = self.networks.init(k_params)
+        opt = self.optimizers()
+        n_feat = baselines.n_linear_features(self.networks.obs_size, self.derived.n_tasks, self.networks.latent_size)
+        critic_params = self.critic().init(k_critic, jnp.zeros(n_feat))
+        return TrainState(
+            params=params,
+            pr_opt=opt["pr"].init((params.encoder, params.policy)),
+            ad_opt=opt["ad"].init(params.encoder),
+            inf_opt=opt["inf"].init(params.inference),
+            baseline=baselines.BaselineState(jnp.zeros(n_feat), critic_params, opt["vf"].init(critic_params)),
+            key=key,
+            iteration=jnp.zeros((), jnp.int32),
+            env_steps=jnp.zeros((), jnp.int32),
+        )
+
+    def policy_logp(self, encoder: dict, policy: dict, obs, actions, task_id) -> jax.Array:
+        """log pi(a | s, mu(task)) with the encoder *mean*, as the reference loss. -> [E, T]."""
+        mu = self.networks.embed(encoder, task_id).mean  # [E, D]
+        latent = jnp.broadcast_to(mu[:, None, :], obs.shape[:2] + mu.shape[-1:])
+        return self.networks.act(policy, obs, latent).log_prob(actions)
+
+    def all_task_embeddings(self, encoder: dict):
+        return self.networks.embed(encoder, jnp.arange(self.derived.n_tasks))
+
+    def augmented_rewards(self, params: Params, batch: Batch, windows: jax.Array, key: jax.Array) -> jax.Array:
+        """[E, T] stop-gradient augmented reward with a fresh encoder sample per step."""
+        c = self.config
+        embedding = self.networks.embed(params.encoder, batch.task_id)  # [E, D]
+        shape = batch.rewards.shape + (self.networks.latent_size,)
+        z_step = embedding.mean[:, None] + embedding.std[:, None] * jax.random.normal(key, shape)
+        inference_ce = -self.networks.infer(params.inference, windows).log_prob(z_step)
+        neg_logp = -self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id)
+        reward = advantages.augmented_reward(batch.rewards, inference_ce, neg_logp, batch.valid, c.inf_ent_coeff, c.policy_ent_coeff)
+        return jax.lax.stop_gradient(reward)
+
+    def value_features(self, batch: Batch) -> jax.Array:
+        onehot = jax.nn.one_hot(batch.task_id, self.derived.n_tasks)
+        t = batch.obs.shape[1]
+        expand = lambda x: jnp.broadcast_to(x[:, None, :], (x.shape[0], t, x.shape[-1]))
+        return baselines.linear_features(batch.obs, expand(onehot), expand(batch.latent))
+
+    def predict_values(self, baseline: baselines.BaselineState, features: jax.Array) -> jax.Array:
+        if self.config.baseline == "linear":
+            return baselines.predict_linear(baseline.linear, features)
+        return self.critic().apply(baseline.critic, features)[..., 0]
+
+    # ---------------------------------------------------------------- losses on minibatches
+    def _protagonist_loss(self, trainable, mb: PolicyData, weight):
+        encoder, policy = trainable
+        c = self.config
+        logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id)
+        objective, sm = losses.clipped_surrogate(logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], c.lr_clip_range, c.clamp_log_ratio)
+        entropy = self.all_task_embeddings(encoder).entropy().mean()
+        return losses.protagonist_loss(objective, sm, entropy, c.enc_ent_coeff)
+
+    def _adversary_loss(self, encoder, mb: PolicyData, weight, policy):
+        c = self.config
+        logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id)
+        objective, sm = losses.adversary_surrogate(
+            logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], c.lr_clip_range, c.clamp_log_ratio, c.adversary_trust_region
+        )
+        emb = self.all_task_embeddings(encoder)
+        mi = losses.task_latent_mutual_information(emb.mean, emb.log_std)
+        return losses.adversary_loss(objective, sm, mi, c.ad_mi_coeff, c.mi_stop_gradient)
+
+    def _inference_loss(self, inference, mb: InferenceData, weight):
+        latent = jnp.broadcast_to(mb.latent[:, None, :], mb.windows.shape[:2] + mb.latent.shape[-1:])
+        logp = self.networks.infer(inference, mb.windows).log_prob(latent)
+        loss, loglik = losses.inference_loss(logp, mb.valid * weight[:, None], self.config.discount)
+        return loss, (loss, loglik)
+
+    def _value_loss(self, critic, mb: ValueData, weight):
+        prediction = self.critic().apply(critic, mb.features)[..., 0]
+        return losses.value_loss(prediction, mb.target, mb.valid * weight[:, None])
+
+    # ---------------------------------------------------------------- updates
+    def _repeat(self, n: int, update, carry, key):
+        """`n` update rounds in a scan; metrics of the last."""
+        carry, metrics = jax.lax.scan(lambda c, k: update(c, k), carry, jax.random.split(key, n))
+        return carry, jax.tree.map(lambda m: m[-1], metrics)
+
+    def adversary_update(self, params: Params, ad_opt, data: PolicyData, key):
+        c, opt = self.config, self.optimizers()["ad"]
+        loss = lambda enc, mb, w: self._adversary_loss(enc, mb, w, params.policy)
+
+        def one(carry, k):
+            enc, o, m = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.ad_batch_size, k)
+            return (enc, o), m
+
+        (encoder, ad_opt), metrics = self._repeat(c.adversary_steps, one, (params.encoder, ad_opt), key)
+        return params.replace(encoder=encoder), ad_opt, metrics
+
+    def protagonist_update(self, params: Params, pr_opt, data: PolicyData, key):
+        c, opt = self.config, self.optimizers()["pr"]
+
+        def one(carry, k):
+            trainable, o, m = minibatch_sgd(self._protagonist_loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
+            return (trainable, o), m
+
+        ((encoder, policy), pr_opt), metrics = self._repeat(c.protagonist_steps, one, ((params.encoder, params.policy), pr_opt), key)
+        return params.replace(encoder=encoder, policy=policy), pr_opt, metrics
+
+    def inference_update(self, params: Params, inf_opt, data: InferenceData, key):
+        c = self.config
+        inference, inf_opt, (loss, loglik) = minibatch_sgd(
+            self._inference_loss, params.inference, inf_opt, self.optimizers()["inf"], data, c.opt_epochs, c.inf_batch_size, key
+        )
+        return params.replace(inference=inference), inf_opt, loss, loglik
+
+    def refit_baseline(self, baseline: baselines.BaselineState, data: ValueData, key) -> baselines.BaselineState:
+        c = self.config
+        if c.baseline == "linear":
+            f = data.features.reshape(-1, data.features.shape[-1])
+            coeffs = baselines.fit_linear(f, data.target.reshape(-1), data.valid.reshape(-1), c.baseline_reg)
+            return baseline.replace(linear=coeffs)
+        critic, opt, _ = minibatch_sgd(self._value_loss, baseline.critic, baseline.critic_opt, self.optimizers()["vf"], data, c.opt_epochs, c.vf_batch_size, key)
+        return baseline.replace(critic=critic, critic_opt=opt)
+
+    def _zero_adversary_metrics(self, data: PolicyData, params: Params) -> losses.AdversaryMetrics:
+        """Shape-matching placeholder for TE-PPO, whose adversary never runs."""
+        _, m = self._adversary_loss(params.encoder, jax.tree.map(lambda x: x[:1], data), jnp.ones(1), params.policy)
+        return jax.tree.map(jnp.zeros_like, m)
+
+    # ---------------------------------------------------------------- one iteration
+    def iteration(self, state: TrainState) -> tuple[TrainState, Metrics]:
+        TRACE_COUNT["iteration"] += 1
+        c, nets = self.config, self.networks
+        key, k_roll, k_aug, k_adv, k_pro, k_inf, k_refit_aug, k_vf = jax.random.split(state.key, 8)
+        params = state.params
+
+        batch = rollout(nets, params, self.env, k_roll)
+        windows = jax.vmap(observation_windows, in_axes=(0, 0, None))(batch.obs, batch.valid, c.inference_window)
+        reward = self.augmented_rewards(params, batch, windows, k_aug)
+        features = self.value_features(batch)
+        values = self.predict_values(state.baseline, features)
+        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, c.discount, c.gae_lambda)
+        adv = advantages.center_per_timestep(adv, batch.valid)
+        old_logp = self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id)
+        data = PolicyData(batch.obs, batch.actions, batch.task_id, adv, old_logp, batch.valid)
+
+        ad_opt = state.ad_opt
+        if self.use_adversary:
+            params, ad_opt, adversary_metrics = self.adversary_update(params, ad_opt, data, k_adv)
+            if c.protagonist_old_policy == "post-adversary":
+                data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id))
+        else:
+            adversary_metrics = self._zero_adversary_metrics(data, params)
+        params, pr_opt, protagonist_metrics = self.protagonist_update(params, state.pr_opt, data, k_pro)
+        params, inf_opt, inf_loss, inf_loglik = self.inference_update(params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf)
+
+        # refit on returns recomputed with the updated networks, as the reference
+        refit_reward = self.augmented_rewards(params, batch, windows, k_refit_aug)
+        returns = jax.vmap(advantages.discounted_returns, in_axes=(0, 0, None))(refit_reward, batch.valid, c.discount)
+        baseline = self.refit_baseline(state.baseline, ValueData(features, returns, batch.valid), k_vf)
+
+        metrics = self._metrics(state, params, batch, reward, values, returns, data, protagonist_metrics, adversary_metrics, inf_loss, inf_loglik)
+        new_state = TrainState(
+            params=params,
+            pr_opt=pr_opt,
+            ad_opt=ad_opt,
+            inf_opt=inf_opt,
+            baseline=baseline,
+            key=key,
+            iteration=state.iteration + 1,
+            env_steps=state.env_steps + batch.valid.size,
+        )
+        return new_state, metrics
+
+    def _metrics(self, state, params, batch, reward, values, returns, data, pro, adv, inf_loss, inf_loglik) -> Metrics:
+        k = self.derived.n_tasks
+        per_task = lambda x: x.reshape(k, -1).mean(axis=1)
+        old_mu = self.networks.embed(state.params.encoder, batch.task_id).mean[:, None]
+        new_mu = self.networks.embed(params.encoder, batch.task_id).mean[:, None]
+        t = batch.obs.shape[1]
+        bcast = lambda mu: jnp.broadcast_to(mu, (mu.shape[0], t, mu.shape[-1]))
+        old_pi = self.networks.act(state.params.policy, batch.obs, bcast(old_mu))
+        new_pi = self.networks.act(params.policy, batch.obs, bcast(new_mu))
+        kl = jnp.sum(
+            new_pi.log_std - old_pi.log_std + (old_pi.std**2 + (old_pi.mean - new_pi.mean) ** 2) / (2 * new_pi.std**2) - 0.5, axis=-1
+        )
+        emb = self.all_task_embeddings(params.encoder)
+        m = Metrics(
+            env_steps=state.env_steps + batch.valid.size,
+            train_return=per_task(batch.rewards.sum(axis=1)),
+            train_success=per_task(batch.success.any(axis=1).astype(jnp.float32)),
+            augmented_return=reward.sum(axis=1).mean(),
+            episode_length=batch.valid.sum(axis=1).mean(),
+            protagonist=pro,
+            adversary=adv,
+            inference_loss=inf_loss,
+            inference_loglik=inf_loglik,
+            kl=losses.masked_mean(kl, batch.valid),
+            policy_entropy=losses.masked_mean(new_pi.entropy(), batch.valid),
+            encoder_std=emb.std.mean(),
+            mutual_information=losses.task_latent_mutual_information(emb.mean, emb.log_std),
+            baseline_explained_variance=advantages.explained_variance(values, returns, batch.valid),
+            all_finite=jnp.zeros((), bool),
+        )
+        return m.replace(all_finite=_all_finite(params) & _all_finite(m))
+
+    def run(self, state: TrainState, n_iterations: int) -> tuple[TrainState, Metrics]:
+        """`n_iterations` iterations in one lax.scan; metrics stacked [n]."""
+        return jax.lax.scan(lambda s, _: self.iteration(s), state, None, length=n_iterations)
+
+
+def make_trainer(config: Config, env: Env) -> Trainer:
+    """Validates `config` against `env` (raises ConfigError) and builds the trainer."""
+    config = resolve(config)
+    derived = validate(config, env.tasks.n_tasks, env.max_episode_steps)
+    networks = make_networks(config, env.tasks.n_tasks, env.obs_size, env.action_size)
+    return Trainer(config, derived, networks, compose(env, derived.episodes_per_task), env)
+
+
+def make_train(config: Config, env: Env) -> Callable[[jax.Array], tuple[TrainState, Metrics]]:
+    """A pure `train(key) -> (final TrainState, Metrics stacked over iterations)`."""
+    trainer = make_trainer(config, env)
+
+    def train(key: jax.Array) -> tuple[TrainState, Metrics]:
+        return trainer.run(trainer.init(key), trainer.config.n_epochs)
+
+    return train

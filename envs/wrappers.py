@@ -1,0 +1,138 @@
+"""Episode limit, auto-reset and the (task x env) batch, each written once.
+
+`compose(env, episodes_per_task)` is the one place an environment is batched:
+AutoReset(EpisodeLimit(env)) vmapped over a flat axis of
+n_tasks * episodes_per_task instances, task-major, so every batch holds the
+same number of episodes of each task.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs.base import Env, EnvState, TaskSet
+
+
+@dataclass(frozen=True)
+class Wrapper:
+    env: Env
+
+    @property
+    def tasks(self) -> TaskSet:
+        return self.env.tasks
+
+    @property
+    def obs_size(self) -> int:
+        return self.env.obs_size
+
+    @property
+    def action_size(self) -> int:
+        return self.env.action_size
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.env.max_episode_steps
+
+    @property
+    def unwrapped(self) -> Env:
+        return getattr(self.env, "unwrapped", self.env)
+
+    def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
+        return self.env.reset(key, task_id)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        return self.env.step(state, action)
+
+
+@dataclass(frozen=True)
+class EpisodeLimit(Wrapper):
+    """Sets `truncated` once `steps` reaches `max_steps` without termination."""
+
+    max_steps: int = 0
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.max_steps
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        state = self.env.step(state, action)
+        return state.replace(truncated=(state.steps >= self.max_steps) & ~state.terminated)
+
+
+@struct.dataclass
+class ResetCache:
+    """The inner simulator state plus the state it was reset to."""
+
+    current: Any
+    first_sim: Any
+    first_obs: jax.Array
+    first_metrics: Any
+
+
+@dataclass(frozen=True)
+class AutoReset(Wrapper):
+    """On `done`, returns to the cached reset state (no reset call per step).
+
+    The returned state keeps the step's reward / terminated / truncated /
+    success, so the transition that ended the episode is reported as usual;
+    its obs, sim, metrics and steps are those of the fresh episode.
+    """
+
+    def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
+        state = self.env.reset(key, task_id)
+        cache = ResetCache(state.sim, state.sim, state.obs, state.metrics)
+        return state.replace(sim=cache)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        cache: ResetCache = state.sim
+        inner = self.env.step(state.replace(sim=cache.current), action)
+        done = inner.done
+        pick = lambda fresh, cur: jax.tree.map(lambda f, c: jnp.where(done, f, c), fresh, cur)
+        return inner.replace(
+            sim=cache.replace(current=pick(cache.first_sim, inner.sim)),
+            obs=pick(cache.first_obs, inner.obs),
+            metrics=pick(cache.first_metrics, inner.metrics),
+            steps=jnp.where(done, 0, inner.steps),
+        )
+
+
+@dataclass(frozen=True)
+class BatchedEnv:
+    """`env` vmapped over n_tasks * episodes_per_task instances, task-major."""
+
+    env: Env
+    episodes_per_task: int
+
+    @property
+    def tasks(self) -> TaskSet:
+        return self.env.tasks
+
+    @property
+    def n_envs(self) -> int:
+        return self.tasks.n_tasks * self.episodes_per_task
+
+    @property
+    def task_ids(self) -> jax.Array:
+        """[n_envs] int32: 0,0,...,1,1,...; task k owns a contiguous block."""
+        return jnp.repeat(jnp.arange(self.tasks.n_tasks, dtype=jnp.int32), self.episodes_per_task)
+
+    def reset(self, key: jax.Array) -> EnvState:
+        keys = jax.random.split(key, self.n_envs)
+        return jax.vmap(self.env.reset)(keys, self.task_ids)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        return jax.vmap(self.env.step)(state, action)
+
+
+def compose(env: Env, episodes_per_task: int, auto_reset: bool = True) -> BatchedEnv:
+    """The batching used everywhere: AutoReset(EpisodeLimit(env)) over tasks x envs."""
+    if episodes_per_task < 1:
+        raise ValueError(f"episodes_per_task={episodes_per_task}: must be >= 1")
+    wrapped: Env = EpisodeLimit(env, env.max_episode_steps)
+    if auto_reset:
+        wrapped = AutoReset(wrapped)
+    return BatchedEnv(wrapped, episodes_per_task)
