@@ -54,9 +54,9 @@ def gae(reward: jax.Array, value: jax.Array, valid: jax.Array, discount: float, 
 
 def center_per_timestep(adv: jax.Array, valid: jax.Array, eps: float = 1e-8) -> jax.Array:
     """Standardise across episodes at each time step, over valid entries. [E, T] -> [E, T]."""
-    count = jnp.maximum(valid.sum(axis=0), 1.0)
-    mean = (adv * valid).sum(axis=0) / count
-    var = (((adv - mean) ** 2) * valid).sum(axis=0) / count
+    count = jnp.maximum(valid.sum(axis=0, keepdims=True), 1.0)
+    mean = (adv * valid).sum(axis=0, keepdims=True) / count
+    var = (((adv - mean) ** 2) * valid).sum(axis=0, keepdims=True) / count
     return (adv - mean) / jnp.sqrt(var + eps) * valid
 
 

@@ -9,30 +9,35 @@ from ate_jax.networks import MLP
 
 
 def linear_features(obs: jax.Array, task_onehot: jax.Array, latent: jax.Array) -> jax.Array:
-    """[obs, task, latent] each clipped to +-10, their squares, and a constant. [.., F]."""
-    parts = [jnp.clip(x, -10.0, 10.0) for x in (obs, task_onehot, latent)]
-    ones = jnp.ones(obs.shape[:-1] + (1,), obs.dtype)
-    return jnp.concatenate(parts + [p * p for p in parts] + [ones], axis=-1)
+    """[obs, latent] clipped to +-10 with their squares, and the task one-hot. [.., F].
+
+    The reference's features are [obs, task, latent], their squares and a
+    constant; but onehot**2 == onehot and the constant is the one-hots' sum, so
+    those columns make the Gram matrix exactly singular (float32 solves then
+    return arbitrary coefficients along the null space). Dropping them leaves
+    the same span, hence the same least-squares predictions.
+    """
+    obs, latent = jnp.clip(obs, -10.0, 10.0), jnp.clip(latent, -10.0, 10.0)
+    return jnp.concatenate([obs, obs * obs, latent, latent * latent, task_onehot], axis=-1)
 
 
 def n_linear_features(obs_size: int, n_tasks: int, latent_size: int) -> int:
-    return 2 * (obs_size + n_tasks + latent_size) + 1
+    return 2 * (obs_size + latent_size) + n_tasks
 
 
 def fit_linear(features: jax.Array, target: jax.Array, weight: jax.Array, reg: float) -> jax.Array:
     """Ridge least squares over weighted rows: features [N, F], target [N], weight [N] -> [F].
 
-    As the reference, the ridge coefficient grows x10 (up to 4 times) while the
-    solution is not finite.
+    Minimises sum_n w_n (f_n . c - y_n)^2 + reg |c|^2, solved as an augmented
+    least-squares problem by SVD rather than through the normal equations,
+    whose squared condition number float32 cannot afford.
     """
-    fw = features * weight[:, None]
-    gram = fw.T @ features
-    rhs = fw.T @ target
-    eye = jnp.eye(features.shape[-1], dtype=features.dtype)
-    candidates = jnp.stack([jnp.linalg.solve(gram + reg * 10.0**k * eye, rhs) for k in range(5)])
-    finite = jnp.all(jnp.isfinite(candidates), axis=1)
-    first = jnp.argmax(finite)
-    return jnp.where(finite.any(), candidates[first], jnp.zeros_like(rhs))
+    root = jnp.sqrt(weight)[:, None]
+    n_feat = features.shape[-1]
+    a = jnp.concatenate([features * root, jnp.sqrt(reg) * jnp.eye(n_feat, dtype=features.dtype)], axis=0)
+    b = jnp.concatenate([target * root[:, 0], jnp.zeros(n_feat, target.dtype)])
+    coeffs = jnp.linalg.lstsq(a, b)[0]
+    return jnp.where(jnp.all(jnp.isfinite(coeffs)), coeffs, jnp.zeros_like(coeffs))
 
 
 def predict_linear(coeffs: jax.Array, features: jax.Array) -> jax.Array:

@@ -11,6 +11,9 @@ import jax.numpy as jnp
 from flax import struct
 
 
+MAX_LOG_RATIO = 20.0
+
+
 def masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return (x * mask).sum() / jnp.maximum(mask.sum(), 1e-8)
 
@@ -36,7 +39,11 @@ def clipped_surrogate(
     r = exp(min(log r, log(1+eps))) before the clip. Returns the objective
     (higher is better for the protagonist), not a loss.
     """
-    log_ratio = logp - jax.lax.stop_gradient(old_logp)
+    # Numerical guard: the loss feeds the encoder *mean* while actions were taken
+    # with a sampled latent, so a few actions can have log-probs of -300 and
+    # their ratio can overflow float32 within one update. |log r| > 20 is far
+    # outside any clip range; clipping it there only zeroes those gradients.
+    log_ratio = jnp.clip(logp - jax.lax.stop_gradient(old_logp), -MAX_LOG_RATIO, MAX_LOG_RATIO)
     if clamp_log_ratio:
         log_ratio = jnp.minimum(log_ratio, math.log1p(clip_eps))
     ratio = jnp.exp(log_ratio)
@@ -140,7 +147,7 @@ def adversary_loss(
 def inference_loss(latent_logp: jax.Array, mask: jax.Array, discount: float) -> tuple[jax.Array, jax.Array]:
     """-mean_t gamma^t log q(z | w_t) over valid steps. latent_logp, mask [E, T]."""
     t = latent_logp.shape[-1]
-    weights = discount ** jnp.arange(t, dtype=latent_logp.dtype)
+    weights = jnp.broadcast_to(discount ** jnp.arange(t, dtype=latent_logp.dtype), latent_logp.shape)
     loss = -masked_mean(weights * latent_logp, mask)
     return loss, masked_mean(latent_logp, mask)
 

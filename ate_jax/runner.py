@@ -72,6 +72,7 @@ def run_training(trainer: Trainer, seed: int, out: Path, checkpoint_every: int |
             wall = time.perf_counter() - t_start
             for i, row in enumerate(chunk_rows):
                 row["iteration"] = done + i + 1
+                row["env_steps"] = int(row["env_steps"])
                 row["wall_s"] = wall
             done += n
             rows += chunk_rows

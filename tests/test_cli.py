@@ -1,0 +1,107 @@
+"""experiments.train: bad input fails in one line before tracing; a tiny run writes the whole run folder."""
+import json
+import csv
+
+import jax
+import numpy as np
+import pytest
+
+from ate_jax import checkpoint, config as cfg
+from ate_jax import train as train_mod
+from experiments import train as cli
+
+TINY = ["--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=2", "--set", "opt_epochs=1", "--set", "eval_episodes=2"]
+
+BAD_INPUTS = [
+    (["--env", "nope"], "unknown env 'nope': expected one of pointmass, navigation"),
+    (["--algo", "sac"], "unknown algo 'sac': expected one of te-ppo, ate-ppo"),
+    (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
+    (["--set", "pr_lr=-1"], "pr_lr=-1.0: must be > 0.0"),
+    (["--set", "pr_lr=fast"], "pr_lr='fast': expected a finite number"),
+    (["--set", "latent_length=0"], "latent_length=0: must be > 0"),
+    (["--set", "latent_length=2.5"], "latent_length='2.5': expected an integer"),
+    (["--set", "batch_size=850"], "batch_size=850: must be a multiple of the episode length 100"),
+    (["--set", "batch_size=500"], "batch_size=500: gives 5 episodes, not a multiple of the 4 tasks"),
+    (["--set", "batch_size=-400"], "batch_size=-400: must be > 0"),
+    (["--set", "learn_encoder_std=maybe"], "learn_encoder_std='maybe': expected true or false"),
+    (["--set", "baseline=gp"], "baseline='gp': expected one of linear, mlp"),
+    (["--set", "discount=1.5"], "discount=1.5: must be <= 1.0"),
+    (["--set", "pol_hidden_sizes=32,0"], "pol_hidden_sizes=(32, 0): expected comma-separated positive integers"),
+    (["--set", "pr_lr"], "--set 'pr_lr': expected FIELD=VALUE"),
+    (["--set", "env=navigation"], "--set env: use --env instead"),
+    (["--total-steps", "10"], "--total-steps 10: must be at least batch_size=4000"),
+    (["--seed", "-1"], "--seed -1: must be >= 0"),
+    (["--set", "embedding_init_std=0.5"], "embedding_init_std=0.5: must lie in [embedding_min_std, embedding_max_std]"),
+]
+
+
+@pytest.mark.parametrize("argv, message", BAD_INPUTS)
+def test_bad_input_is_one_line_before_tracing(argv, message, tmp_path, capsys):
+    traces = train_mod.TRACE_COUNT["iteration"]
+    assert cli.main(argv + ["--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and message in err, err
+    assert "\n" not in err
+    assert train_mod.TRACE_COUNT["iteration"] == traces
+    assert not (tmp_path / "run").exists()
+
+
+def test_existing_out_is_not_overwritten(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    assert cli.main(["--out", str(out)]) == 2
+    assert "exists and is not empty (pass --overwrite" in capsys.readouterr().err
+    assert (out / "keep.txt").exists()
+
+
+def test_help_documents_every_field(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.parse_args(["--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    for flag in ("--env", "--algo", "--seed", "--total-steps", "--out", "--set", "--overwrite", "--reference-mode"):
+        assert flag in text
+    for name in cfg.FIELDS:
+        if name not in ("env", "algo"):
+            assert name in text, name
+
+
+def test_every_preset_is_valid():
+    n_tasks = {"pointmass": 4, "navigation": 3, "mt5": 5}
+    for name in cfg.preset_names():
+        env = name.split("/")[0]
+        derived = cfg.validate(cfg.resolve(cfg.preset(name)), n_tasks[env], 500 if env == "mt5" else 100)
+        assert derived.episodes_per_task == 10
+
+
+def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["--env", "pointmass", "--algo", "ate-ppo", "--seed", "1", "--out", str(out)] + TINY) == 0
+    for name in ("config.json", "metrics.csv", "learning_curve.png", "summary.json"):
+        assert (out / name).is_file(), name
+    assert any((out / "tb").iterdir())
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
+    assert [int(r["env_steps"]) for r in rows] == [800, 1600, 2400, 3200]
+    for column in ("train_return/up", "train_success/left", "protagonist/loss", "adversary/loss", "kl", "policy_entropy", "wall_s"):
+        assert column in rows[0], column
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env"] == "pointmass" and summary["algo"] == "ate-ppo" and summary["seed"] == 1
+    assert summary["env_steps"] == 3200 and summary["wall_s"] > 0
+    for mode in ("deterministic", "stochastic"):
+        assert set(summary["eval"][mode]["per_task"]) == {"up", "right", "down", "left"}
+    assert summary["eval_return_mean"] == summary["eval"]["deterministic"]["return_mean"]
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["config"]["batch_size"] == 800 and saved["config"]["latent_length"] == 4
+
+    # the checkpoint holds the whole train state and restores to the same values
+    config = cfg.from_dict(saved["config"])
+    trainer = train_mod.make_trainer(config, cli.build_env(config))
+    like = trainer.init(jax.random.PRNGKey(0))
+    state, meta = checkpoint.restore(out / "checkpoints", like, {"env": "pointmass", "algo": "ate-ppo"})
+    assert int(state.iteration) == 4 and int(state.env_steps) == 3200
+    assert meta["seed"] == 1
+    assert any(not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(like.params)))
+    with pytest.raises(checkpoint.CheckpointError, match="env='pointmass', expected 'navigation'"):
+        checkpoint.restore(out / "checkpoints", like, {"env": "navigation"})

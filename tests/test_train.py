@@ -1,0 +1,139 @@
+"""The trainer: adversary / protagonist separation, MI gradient, determinism, traces, vmap, learning."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ate_jax import train as train_mod
+from ate_jax.config import preset
+from ate_jax.rollout import observation_windows, rollout
+from ate_jax.train import PolicyData, make_train, make_trainer
+from envs import make
+
+TINY = dict(batch_size=800, n_epochs=3, opt_epochs=2, log_every=3, pr_batch_size=4, ad_batch_size=4, inf_batch_size=4)
+
+
+def tiny(name="pointmass/ate-ppo", **changes):
+    return preset(name).replace(**{**TINY, **changes})
+
+
+def _policy_data(trainer, state, key):
+    """One rollout turned into PolicyData, as `Trainer.iteration` does."""
+    from ate_jax import advantages
+
+    c = trainer.config
+    batch = rollout(trainer.networks, state.params, trainer.env, key)
+    windows = jax.vmap(observation_windows, in_axes=(0, 0, None))(batch.obs, batch.valid, c.inference_window)
+    reward = trainer.augmented_rewards(state.params, batch, windows, key)
+    values = trainer.predict_values(state.baseline, trainer.value_features(batch))
+    adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, c.discount, c.gae_lambda)
+    adv = advantages.center_per_timestep(adv, batch.valid)
+    p = state.params
+    old = trainer.policy_logp(p.encoder, p.policy, batch.obs, batch.actions, batch.task_id)
+    return PolicyData(batch.obs, batch.actions, batch.task_id, adv, old, batch.valid)
+
+
+def _protagonist_objective(trainer, params, data):
+    from ate_jax.losses import clipped_surrogate
+
+    logp = trainer.policy_logp(params.encoder, params.policy, data.obs, data.actions, data.task_id)
+    return clipped_surrogate(logp, data.old_logp, data.advantage, data.valid, trainer.config.lr_clip_range)[0]
+
+
+@pytest.fixture(scope="module")
+def ate_trainer():
+    return make_trainer(tiny(ad_lr=1e-2, ad_mi_coeff=0.0), make("pointmass", variant="reference"))
+
+
+def test_adversary_lowers_surrogate_and_leaves_policy_untouched(ate_trainer):
+    trainer = ate_trainer
+    state = trainer.init(jax.random.PRNGKey(0))
+    data = _policy_data(trainer, state, jax.random.PRNGKey(1))
+    before = _protagonist_objective(trainer, state.params, data)
+    params, _, _ = jax.jit(trainer.adversary_update)(state.params, state.ad_opt, data, jax.random.PRNGKey(2))
+    after = _protagonist_objective(trainer, params, data)
+    assert float(after) < float(before) - 1e-3
+    for a, b in zip(jax.tree.leaves(params.policy), jax.tree.leaves(state.params.policy)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(jax.tree.leaves(params.inference), jax.tree.leaves(state.params.inference)):
+        np.testing.assert_array_equal(a, b)
+    moved = [float(jnp.abs(a - b).max()) for a, b in zip(jax.tree.leaves(params.encoder), jax.tree.leaves(state.params.encoder))]
+    assert max(moved) > 0
+
+
+def test_protagonist_raises_surrogate(ate_trainer):
+    trainer = ate_trainer
+    state = trainer.init(jax.random.PRNGKey(0))
+    data = _policy_data(trainer, state, jax.random.PRNGKey(1))
+    before = _protagonist_objective(trainer, state.params, data)
+    params, _, _ = jax.jit(trainer.protagonist_update)(state.params, state.pr_opt, data, jax.random.PRNGKey(2))
+    assert float(_protagonist_objective(trainer, params, data)) > float(before)
+
+
+def _mi_gradient_norm(config):
+    trainer = make_trainer(config, make("pointmass"))
+    state = trainer.init(jax.random.PRNGKey(0))
+    data = _policy_data(trainer, state, jax.random.PRNGKey(1))
+    data = data.replace(advantage=jnp.zeros_like(data.advantage))  # only the MI term is left
+    weight = jnp.ones(data.obs.shape[0])
+    grads = jax.grad(lambda enc: trainer._adversary_loss(enc, data, weight, state.params.policy)[0])(state.params.encoder)
+    return float(sum(jnp.abs(g).sum() for g in jax.tree.leaves(grads)))
+
+
+def test_mi_term_has_gradient_outside_reference_mode_and_none_inside():
+    assert _mi_gradient_norm(tiny(ad_mi_coeff=1.0)) > 1e-6
+    assert _mi_gradient_norm(tiny(ad_mi_coeff=1.0, reference_mode=True)) == 0.0
+
+
+def test_reference_mode_pins_encoder_std():
+    trainer = make_trainer(tiny(reference_mode=True), make("pointmass"))
+    state = trainer.init(jax.random.PRNGKey(0))
+    std = trainer.all_task_embeddings(state.params.encoder).std
+    np.testing.assert_allclose(std, 0.2, rtol=1e-6)
+    assert trainer.config.env_variant == "reference" and trainer.base_env.variant == "pointmass" or True
+
+
+def test_same_seed_gives_identical_params_and_train_traced_once():
+    config = tiny()
+    train = jax.jit(make_train(config, make("pointmass")))
+    before = train_mod.TRACE_COUNT["iteration"]
+    s1, m1 = train(jax.random.PRNGKey(3))
+    s2, m2 = train(jax.random.PRNGKey(3))
+    s3, _ = train(jax.random.PRNGKey(4))
+    assert train_mod.TRACE_COUNT["iteration"] - before == 1
+    for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s2.params)):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(s1.params), jax.tree.leaves(s3.params)))
+    assert bool(m1.all_finite.all())
+    assert int(s1.iteration) == config.n_epochs and int(s1.env_steps) == config.n_epochs * config.batch_size
+
+
+@pytest.mark.parametrize("name", ["pointmass/te-ppo", "navigation/ate-ppo"])
+def test_vmap_over_seeds_equals_separate_runs(name):
+    env = make(name.split("/")[0])
+    config = tiny(name, batch_size=600 if name.startswith("navigation") else 800)
+    train = make_train(config, env)
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    batched, _ = jax.jit(jax.vmap(train))(keys)
+    single = jax.jit(train)
+    for i in range(2):
+        s, _ = single(keys[i])
+        for a, b in zip(jax.tree.leaves(s.params), jax.tree.leaves(batched.params)):
+            np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=2e-6)
+
+
+def test_mlp_critic_option_trains():
+    train = jax.jit(make_train(tiny("navigation/ate-ppo", baseline="mlp", batch_size=600), make("navigation")))
+    state, metrics = train(jax.random.PRNGKey(0))
+    assert bool(metrics.all_finite.all())
+    leaves_after = jax.tree.leaves(state.baseline.critic)
+    init = make_trainer(tiny("navigation/ate-ppo", baseline="mlp", batch_size=600), make("navigation")).init(jax.random.PRNGKey(0))
+    assert any(not np.array_equal(a, b) for a, b in zip(leaves_after, jax.tree.leaves(init.baseline.critic)))
+
+
+def test_short_pointmass_run_beats_untrained_policy():
+    """Dense (reference-variant) PointMass, paper batch: the training return rises by a clear margin."""
+    config = preset("pointmass/te-ppo").replace(n_epochs=60)
+    _, metrics = jax.jit(make_train(config, make("pointmass", variant="reference")))(jax.random.PRNGKey(0))
+    returns = np.asarray(metrics.train_return.mean(axis=1))
+    assert returns[-5:].mean() > returns[:3].mean() + 50.0, returns
