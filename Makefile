@@ -25,7 +25,7 @@ train: $(VENV)/.installed
 
 # CPU only, tiny batches (CI has no GPU and 2 cores).
 test: $(VENV)/.installed
-	JAX_PLATFORMS=cpu $(PY) -m pytest -q tests
+	JAX_PLATFORMS=cpu $(PY) -m pytest tests
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

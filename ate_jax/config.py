@@ -51,6 +51,7 @@ class Config:
     inference_init_std: float = _f(0.1, "inference network initial std", gt=0.0)
     inference_min_std: float = _f(1e-6, "inference network min std (no max)", gt=0.0)
     # --- objective
+    policy_latent: str = _f("mean", "latent fed to the policy in the PPO loss: mean (reference: encoder mean) or reparameterized (mu + std * the rollout's eps)", choices=("mean", "reparameterized"))
     lr_clip_range: float = _f(0.2, "PPO likelihood-ratio clip epsilon", gt=0.0, le=1.0)
     policy_ent_coeff: float = _f(1e-3, "policy entropy bonus in the augmented reward", ge=0.0)
     enc_ent_coeff: float = _f(1e-3, "encoder entropy bonus in the protagonist loss", ge=0.0)

@@ -27,6 +27,7 @@ class Batch:
     success: jax.Array  # [E, T] bool, success flag after each step
     task_id: jax.Array  # [E] int32
     latent: jax.Array  # [E, D] the episode's latent
+    latent_noise: jax.Array  # [E, D] eps with latent = mu + std * eps (0 when not sampled)
 
 
 @struct.dataclass
@@ -62,7 +63,8 @@ def rollout(
     k_reset, k_latent, k_steps = jax.random.split(key, 3)
     state = env.reset(k_reset)
     embedding = networks.embed(params.encoder, env.task_ids)
-    latent = embedding.sample(k_latent) if sample_latent else embedding.mean
+    noise = jax.random.normal(k_latent, embedding.mean.shape) if sample_latent else jnp.zeros_like(embedding.mean)
+    latent = embedding.mean + embedding.std * noise
     if latent_override is not None:
         latent = latent_override
 
@@ -87,6 +89,7 @@ def rollout(
         success=traj.success & (valid > 0),
         task_id=env.task_ids,
         latent=latent,
+        latent_noise=noise,
     )
 
 

@@ -48,6 +48,7 @@ class PolicyData:
     obs: jax.Array  # [E, T, O]
     actions: jax.Array  # [E, T, A]
     task_id: jax.Array  # [E]
+    latent_noise: jax.Array  # [E, D] the rollout latent's eps (policy_latent=reparameterized)
     advantage: jax.Array  # [E, T] centred
     old_logp: jax.Array  # [E, T] log pi_old(a | s, mu_old(task))
     valid: jax.Array  # [E, T]
@@ -170,10 +171,17 @@ class Trainer:
             env_steps=jnp.zeros((), jnp.int32),
         )
 
-    def policy_logp(self, encoder: dict, policy: dict, obs, actions, task_id) -> jax.Array:
-        """log pi(a | s, mu(task)) with the encoder *mean*, as the reference loss. -> [E, T]."""
-        mu = self.networks.embed(encoder, task_id).mean  # [E, D]
-        latent = jnp.broadcast_to(mu[:, None, :], obs.shape[:2] + mu.shape[-1:])
+    def policy_logp(self, encoder: dict, policy: dict, obs, actions, task_id, latent_noise) -> jax.Array:
+        """log pi(a | s, z) for the PPO ratio and the entropy bonus. -> [E, T].
+
+        policy_latent="mean" (reference): z = mu(task), the encoder mean, although
+        the actions were taken with a sampled latent. "reparameterized": z = mu +
+        std * eps with the rollout's eps, i.e. the latent actually used, still
+        differentiable in the encoder.
+        """
+        emb = self.networks.embed(encoder, task_id)  # [E, D]
+        z = emb.mean if self.config.policy_latent == "mean" else emb.mean + emb.std * latent_noise
+        latent = jnp.broadcast_to(z[:, None, :], obs.shape[:2] + z.shape[-1:])
         return self.networks.act(policy, obs, latent).log_prob(actions)
 
     def all_task_embeddings(self, encoder: dict):
@@ -186,7 +194,7 @@ class Trainer:
         shape = batch.rewards.shape + (self.networks.latent_size,)
         z_step = embedding.mean[:, None] + embedding.std[:, None] * jax.random.normal(key, shape)
         inference_ce = -self.networks.infer(params.inference, windows).log_prob(z_step)
-        neg_logp = -self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id)
+        neg_logp = -self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
         reward = advantages.augmented_reward(batch.rewards, inference_ce, neg_logp, batch.valid, c.inf_ent_coeff, c.policy_ent_coeff)
         return jax.lax.stop_gradient(reward)
 
@@ -205,14 +213,14 @@ class Trainer:
     def _protagonist_loss(self, trainable, mb: PolicyData, weight):
         encoder, policy = trainable
         c = self.config
-        logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id)
+        logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id, mb.latent_noise)
         objective, sm = losses.clipped_surrogate(logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], c.lr_clip_range, c.clamp_log_ratio)
         entropy = self.all_task_embeddings(encoder).entropy().mean()
         return losses.protagonist_loss(objective, sm, entropy, c.enc_ent_coeff)
 
     def _adversary_loss(self, encoder, mb: PolicyData, weight, policy):
         c = self.config
-        logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id)
+        logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id, mb.latent_noise)
         objective, sm = losses.adversary_surrogate(
             logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], c.lr_clip_range, c.clamp_log_ratio, c.adversary_trust_region
         )
@@ -292,14 +300,14 @@ class Trainer:
         values = self.predict_values(state.baseline, features)
         adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, c.discount, c.gae_lambda)
         adv = advantages.center_per_timestep(adv, batch.valid)
-        old_logp = self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id)
-        data = PolicyData(batch.obs, batch.actions, batch.task_id, adv, old_logp, batch.valid)
+        old_logp = self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+        data = PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old_logp, batch.valid)
 
         ad_opt = state.ad_opt
         if self.use_adversary:
             params, ad_opt, adversary_metrics = self.adversary_update(params, ad_opt, data, k_adv)
             if c.protagonist_old_policy == "post-adversary":
-                data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id))
+                data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise))
         else:
             adversary_metrics = self._zero_adversary_metrics(data, params)
         params, pr_opt, protagonist_metrics = self.protagonist_update(params, state.pr_opt, data, k_pro)

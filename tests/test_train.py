@@ -29,14 +29,14 @@ def _policy_data(trainer, state, key):
     adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, c.discount, c.gae_lambda)
     adv = advantages.center_per_timestep(adv, batch.valid)
     p = state.params
-    old = trainer.policy_logp(p.encoder, p.policy, batch.obs, batch.actions, batch.task_id)
-    return PolicyData(batch.obs, batch.actions, batch.task_id, adv, old, batch.valid)
+    old = trainer.policy_logp(p.encoder, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+    return PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old, batch.valid)
 
 
 def _protagonist_objective(trainer, params, data):
     from ate_jax.losses import clipped_surrogate
 
-    logp = trainer.policy_logp(params.encoder, params.policy, data.obs, data.actions, data.task_id)
+    logp = trainer.policy_logp(params.encoder, params.policy, data.obs, data.actions, data.task_id, data.latent_noise)
     return clipped_surrogate(logp, data.old_logp, data.advantage, data.valid, trainer.config.lr_clip_range)[0]
 
 
@@ -137,3 +137,19 @@ def test_short_pointmass_run_beats_untrained_policy():
     _, metrics = jax.jit(make_train(config, make("pointmass", variant="reference")))(jax.random.PRNGKey(0))
     returns = np.asarray(metrics.train_return.mean(axis=1))
     assert returns[-5:].mean() > returns[:3].mean() + 50.0, returns
+
+
+def test_reparameterized_policy_latent_scores_the_latent_actually_used():
+    trainer = make_trainer(tiny(policy_latent="reparameterized"), make("pointmass"))
+    state = trainer.init(jax.random.PRNGKey(0))
+    batch = rollout(trainer.networks, state.params, trainer.env, jax.random.PRNGKey(1))
+    p = state.params
+    logp = trainer.policy_logp(p.encoder, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+    latent = jnp.broadcast_to(batch.latent[:, None], batch.obs.shape[:2] + batch.latent.shape[-1:])
+    behaviour = trainer.networks.act(p.policy, batch.obs, latent).log_prob(batch.actions)
+    np.testing.assert_allclose(logp, behaviour, rtol=1e-5, atol=1e-5)
+    mean_trainer = make_trainer(tiny(), make("pointmass"))
+    mean_logp = mean_trainer.policy_logp(p.encoder, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+    assert not np.allclose(mean_logp, behaviour)
+    grads = jax.grad(lambda enc: trainer.policy_logp(enc, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise).sum())(p.encoder)
+    assert sum(float(jnp.abs(g).sum()) for g in jax.tree.leaves(grads)) > 0
