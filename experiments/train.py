@@ -9,7 +9,11 @@ whole train state (checkpoints/), learning_curve.png and summary.json.
 """
 from __future__ import annotations
 
-import argparse
+from envs.xla_flags import set_mjx_cpu_flags
+
+set_mjx_cpu_flags()  # before jax starts (MJX on CPU)
+
+import argparse  # noqa: E402
 import json
 import shutil
 import sys

@@ -8,6 +8,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from envs.xla_flags import set_mjx_cpu_flags  # noqa: E402
+
+set_mjx_cpu_flags()
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 

@@ -1,0 +1,257 @@
+"""What every Sawyer task shares: mocap action, frame skip, the 39-d observation, hand reset.
+
+A task (envs/metaworld/tasks/) supplies its collision plan, bounds, reset from
+a variation vector (metaworld's `rand_vec`), object pose readout and reward;
+`SawyerEnv` turns it into a pure-JAX env of the `envs.base` protocol whose
+`task_id` picks a row of the task's variation table.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+
+from envs.base import EnvState, TaskSet
+from envs.metaworld.scene import CollisionPlan, make_mjx_ready
+
+FRAME_SKIP = 5
+ACTION_SCALE = 0.01  # mocap displacement per unit action, metaworld's 1/100
+MOCAP_QUAT = np.array([1.0, 0.0, 1.0, 0.0])
+HAND_RESET_STEPS = 50
+MAX_PATH_LENGTH = 500
+HAND_SPACE = (np.array([-0.525, 0.348, -0.0525]), np.array([0.525, 1.025, 0.7]))
+
+
+@struct.dataclass
+class SawyerSim:
+    """Simulator state of one Sawyer env instance."""
+
+    data: Any  # mjx.Data
+    prev_obs: jax.Array  # [18] previous frame's hand / gripper / object part of the obs
+    obj_init_pos: jax.Array  # [3]
+    target_pos: jax.Array  # [3]
+    init_tcp: jax.Array  # [3] tcp centre after the hand reset
+    init_left_pad: jax.Array  # [3]
+    init_right_pad: jax.Array  # [3]
+
+
+@struct.dataclass
+class Readout:
+    """Positions a reward needs, read from mjx.Data after a step."""
+
+    hand: jax.Array  # [3]
+    tcp_center: jax.Array  # [3] mean of the two end-effector sites
+    left_pad: jax.Array  # [3]
+    right_pad: jax.Array  # [3]
+    frame: jax.Array  # [18] this frame, unclipped (becomes the next step's previous frame)
+    obs: jax.Array  # [39] the clipped observation
+
+
+class SawyerTask(Protocol):
+    name: str
+    plan: CollisionPlan
+    hand_init_pos: np.ndarray
+    hand_low: tuple
+    hand_high: tuple
+    goal_low: tuple
+    goal_high: tuple
+
+    def variations(self, n: int, seed: int) -> np.ndarray: ...  # [n, k] rand_vecs
+    def place(self, model: "SceneIds", qpos: jax.Array, rand_vec: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]: ...
+    def objects(self, ids: "SceneIds", data) -> jax.Array: ...  # [14] padded object poses
+    def reward(self, action, r: Readout, sim: SawyerSim) -> tuple[jax.Array, jax.Array, Any]: ...
+
+
+@dataclass(frozen=True)
+class SceneIds:
+    """Names resolved to indices once per scene."""
+
+    model: mujoco.MjModel
+
+    def body(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+    def site(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
+
+    def geom(self, name: str) -> int:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+    def joint_qpos(self, name: str) -> int:
+        return int(self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+
+
+def weld_mocap(model: mujoco.MjModel) -> None:
+    """metaworld's reset_mocap_welds: the mocap weld's relative pose, as every native env sets it."""
+    from envs.metaworld.compat import _WELD_DATA
+
+    for i in range(model.neq):
+        if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
+            model.eq_data[i, : _WELD_DATA.size] = _WELD_DATA
+
+
+def hand_reset_state(model: mujoco.MjModel, hand_init_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """qpos, qvel after metaworld's reset: 50 steps x 5 substeps holding the mocap at hand_init_pos.
+
+    SawyerXYZEnv.reset runs reset_model, then MujocoEnv.reset runs mj_resetData
+    and reset_model again, so the state that counts is one hand reset from the
+    model's initial state.
+
+    The arm never touches the task objects during the reset, so this is the
+    same for every variation and computed once per task on the host.
+    """
+    data = mujoco.MjData(model)
+    mocap = model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "mocap")]
+    mujoco.mj_resetData(model, data)
+    for _ in range(HAND_RESET_STEPS):
+        data.mocap_pos[mocap] = hand_init_pos
+        data.mocap_quat[mocap] = MOCAP_QUAT
+        data.ctrl[:] = [-1.0, 1.0]
+        mujoco.mj_step(model, data, nstep=FRAME_SKIP)
+    return data.qpos.copy(), data.qvel.copy()
+
+
+def mat_to_quat_wxyz(mat: jax.Array) -> jax.Array:
+    """Rotation matrix [3, 3] -> unit quaternion (w, x, y, z) with w >= 0, branch-free."""
+    m = mat
+    t = jnp.trace(m)
+    cands = jnp.stack(
+        [
+            jnp.array([1 + t, m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]),
+            jnp.array([m[2, 1] - m[1, 2], 1 + m[0, 0] - m[1, 1] - m[2, 2], m[0, 1] + m[1, 0], m[0, 2] + m[2, 0]]),
+            jnp.array([m[0, 2] - m[2, 0], m[0, 1] + m[1, 0], 1 - m[0, 0] + m[1, 1] - m[2, 2], m[1, 2] + m[2, 1]]),
+            jnp.array([m[1, 0] - m[0, 1], m[0, 2] + m[2, 0], m[1, 2] + m[2, 1], 1 - m[0, 0] - m[1, 1] + m[2, 2]]),
+        ]
+    )
+    diag = jnp.array([t, m[0, 0], m[1, 1], m[2, 2]])
+    q = cands[jnp.argmax(diag)]
+    q = q / jnp.linalg.norm(q)
+    return q * jnp.where(q[0] < 0, -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class SawyerEnv:
+    """One Meta-World task in MJX. task_id indexes the variation table (`n_variations` rows)."""
+
+    task: Any  # a SawyerTask
+    n_variations: int = 1
+    variation_seed: int = 0
+    max_episode_steps: int = MAX_PATH_LENGTH
+    obs_size: int = 39
+    action_size: int = 4
+
+    # ---- host-side constants, built once
+    @cached_property
+    def model(self) -> mujoco.MjModel:
+        model = make_mjx_ready(self.task.plan)
+        weld_mocap(model)
+        return model
+
+    @cached_property
+    def ids(self) -> SceneIds:
+        return SceneIds(self.model)
+
+    @cached_property
+    def mjx_model(self):
+        from mujoco import mjx
+
+        with jax.ensure_compile_time_eval():  # a constant, even when first touched inside a trace
+            return mjx.put_model(self.model, impl="jax")
+
+    @cached_property
+    def variation_table(self) -> jax.Array:
+        with jax.ensure_compile_time_eval():
+            return jnp.asarray(self.task.variations(self.n_variations, self.variation_seed), jnp.float32)
+
+    @cached_property
+    def _reset_qpos_qvel(self):
+        return hand_reset_state(self.model, np.asarray(self.task.hand_init_pos))
+
+    @property
+    def tasks(self) -> TaskSet:
+        return TaskSet(tuple(f"{self.task.name}/{i}" for i in range(self.n_variations)))
+
+    @cached_property
+    def _obs_bounds(self):
+        lo = np.concatenate([HAND_SPACE[0], [-1.0], np.full(14, -np.inf), HAND_SPACE[0], [-1.0], np.full(14, -np.inf), self.task.goal_low])
+        hi = np.concatenate([HAND_SPACE[1], [1.0], np.full(14, np.inf), HAND_SPACE[1], [1.0], np.full(14, np.inf), self.task.goal_high])
+        with jax.ensure_compile_time_eval():
+            return jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
+
+    # ---- readout
+    def _frame(self, data) -> jax.Array:
+        """[18]: hand, gripper opening, padded object poses."""
+        ids = self.ids
+        hand = data.xpos[ids.body("hand")]
+        gap = jnp.linalg.norm(data.xpos[ids.body("rightclaw")] - data.xpos[ids.body("leftclaw")])
+        return jnp.concatenate([hand, jnp.clip(gap / 0.1, 0.0, 1.0)[None], self.task.objects(ids, data)])
+
+    def _readout(self, data, prev_obs, target_pos) -> Readout:
+        ids = self.ids
+        frame = self._frame(data)
+        lo, hi = self._obs_bounds
+        obs = jnp.clip(jnp.concatenate([frame, prev_obs, target_pos]), lo, hi)
+        tcp = (data.site_xpos[ids.site("rightEndEffector")] + data.site_xpos[ids.site("leftEndEffector")]) / 2
+        return Readout(frame[:3], tcp, data.xpos[ids.body("leftpad")], data.xpos[ids.body("rightpad")], frame, obs)
+
+    # ---- protocol
+    def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
+        from mujoco import mjx
+
+        del key  # variations are data: task_id picks one
+        rand_vec = self.variation_table[task_id]
+        qpos0, qvel0 = self._reset_qpos_qvel
+        qpos, obj_init_pos, target_pos = self.task.place(self.ids, jnp.asarray(qpos0, jnp.float32), rand_vec)
+        mocap = jnp.asarray(self.task.hand_init_pos, jnp.float32)[None]
+        with jax.numpy_rank_promotion("allow"):
+            blank = mjx.make_data(self.mjx_model, impl="jax")
+        data = blank.replace(
+            qpos=qpos, qvel=jnp.asarray(qvel0, jnp.float32), mocap_pos=mocap, mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None]
+        )
+        with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
+            data = mjx.forward(self.mjx_model, data)
+        frame = self._frame(data)
+        r = self._readout(data, frame, target_pos)
+        sim = SawyerSim(data, frame, obj_init_pos, target_pos, r.tcp_center, r.left_pad, r.right_pad)
+        _, _, metrics = self.task.reward(jnp.zeros(4), r, sim)
+        return EnvState(
+            sim=sim,
+            obs=r.obs,
+            reward=jnp.zeros((), jnp.float32),
+            terminated=jnp.zeros((), bool),
+            truncated=jnp.zeros((), bool),
+            success=jnp.zeros((), bool),
+            metrics=metrics,
+            task_id=jnp.asarray(task_id, jnp.int32),
+            steps=jnp.zeros((), jnp.int32),
+        )
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        from mujoco import mjx
+
+        sim: SawyerSim = state.sim
+        data = sim.data
+        delta = jnp.clip(action[:3], -1.0, 1.0) * ACTION_SCALE
+        mocap = jnp.clip(data.mocap_pos[0] + delta, jnp.asarray(self.task.mocap_low), jnp.asarray(self.task.mocap_high))
+        data = data.replace(mocap_pos=mocap[None], ctrl=jnp.stack([action[3], -action[3]]))
+        with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
+            data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(self.mjx_model, d), data)
+            data = mjx.forward(self.mjx_model, data)
+        r = self._readout(data, sim.prev_obs, sim.target_pos)
+        sim = sim.replace(data=data, prev_obs=r.frame)
+        reward, success, metrics = self.task.reward(action, r, sim)
+        return state.replace(
+            sim=sim,
+            obs=r.obs,
+            reward=reward.astype(jnp.float32),
+            terminated=jnp.zeros((), bool),  # as metaworld: success does not terminate
+            success=success,
+            metrics=metrics,
+            steps=state.steps + 1,
+        )

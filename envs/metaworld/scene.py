@@ -1,0 +1,133 @@
+"""Meta-World scenes made MJX-ready: one documented collision surgery, then put_model.
+
+The XML comes from the installed `metaworld` package (never copied here).
+`mjx.put_model(impl="jax")` cannot load the stock scenes ((CYLINDER, BOX)
+collisions are not implemented) and the ones it loads collide hundreds of
+candidate pairs through high-vertex meshes. The surgery:
+
+1. Every geom stops colliding by default (contype = conaffinity = 0); meshes
+   stay as visuals.
+2. Cylinders that must collide become boxes of the same extent
+   (half-sizes r, r, h): box-box is MJX's cheapest supported pair with flat
+   faces, so a puck still rests and slides flat (a capsule would roll).
+3. Only explicit contact pairs collide: each gripper finger geom (pads and
+   claws are boxes already) with each geom the task touches, plus the listed
+   support pairs (a free object on the table). Each pair gets the mixed
+   parameters MuJoCo would have used for the geom pair (max friction and
+   condim, mean solref / solimp, max margin / gap).
+4. Solver iterations are cut from 50 / 50 (Newton, line search) to the
+   task's `iterations` / `ls_iterations`: with a handful of contacts Newton
+   converges in a few iterations, and MJX unrolls every one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+GRIPPER_GEOMS = ("rightclaw_it", "rightpad_geom", "leftclaw_it", "leftpad_geom")
+
+
+@dataclass(frozen=True)
+class CollisionPlan:
+    """Which geoms keep colliding. Names are geom names, or `body:<name>` for a body's colliding geoms."""
+
+    xml: str  # path relative to metaworld's v3 asset folder, e.g. "sawyer_xyz/sawyer_push_v3.xml"
+    touched: tuple[str, ...]  # what the gripper may touch
+    support: tuple[tuple[str, str], ...] = ()  # extra pairs, e.g. (("objGeom", "body:tablelink"),)
+    iterations: int = 5
+    ls_iterations: int = 10
+
+
+def xml_path(relative: str) -> str:
+    from metaworld.asset_path_utils import full_V3_path_for
+
+    return full_V3_path_for(relative)
+
+
+def load_native(plan: CollisionPlan) -> mujoco.MjModel:
+    """The stock scene, as native metaworld builds it."""
+    return mujoco.MjModel.from_xml_path(xml_path(plan.xml))
+
+
+def _resolve(spec: mujoco.MjSpec, name: str, colliding: set[int]) -> list:
+    """Geoms named by `name` (a geom name or body:<body>); the body form keeps only colliding geoms."""
+    if name.startswith("body:"):
+        body = name.split(":", 1)[1]
+        found = [g for g in spec.geoms if g.parent.name == body and id(g) in colliding]
+    else:
+        found = [g for g in spec.geoms if g.name == name]
+    if not found:
+        raise ValueError(f"collision plan names {name!r}, which the scene does not have")
+    return found
+
+
+def _name(geom, fallback: str) -> str:
+    if not geom.name:
+        geom.name = fallback
+    return geom.name
+
+
+def _add_pair(spec: mujoco.MjSpec, a, b) -> None:
+    fa, fb = np.asarray(a.friction), np.asarray(b.friction)
+    f = np.maximum(fa, fb)
+    spec.add_pair(
+        geomname1=a.name,
+        geomname2=b.name,
+        condim=max(a.condim, b.condim),
+        friction=[f[0], f[0], f[1], f[2], f[2]],
+        solref=list((np.asarray(a.solref) + np.asarray(b.solref)) / 2),
+        solimp=list((np.asarray(a.solimp) + np.asarray(b.solimp)) / 2),
+        margin=max(a.margin, b.margin),
+        gap=max(a.gap, b.gap),
+    )
+
+
+def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
+    """The surgery above, applied to the plan's stock scene; returns the compiled MjModel."""
+    spec = mujoco.MjSpec.from_file(xml_path(plan.xml))
+    colliding = {id(g) for g in spec.geoms if g.contype or g.conaffinity}
+    for i, g in enumerate(spec.geoms):
+        _name(g, f"geom{i}")
+    gripper = [g for n in GRIPPER_GEOMS for g in _resolve(spec, n, colliding)]
+    touched = [g for n in plan.touched for g in _resolve(spec, n, colliding)]
+    support = [(a, b) for na, nb in plan.support for a in _resolve(spec, na, colliding) for b in _resolve(spec, nb, colliding)]
+    for g in spec.geoms:
+        g.contype = 0
+        g.conaffinity = 0
+    for g in {id(g): g for g in touched + [x for pair in support for x in pair]}.values():
+        if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            r, h = g.size[0], g.size[1]
+            g.type = mujoco.mjtGeom.mjGEOM_BOX
+            g.size = [r, r, h]
+    for f in gripper:
+        for t in touched:
+            _add_pair(spec, f, t)
+    for a, b in support:
+        _add_pair(spec, a, b)
+    spec.option.iterations = plan.iterations
+    spec.option.ls_iterations = plan.ls_iterations
+    return spec.compile()
+
+
+@dataclass(frozen=True)
+class Census:
+    contacts: int  # contacts found at the reset state
+    constraint_rows: int  # efc rows at the reset state
+    mjx_contact_slots: int  # contacts MJX allocates for every step (0 if put_model fails)
+    mjx_error: str  # why put_model failed, if it did
+
+
+def census(model: mujoco.MjModel) -> Census:
+    """Contacts and constraint rows of a scene in its initial state, natively and as MJX would allocate."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    try:
+        from mujoco import mjx
+
+        slots = int(mjx.make_data(mjx.put_model(model, impl="jax"), impl="jax").contact.dist.shape[0])
+        error = ""
+    except Exception as e:  # NotImplementedError for unsupported pairs
+        slots, error = 0, f"{type(e).__name__}: {e}"
+    return Census(int(data.ncon), int(data.nefc), slots, error)
