@@ -29,10 +29,23 @@ HAND_SPACE = (np.array([-0.525, 0.348, -0.0525]), np.array([0.525, 1.025, 0.7]))
 
 
 @struct.dataclass
+class Placement:
+    """What a task's reset decides from one variation vector."""
+
+    qpos: jax.Array  # [nq] joint positions (objects placed)
+    obj_init_pos: jax.Array  # [3] metaworld's obj_init_pos
+    target_pos: jax.Array  # [3] metaworld's _target_pos (the obs goal)
+    body_pos: jax.Array  # [nbody, 3] model.body_pos with the task's fixtures moved (drawer, window, ...)
+    task_state: Any = ()  # task-specific constants fixed at reset (a typed pytree of the task's own)
+
+
+@struct.dataclass
 class SawyerSim:
     """Simulator state of one Sawyer env instance."""
 
     data: Any  # mjx.Data
+    body_pos: jax.Array  # [nbody, 3] this instance's model.body_pos (fixtures moved per variation)
+    task_state: Any  # the Placement's task_state
     prev_obs: jax.Array  # [18] previous frame's hand / gripper / object part of the obs
     obj_init_pos: jax.Array  # [3]
     target_pos: jax.Array  # [3]
@@ -63,7 +76,7 @@ class SawyerTask(Protocol):
     goal_high: tuple
 
     def variations(self, n: int, seed: int) -> np.ndarray: ...  # [n, k] rand_vecs
-    def place(self, model: "SceneIds", qpos: jax.Array, rand_vec: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]: ...
+    def place(self, ids: "SceneIds", qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement: ...
     def objects(self, ids: "SceneIds", data) -> jax.Array: ...  # [14] padded object poses
     def reward(self, action, r: Readout, sim: SawyerSim) -> tuple[jax.Array, jax.Array, Any]: ...
 
@@ -207,18 +220,20 @@ class SawyerEnv:
         del key  # variations are data: task_id picks one
         rand_vec = self.variation_table[task_id]
         qpos0, qvel0 = self._reset_qpos_qvel
-        qpos, obj_init_pos, target_pos = self.task.place(self.ids, jnp.asarray(qpos0, jnp.float32), rand_vec)
+        placed = self.task.place(self.ids, jnp.asarray(qpos0, jnp.float32), self.mjx_model.body_pos, rand_vec)
         mocap = jnp.asarray(self.task.hand_init_pos, jnp.float32)[None]
-        with jax.numpy_rank_promotion("allow"):
-            blank = mjx.make_data(self.mjx_model, impl="jax")
-        data = blank.replace(
-            qpos=qpos, qvel=jnp.asarray(qvel0, jnp.float32), mocap_pos=mocap, mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None]
-        )
+        model = self.mjx_model.replace(body_pos=placed.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
-            data = mjx.forward(self.mjx_model, data)
+            blank = mjx.make_data(model, impl="jax")
+            data = blank.replace(
+                qpos=placed.qpos, qvel=jnp.asarray(qvel0, jnp.float32), mocap_pos=mocap, mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None]
+            )
+            data = mjx.forward(model, data)
         frame = self._frame(data)
-        r = self._readout(data, frame, target_pos)
-        sim = SawyerSim(data, frame, obj_init_pos, target_pos, r.tcp_center, r.left_pad, r.right_pad)
+        r = self._readout(data, frame, placed.target_pos)
+        sim = SawyerSim(
+            data, placed.body_pos, placed.task_state, frame, placed.obj_init_pos, placed.target_pos, r.tcp_center, r.left_pad, r.right_pad
+        )
         _, _, metrics = self.task.reward(jnp.zeros(4), r, sim)
         return EnvState(
             sim=sim,
@@ -240,9 +255,10 @@ class SawyerEnv:
         delta = jnp.clip(action[:3], -1.0, 1.0) * ACTION_SCALE
         mocap = jnp.clip(data.mocap_pos[0] + delta, jnp.asarray(self.task.mocap_low), jnp.asarray(self.task.mocap_high))
         data = data.replace(mocap_pos=mocap[None], ctrl=jnp.stack([action[3], -action[3]]))
+        model = self.mjx_model.replace(body_pos=sim.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
-            data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(self.mjx_model, d), data)
-            data = mjx.forward(self.mjx_model, data)
+            data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(model, d), data)
+            data = mjx.forward(model, data)
         r = self._readout(data, sim.prev_obs, sim.target_pos)
         sim = sim.replace(data=data, prev_obs=r.frame)
         reward, success, metrics = self.task.reward(action, r, sim)

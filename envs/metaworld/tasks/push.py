@@ -9,7 +9,7 @@ import numpy as np
 from flax import struct
 
 from envs.metaworld import reward_utils
-from envs.metaworld.sawyer import Readout, SawyerSim, SceneIds, mat_to_quat_wxyz
+from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds, mat_to_quat_wxyz
 from envs.metaworld.scene import CollisionPlan
 from envs.metaworld.tasks.common import metaworld_rand_vecs
 
@@ -47,13 +47,13 @@ class Push:
     def variations(self, n: int, seed: int) -> np.ndarray:
         return metaworld_rand_vecs(self.metaworld_name, n, seed)
 
-    def place(self, ids: SceneIds, qpos: jax.Array, rand_vec: jax.Array):
+    def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
         """metaworld's reset_model: puck at rand_vec[:2], goal at rand_vec[3:5], both at the puck's resting height."""
         adr = ids.joint_qpos("objjoint")
         z = qpos[adr + 2]
         obj_init_pos = jnp.stack([rand_vec[0], rand_vec[1], z])
         target = jnp.stack([rand_vec[3], rand_vec[4], z])
-        return qpos.at[adr : adr + 3].set(obj_init_pos), obj_init_pos, target
+        return Placement(qpos.at[adr : adr + 3].set(obj_init_pos), obj_init_pos, target, body_pos)
 
     def objects(self, ids: SceneIds, data) -> jax.Array:
         """[14]: puck position and quaternion in scipy's (x, y, z, w) order, then zeros."""
