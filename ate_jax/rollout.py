@@ -75,7 +75,7 @@ def rollout(
         out = _StepOut(state.obs, action, next_state.reward, next_state.terminated, next_state.truncated, next_state.success)
         return next_state, out
 
-    keys = jax.random.split(k_steps, env.env.max_episode_steps)
+    keys = jax.random.split(k_steps, env.max_episode_steps)
     _, traj = jax.lax.scan(step, state, keys)
     traj = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), traj)  # [T, E, ..] -> [E, T, ..]
     valid = valid_mask(traj.terminated | traj.truncated)

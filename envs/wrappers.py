@@ -112,6 +112,10 @@ class BatchedEnv:
         return self.env.tasks
 
     @property
+    def max_episode_steps(self) -> int:
+        return self.env.max_episode_steps
+
+    @property
     def n_envs(self) -> int:
         return self.tasks.n_tasks * self.episodes_per_task
 
@@ -129,9 +133,15 @@ class BatchedEnv:
 
 
 def compose(env: Env, episodes_per_task: int, auto_reset: bool = True) -> BatchedEnv:
-    """The batching used everywhere: AutoReset(EpisodeLimit(env)) over tasks x envs."""
+    """The batching used everywhere: AutoReset(EpisodeLimit(env)) over tasks x envs.
+
+    A task set of several scenes (envs.metaworld.multitask) batches each scene
+    on its own and provides its own `compose`, with the same layout.
+    """
     if episodes_per_task < 1:
         raise ValueError(f"episodes_per_task={episodes_per_task}: must be >= 1")
+    if hasattr(env, "compose"):
+        return env.compose(episodes_per_task, auto_reset)
     wrapped: Env = EpisodeLimit(env, env.max_episode_steps)
     if auto_reset:
         wrapped = AutoReset(wrapped)

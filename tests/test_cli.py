@@ -13,7 +13,7 @@ from experiments import train as cli
 TINY = ["--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=2", "--set", "opt_epochs=1", "--set", "eval_episodes=2"]
 
 BAD_INPUTS = [
-    (["--env", "nope"], "unknown env 'nope': expected one of pointmass, navigation"),
+    (["--env", "nope"], "unknown env 'nope': expected one of pointmass, navigation, mt5, push, drawer-open"),
     (["--algo", "sac"], "unknown algo 'sac': expected one of te-ppo, ate-ppo"),
     (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
     (["--set", "pr_lr=-1"], "pr_lr=-1.0: must be > 0.0"),

@@ -1,0 +1,46 @@
+"""Several scenes as one task set: batch layout, and one training iteration through the trainer."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ate_jax.config import preset
+from ate_jax.train import make_trainer
+from envs.metaworld.catalog import make_task
+from envs.metaworld.multitask import MultiSceneTasks
+from envs.wrappers import compose
+
+SHORT = 20  # steps per episode: enough to exercise everything, cheap on CPU
+
+
+@pytest.fixture(scope="module")
+def two_scenes():
+    # two push scenes with different variation tables stand in for two tasks
+    return MultiSceneTasks((make_task("push"), make_task("push", n_variations=3, variation_seed=1)), max_episode_steps=SHORT)
+
+
+def test_batch_is_task_major_and_steps_every_scene(two_scenes):
+    batch = compose(two_scenes, 2)
+    assert batch.n_envs == 4 and batch.max_episode_steps == SHORT
+    np.testing.assert_array_equal(batch.task_ids, [0, 0, 1, 1])
+    state = jax.jit(batch.reset)(jax.random.PRNGKey(0))
+    assert state.obs.shape == (4, 39)
+    goals = np.asarray(state.obs[:, 36:39])
+    np.testing.assert_allclose(goals[0], goals[1])  # scene 0 has one variation
+    step = jax.jit(batch.step)
+    action = jnp.zeros((4, 4)).at[:, 0].set(1.0)
+    for _ in range(3):
+        state = step(state, action)
+    assert state.reward.shape == (4,) and bool(jnp.all(jnp.isfinite(state.obs)))
+    hand_x = np.asarray(state.obs[:, 0])
+    assert np.all(hand_x > 0.01)  # every scene moved its hand along +x
+
+
+def test_one_training_iteration_on_two_scenes(two_scenes):
+    config = preset("mt5/ate-ppo").replace(batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1)
+    trainer = make_trainer(config, two_scenes)
+    state, metrics = jax.jit(trainer.run, static_argnums=1)(trainer.init(jax.random.PRNGKey(0)), 1)
+    assert bool(metrics.all_finite.all())
+    assert metrics.train_return.shape == (1, 2)
+    assert float(metrics.episode_length[0]) == SHORT
+    assert int(state.env_steps) == SHORT * 2
