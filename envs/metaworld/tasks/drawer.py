@@ -1,0 +1,214 @@
+"""drawer-open-v3 / drawer-close-v3: pull the drawer open, push it shut.
+
+metaworld/envs/sawyer_drawer_open_v3.py and sawyer_drawer_close_v3.py share
+one scene (sawyer_xyz/sawyer_drawer.xml), bounds and hand reset; they differ
+in the drawer's start (closed / pulled out by 0.15), the goal, the object
+readout (open: handle position and drawer_link's (w, x, y, z) quaternion;
+close: handle position 0.05 higher and a zero quaternion) and the reward.
+
+Scene facts this port relies on (metaworld 3.0.0's XML, checked in
+tests/test_metaworld_drawer.py):
+  * body chain drawer -> (unnamed) -> drawercase_link -> drawer_link, all
+    unrotated; drawer_link slides along y on `goal_slidey` (range [-0.16, 0],
+    qpos 9). reset_model moves the `drawer` body to rand_vec.
+  * The drawer's colliding geoms are unnamed boxes / capsules (its meshes,
+    handle `objGeom` included, never collide). The scene surgery names them
+    `geom<i>`: geom44 the front panel, geom45 the back panel, geom49 / geom51
+    the handle's two arms and geom50 its bar (capsules along y / x).
+  * Natively (expert runs, variations 0..4) the gripper only ever touches the
+    handle bar (drawer-open: pads / claws hook behind it; the right_hand mesh
+    grazes it a few steps) and, in drawer-close, the top of the front panel
+    (the pulled-out drawer starts under the open claws). The drawer's other
+    contact is its back panel against the table's RetainingWall when shut.
+    Drawer and casing never collide (parent / child bodies): the joint range
+    is what stops the drawer, both natively and here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+
+from envs.metaworld import reward_utils
+from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds
+from envs.metaworld.scene import CollisionPlan
+from envs.metaworld.tasks.common import metaworld_rand_vecs
+
+XML = "sawyer_xyz/sawyer_drawer.xml"
+HANDLE_GEOMS = ("geom49", "geom50", "geom51")  # the U handle: arm, bar, arm (capsules on drawer_link)
+FRONT_GEOM = "geom44"  # the drawer's front panel (box on drawer_link)
+HANDLE_OFFSET = (0.0, -0.16, 0.0)  # _get_pos_objects: drawer_link origin -> handle
+OPEN_MAX_DIST = 0.2  # drawer-open's maxDist
+CLOSE_MAX_DIST = 0.15  # drawer-close's maxDist: how far reset pulls the drawer out
+CLOSE_TARGET_RADIUS = 0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEnv's 0.05, not its own _TARGET_RADIUS 0.04
+
+# Solver: Newton, 5 iterations / 10 line-search steps, as push. The constraint
+# set is small (the mocap weld, finger / joint limits, at most a handful of
+# finger-handle contacts and the drawer's slide limit), Newton is exact for the
+# linear parts in one step and converges in 2-3 on these. Measured against the
+# stock 50 / 50 over 100-step expert rollouts, 5 / 10 changes the observation by
+# far less than the MJX-vs-native gap (see tests/test_metaworld_drawer.py).
+ITERATIONS, LS_ITERATIONS = 5, 10
+
+
+def _drawer_link_offset(model: mujoco.MjModel) -> np.ndarray:
+    """drawer_link's origin relative to the `drawer` body at slide qpos 0 (the chain is unrotated)."""
+    b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "drawer_link")
+    top = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "drawer")
+    offset = np.zeros(3)
+    while b != top:
+        if not np.allclose(model.body_quat[b], [1.0, 0.0, 0.0, 0.0]):
+            raise ValueError("drawer body chain is rotated; the offset arithmetic assumes it is not")
+        offset += model.body_pos[b]
+        b = model.body_parentid[b]
+    return offset
+
+
+@struct.dataclass
+class DrawerOpenState:
+    handle_init_pos: jax.Array  # [3] compute_reward's handle_pos_init: _target_pos + (0, maxDist, 0)
+
+
+@struct.dataclass
+class DrawerOpenMetrics:
+    gripper_error: jax.Array  # |handle - hand| (info near_object: <= 0.03)
+    gripped: jax.Array  # obs[3], the gripper opening
+    handle_error: jax.Array  # |handle - target| (info obj_to_target; success: <= 0.03)
+    caging: jax.Array  # reward_for_caging (grasp_reward)
+    opening: jax.Array  # reward_for_opening (in_place_reward)
+    near_object: jax.Array
+
+
+@struct.dataclass
+class DrawerCloseMetrics:
+    tcp_to_obj: jax.Array
+    target_to_obj: jax.Array  # obj_to_target; success: <= TARGET_RADIUS + 0.015
+    object_grasped: jax.Array  # the reach term (grasp_reward)
+    in_place: jax.Array
+    near_object: jax.Array
+
+
+@dataclass(frozen=True)
+class _Drawer:
+    """What both drawer tasks share: the scene, bounds, variations and the drawer body's move."""
+
+    hand_init_pos: tuple = (0.0, 0.6, 0.2)
+    hand_low: tuple = (-0.5, 0.40, 0.05)
+    hand_high: tuple = (0.5, 1.0, 0.5)
+    goal_low: tuple = (-0.5, 0.40, 0.05)  # metaworld: goal space = hand space
+    goal_high: tuple = (0.5, 1.0, 0.5)
+
+    @property
+    def mocap_low(self):
+        return self.hand_low
+
+    @property
+    def mocap_high(self):
+        return self.hand_high
+
+    def variations(self, n: int, seed: int) -> np.ndarray:
+        return metaworld_rand_vecs(self.metaworld_name, n, seed)
+
+    def _handle(self, ids: SceneIds, data, lift: float) -> jax.Array:
+        return data.xpos[ids.body("drawer_link")] + jnp.asarray(HANDLE_OFFSET) + jnp.asarray([0.0, 0.0, lift])
+
+    def _move_drawer(self, ids: SceneIds, body_pos: jax.Array, rand_vec: jax.Array) -> jax.Array:
+        """model.body("drawer").pos = rand_vec (obj_low == obj_high in y, z: (x, 0.9, 0))."""
+        return body_pos.at[ids.body("drawer")].set(rand_vec[:3].astype(body_pos.dtype))
+
+
+@dataclass(frozen=True)
+class DrawerOpen(_Drawer):
+    name: str = "drawer-open"
+    metaworld_name: str = "drawer-open-v3"
+    plan: CollisionPlan = CollisionPlan(XML, touched=HANDLE_GEOMS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS)
+
+    def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
+        """reset_model: drawer body to rand_vec (drawer closed, slide at its hand-reset value ~0).
+
+        obj_init_pos = rand_vec; _target_pos = rand_vec + (0, -0.16 - maxDist, 0.09).
+        """
+        obj_init_pos = rand_vec[:3]
+        target = obj_init_pos + jnp.asarray([0.0, -0.16 - OPEN_MAX_DIST, 0.09])
+        state = DrawerOpenState(target + jnp.asarray([0.0, OPEN_MAX_DIST, 0.0]))
+        return Placement(qpos, obj_init_pos, target, self._move_drawer(ids, body_pos, rand_vec), state)
+
+    def objects(self, ids: SceneIds, data) -> jax.Array:
+        """[14]: handle position, drawer_link's quaternion in MuJoCo's (w, x, y, z) order, then zeros."""
+        return jnp.concatenate([self._handle(ids, data, 0.0), data.xquat[ids.body("drawer_link")], jnp.zeros(7)])
+
+    def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
+        del action
+        gripper = r.obs[:3]  # the hand, not the tcp
+        handle = r.obs[4:7]
+        handle_error = jnp.linalg.norm(handle - sim.target_pos)
+        opening = reward_utils.tolerance(handle_error, bounds=(0.0, 0.02), margin=OPEN_MAX_DIST, sigmoid="long_tail")
+        scale = jnp.asarray([3.0, 3.0, 1.0])
+        gripper_error = (handle - gripper) * scale
+        gripper_error_init = (sim.task_state.handle_init_pos - sim.init_tcp) * scale
+        caging = reward_utils.tolerance(
+            jnp.linalg.norm(gripper_error), bounds=(0.0, 0.01), margin=jnp.linalg.norm(gripper_error_init), sigmoid="long_tail"
+        )
+        reward = 5.0 * (caging + opening)
+        success = handle_error <= 0.03
+        distance = jnp.linalg.norm(handle - gripper)
+        metrics = DrawerOpenMetrics(distance, r.obs[3], handle_error, caging, opening, (distance <= 0.03).astype(jnp.float32))
+        return reward, success, metrics
+
+
+@dataclass(frozen=True)
+class DrawerClose(_Drawer):
+    name: str = "drawer-close"
+    metaworld_name: str = "drawer-close-v3"
+    plan: CollisionPlan = CollisionPlan(
+        XML, touched=HANDLE_GEOMS + (FRONT_GEOM,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS
+    )
+
+    def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
+        """reset_model: drawer body to rand_vec, slide to -maxDist (pulled out), goal at the shut handle.
+
+        _target_pos = rand_vec + (0, -0.16, 0.09); obj_init_pos is then re-read
+        as _get_pos_objects() of the pulled-out drawer (after set_state's
+        mj_forward): drawer_link's origin from the moved body by the static
+        chain offset and the slide, plus the handle offset.
+        """
+        slide = -CLOSE_MAX_DIST
+        target = rand_vec[:3] + jnp.asarray([0.0, -0.16, 0.09])
+        link = rand_vec[:3] + jnp.asarray(_drawer_link_offset(ids.model), jnp.float32) + jnp.asarray([0.0, slide, 0.0])
+        obj_init_pos = link + jnp.asarray(HANDLE_OFFSET) + jnp.asarray([0.0, 0.0, 0.05])
+        qpos = qpos.at[ids.joint_qpos("goal_slidey")].set(slide)  # _set_obj_xyz: qpos[9] only, qvel kept
+        return Placement(qpos, obj_init_pos, target, self._move_drawer(ids, body_pos, rand_vec))
+
+    def objects(self, ids: SceneIds, data) -> jax.Array:
+        """[14]: handle position + 0.05 in z, a zero quaternion, then zeros."""
+        return jnp.concatenate([self._handle(ids, data, 0.05), jnp.zeros(11)])
+
+    def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
+        obj = r.obs[4:7]
+        target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
+        target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
+        in_place = reward_utils.tolerance(
+            target_to_obj,
+            bounds=(0.0, CLOSE_TARGET_RADIUS),
+            margin=jnp.abs(target_to_obj_init - CLOSE_TARGET_RADIUS),
+            sigmoid="long_tail",
+        )
+        handle_reach_radius = 0.005
+        tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
+        tcp_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.init_tcp)
+        reach = reward_utils.tolerance(
+            tcp_to_obj,
+            bounds=(0.0, handle_reach_radius),
+            margin=jnp.abs(tcp_to_obj_init - handle_reach_radius),
+            sigmoid="gaussian",
+        )
+        gripper_closed = jnp.clip(action[-1], 0.0, 1.0)
+        reach = reward_utils.hamacher_product(reach, gripper_closed)
+        success = target_to_obj <= CLOSE_TARGET_RADIUS + 0.015
+        reward = 10.0 * jnp.where(success, 1.0, reward_utils.hamacher_product(reach, in_place))
+        metrics = DrawerCloseMetrics(tcp_to_obj, target_to_obj, reach, in_place, (tcp_to_obj <= 0.01).astype(jnp.float32))
+        return reward, success, metrics
