@@ -23,7 +23,8 @@ frame at the end of its travel (open: pane box 55 against frame box 40; close:
   capsules, so their extent is unchanged);
 * gripper base mesh x handle capsules (`support` pairs). With the meshes off
   the fingers alone push the handle: measured natively with that cut, the
-  open expert needs ~30 more steps or fails, joint gaps 0.24-0.39 rad. The
+  open expert needs ~30 more steps or fails (2 of 5 variations), close 2-5
+  more, joint gaps 0.24-0.39 rad (open) / 0.05-0.13 (close). The
   mesh cannot be swapped for a primitive without changing the surgery; as a
   convex hull against a capsule it is one MJX pair per capsule. The visual
   cylinder on right_hand (geom 28, as a box) as a stand-in matches up to
@@ -31,7 +32,7 @@ frame at the end of its travel (open: pane box 55 against frame box 40; close:
   (obs gap 0.3 over 500 steps);
 * the two end stops pane x frame (box-box). The joint limit alone does not
   hold the pane against the expert's push (natively without the stops the
-  pane runs to slide 0.23-0.25 on open and -0.04 on close within 100 steps,
+  pane runs to slide 0.22-0.25 on open and -0.02 to -0.04 on close within 100 steps,
   against 0.2012 / -0.0012 with them), so they stay;
 * nothing else: pane/frame contacts other than the stops never occur (the
   slide joint keeps them 1 mm apart), and the handle mounts (cylinders 50, 51)
@@ -39,7 +40,12 @@ frame at the end of its travel (open: pane box 55 against frame box 40; close:
 
 Natively, the stock scene and this cut (5 / 10 solver iterations) give the
 same expert trajectories over 500 steps (obs gap < 1e-6) on variations 0-2 of
-both tasks.
+both tasks. In MJX the expert first succeeds at the native step (+-1) on
+variations 0-4; afterwards it keeps pushing the stopped pane with the mocap
+weld stretched 0.1-0.25 m, and there MJX's capsule-vs-hull contact (one
+contact where MuJoCo makes two) lets the gripper base slip past the handle
+after a few steps (obs gap 0.002-0.09 by step 100). The mesh pairs
+roughly halve MJX's CPU step rate (hull of 883 vertices / 1048 faces).
 
 Reset (reset_model, run twice by metaworld; what counts is the second run):
 the window body goes to rand_vec; `window_handle_pos_init` is read from the

@@ -1,0 +1,86 @@
+"""window-open-v3 / window-close-v3 in MJX against native metaworld: reset, random-action replay, the scripted expert.
+
+MJX compiles slowly on CPU (about 1.5 minutes for this scene: the gripper-base mesh pair): one env per task,
+compiled once per module.
+"""
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from envs.metaworld import compat
+from envs.metaworld.sawyer import SawyerEnv
+from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
+
+# tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
+
+N_VARIATIONS = 2
+# Natively, metaworld's expert first succeeds at these steps on variation 0 (mujoco 4.0.1); MJX matches them
+# exactly on variations 0-4 of both tasks. The slack allows for float32 drift.
+NATIVE_FIRST_SUCCESS = {"window-open-v3": 86, "window-close-v3": 79}
+SLACK = 5
+
+
+@pytest.fixture(scope="module", params=[WindowOpen, WindowClose], ids=["open", "close"])
+def mjx_window(request):
+    env = SawyerEnv(request.param(), n_variations=N_VARIATIONS)
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+def native_window(name: str, variation: int):
+    import metaworld
+
+    compat.apply()
+    mt1 = metaworld.MT1(name, seed=0)
+    env = mt1.train_classes[name]()
+    env.set_task(mt1.train_tasks[variation])
+    obs, _ = env.reset()
+    return env, obs
+
+
+def test_reset_and_random_replay_match_native(mjx_window):
+    env, reset, step = mjx_window
+    name = env.task.metaworld_name
+    native, obs = native_window(name, 1)
+    state = reset(jax.random.PRNGKey(0), 1)
+    assert state.obs.shape == (39,)
+    # metaworld's reset frame is read before the last hand-reset substep is integrated (the hand moves
+    # <= 6e-5 in it); the rest agrees to float32. For window-close this includes the stale handle: at reset
+    # metaworld shows it at slide 0 although the pane is at 0.2.
+    np.testing.assert_allclose(np.asarray(state.obs), obs, atol=1e-4)
+    # The hand reset leaves the slide at 0, which objects() relies on for that stale reset frame.
+    qpos0, _ = env._reset_qpos_qvel
+    assert qpos0[env.ids.joint_qpos(SLIDE_JOINT)] == 0.0
+    u = native.unwrapped
+    np.testing.assert_allclose(np.asarray(state.sim.task_state.handle_init), u.window_handle_pos_init, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(state.sim.target_pos), u._target_pos, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(state.sim.body_pos[env.ids.body("window")]), u.model.body("window").pos, atol=1e-6)
+    assert float(state.sim.data.qpos[env.ids.joint_qpos(SLIDE_JOINT)]) == pytest.approx(u.data.joint(SLIDE_JOINT).qpos[0])
+    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
+    for a in actions:
+        obs, reward, terminated, truncated, info = native.step(a)
+        state = step(state, jnp.asarray(a))
+        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=2e-3)
+        assert abs(float(state.reward) - reward) < 1e-2
+        assert 0.0 <= float(state.reward) <= 10.0
+        assert bool(state.success) == bool(info["success"])
+        assert abs(float(state.metrics.target_to_obj) - info["obj_to_target"]) < 2e-3
+        assert not bool(state.terminated)
+
+
+def test_scripted_expert_succeeds_in_mjx(mjx_window):
+    from metaworld.policies import SawyerWindowCloseV3Policy, SawyerWindowOpenV3Policy
+
+    env, reset, step = mjx_window
+    name = env.task.metaworld_name
+    policy = {"window-open-v3": SawyerWindowOpenV3Policy, "window-close-v3": SawyerWindowCloseV3Policy}[name]()
+    state = reset(jax.random.PRNGKey(0), 0)
+    first = None
+    for t in range(NATIVE_FIRST_SUCCESS[name] + SLACK):
+        state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs, np.float64)), jnp.float32))
+        assert 0.0 <= float(state.reward) <= 10.0
+        if bool(state.success):
+            first = t + 1
+            break
+    assert first is not None, f"expert did not succeed within {NATIVE_FIRST_SUCCESS[name] + SLACK} steps"
