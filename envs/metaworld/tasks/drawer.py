@@ -13,15 +13,27 @@ tests/test_metaworld_drawer.py):
     qpos 9). reset_model moves the `drawer` body to rand_vec.
   * The drawer's colliding geoms are unnamed boxes / capsules (its meshes,
     handle `objGeom` included, never collide). The scene surgery names them
-    `geom<i>`: geom44 the front panel, geom45 the back panel, geom49 / geom51
-    the handle's two arms and geom50 its bar (capsules along y / x).
+    `geom<i>`: geom44 / geom45 / geom48 the front / back / bottom panels,
+    geom49 / geom51 the handle's two arms and geom50 its bar (capsules along
+    y / x); geom5 is the table's back RetainingWall.
   * Natively (expert runs, variations 0..4) the gripper only ever touches the
-    handle bar (drawer-open: pads / claws hook behind it; the right_hand mesh
-    grazes it a few steps) and, in drawer-close, the top of the front panel
-    (the pulled-out drawer starts under the open claws). The drawer's other
-    contact is its back panel against the table's RetainingWall when shut.
-    Drawer and casing never collide (parent / child bodies): the joint range
-    is what stops the drawer, both natively and here.
+    handle bar (the left pad and claw: hooked behind it to pull, against it
+    to push; in drawer-open the right_hand mesh also grazes it for a few
+    steps) and, at drawer-close's reset, the top of the front panel (the
+    pulled-out drawer starts under the open claws). The drawer's other
+    contacts are its back / bottom panels against the table's RetainingWall
+    when shut. Drawer and casing never collide (parent / child bodies): the
+    joint range is what stops the drawer, both natively and here, except
+    against the wall (WALL_PAIRS, drawer-close only: drawer-open pulls away
+    from it).
+
+Known MJX gap: MJX's box-box collision (jax impl) emits no contact for boxes
+that are apart but within the pair's margin (0.001, from the finger geoms);
+C MuJoCo does. At drawer-close's reset the open claws sit 7e-5 above the
+pulled-out front panel: natively they touch it from the first substep, in MJX
+only once they penetrate, so the drawer's first nudge differs and the
+handle drifts apart by up to ~6e-3 over 30 random steps (~7e-3 on the expert
+run, which still succeeds one step earlier than natively).
 """
 from __future__ import annotations
 
@@ -41,17 +53,24 @@ from envs.metaworld.tasks.common import metaworld_rand_vecs
 XML = "sawyer_xyz/sawyer_drawer.xml"
 HANDLE_GEOMS = ("geom49", "geom50", "geom51")  # the U handle: arm, bar, arm (capsules on drawer_link)
 FRONT_GEOM = "geom44"  # the drawer's front panel (box on drawer_link)
+# drawer-close drives the drawer shut every episode, where natively its back and
+# bottom panels (geom45, geom48) hit the table's back RetainingWall (geom5) and
+# stop it at slide +0.001. With the joint limit alone MJX overshoots to +0.026
+# (2.5 cm into the wall); with these two pairs it stops at +0.001 as natively.
+WALL_PAIRS = (("geom45", "geom5"), ("geom48", "geom5"))
 HANDLE_OFFSET = (0.0, -0.16, 0.0)  # _get_pos_objects: drawer_link origin -> handle
 OPEN_MAX_DIST = 0.2  # drawer-open's maxDist
 CLOSE_MAX_DIST = 0.15  # drawer-close's maxDist: how far reset pulls the drawer out
 CLOSE_TARGET_RADIUS = 0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEnv's 0.05, not its own _TARGET_RADIUS 0.04
 
 # Solver: Newton, 5 iterations / 10 line-search steps, as push. The constraint
-# set is small (the mocap weld, finger / joint limits, at most a handful of
-# finger-handle contacts and the drawer's slide limit), Newton is exact for the
-# linear parts in one step and converges in 2-3 on these. Measured against the
-# stock 50 / 50 over 100-step expert rollouts, 5 / 10 changes the observation by
-# far less than the MJX-vs-native gap (see tests/test_metaworld_drawer.py).
+# set is small (the mocap weld, finger / slide joint limits, a few finger-handle
+# contacts, in drawer-close the panel-wall contacts) and Newton converges on it
+# in a few iterations. Measured: MJX expert rollouts (100 steps, variations
+# 0..4) with the stock 50 / 50 agree with 5 / 10 to 1e-4 in every observation
+# and in the success step, and the surgery model run by C MuJoCo at 5 / 10
+# reproduces native metaworld (stock 50 / 50) to 1e-7 in qpos over 30 random
+# steps. Fewer iterations are unrolled, so compile and step faster.
 ITERATIONS, LS_ITERATIONS = 5, 10
 
 
@@ -165,7 +184,7 @@ class DrawerClose(_Drawer):
     name: str = "drawer-close"
     metaworld_name: str = "drawer-close-v3"
     plan: CollisionPlan = CollisionPlan(
-        XML, touched=HANDLE_GEOMS + (FRONT_GEOM,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS
+        XML, touched=HANDLE_GEOMS + (FRONT_GEOM,), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS
     )
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:

@@ -1,0 +1,164 @@
+"""drawer-open-v3 / drawer-close-v3 in MJX against native metaworld.
+
+Reset, random-action replay, the reward on native states, and the scripted
+expert. MJX compiles slowly on CPU (about a minute per task): one env per
+task, compiled once per module.
+"""
+import mujoco
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from envs.metaworld import compat
+from envs.metaworld.sawyer import Readout, SawyerEnv
+from envs.metaworld.tasks import drawer
+from envs.metaworld.tasks.drawer import DrawerClose, DrawerOpen
+
+# tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
+
+N_VARIATIONS = 3
+TASKS = {"drawer-open-v3": DrawerOpen, "drawer-close-v3": DrawerClose}
+
+# Random-action replay tolerances (25 steps), from measurement:
+#   open:  obs 2.3e-4, reward 2.3e-3 (no contact happens);
+#   close: obs 6e-3, reward 0.11. MJX's box-box drops the claws' in-margin
+#   contact with the pulled-out front panel at reset (drawer.py's docstring), so
+#   the drawer's first nudge differs and the handle drifts; the reward's reach
+#   term is a gaussian in the tcp-handle distance, steep at 5e-3.
+REPLAY_TOL = {"drawer-open-v3": (1e-3, 1e-2), "drawer-close-v3": (1e-2, 0.2)}
+
+
+@pytest.fixture(scope="module", params=list(TASKS))
+def mjx_env(request):
+    env = SawyerEnv(TASKS[request.param](), n_variations=N_VARIATIONS)
+    return request.param, env, jax.jit(env.reset), jax.jit(env.step)
+
+
+def native_env(name: str, variation: int):
+    import metaworld
+
+    compat.apply()
+    mt1 = metaworld.MT1(name, seed=0)
+    env = mt1.train_classes[name]()
+    env.set_task(mt1.train_tasks[variation])
+    obs, _ = env.reset()
+    return env, obs
+
+
+def expert(name: str):
+    from metaworld.policies import SawyerDrawerCloseV3Policy, SawyerDrawerOpenV3Policy
+
+    return {"drawer-open-v3": SawyerDrawerOpenV3Policy, "drawer-close-v3": SawyerDrawerCloseV3Policy}[name]()
+
+
+def test_scene_facts_the_port_relies_on():
+    """The unnamed geoms the plans name, the drawer chain offset, the slide joint."""
+    env = SawyerEnv(DrawerClose())  # builds the surgery model only (no MJX)
+    m = env.model
+    ids = env.ids
+    link = ids.body("drawer_link")
+    for name, gtype, size in [
+        ("geom44", mujoco.mjtGeom.mjGEOM_BOX, [0.1, 0.008, 0.052]),  # front panel
+        ("geom45", mujoco.mjtGeom.mjGEOM_BOX, [0.1, 0.008, 0.052]),  # back panel
+        ("geom48", mujoco.mjtGeom.mjGEOM_BOX, [0.1, 0.09, 0.008]),  # bottom
+        ("geom49", mujoco.mjtGeom.mjGEOM_CAPSULE, [0.009, 0.03, 0.0]),  # handle arm
+        ("geom50", mujoco.mjtGeom.mjGEOM_CAPSULE, [0.009, 0.05, 0.0]),  # handle bar
+        ("geom51", mujoco.mjtGeom.mjGEOM_CAPSULE, [0.009, 0.03, 0.0]),  # handle arm
+    ]:
+        g = ids.geom(name)
+        assert m.geom_bodyid[g] == link and m.geom_type[g] == gtype, name
+        np.testing.assert_allclose(m.geom_size[g], size, atol=1e-9)
+    wall = ids.geom("geom5")
+    assert m.geom_bodyid[wall] == ids.body("RetainingWall")
+    np.testing.assert_allclose(m.geom_pos[wall], [0.0, 0.39, 0.0])  # the back wall
+    np.testing.assert_allclose(drawer._drawer_link_offset(m), [0.0, -0.01, 0.09], atol=1e-12)
+    assert ids.joint_qpos("goal_slidey") == 9  # metaworld's _set_obj_xyz writes qpos[9]
+    assert m.npair == 4 * 4 + 2  # 4 fingers x (3 handle capsules + front panel), 2 wall pairs
+
+
+def test_reset_matches_native(mjx_env):
+    name, env, reset, _ = mjx_env
+    for v in range(N_VARIATIONS):
+        native, obs = native_env(name, v)
+        state = reset(jax.random.PRNGKey(0), v)
+        assert state.obs.shape == (39,)
+        # natively the hand is read one substep stale after the hand reset (8e-5)
+        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=2e-4)
+        sim = state.sim
+        np.testing.assert_allclose(np.asarray(sim.target_pos), native._target_pos, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(sim.obj_init_pos), native.obj_init_pos, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(sim.init_tcp), native.init_tcp, atol=2e-4)
+        np.testing.assert_allclose(np.asarray(sim.body_pos), native.model.body_pos, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(sim.data.qpos), native.data.qpos, atol=2e-4)
+
+
+def test_random_replay_matches_native(mjx_env):
+    name, env, reset, step = mjx_env
+    obs_tol, reward_tol = REPLAY_TOL[name]
+    native, _ = native_env(name, 1)
+    state = reset(jax.random.PRNGKey(0), 1)
+    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
+    for a in actions:
+        obs, reward, terminated, truncated, info = native.step(a)
+        state = step(state, jnp.asarray(a))
+        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=obs_tol)
+        assert abs(float(state.reward) - reward) < reward_tol
+        assert 0.0 <= float(state.reward) <= 10.0
+        assert bool(state.success) == bool(info["success"])
+        assert not bool(state.terminated)
+
+
+def test_reward_on_native_states_is_exact(mjx_env):
+    """The reward port alone: fed native observations and positions, it gives native reward and success.
+
+    Driven by the expert, so the success / opening branches are exercised.
+    """
+    name, env, reset, _ = mjx_env
+    native, obs = native_env(name, 0)
+    sim = reset(jax.random.PRNGKey(0), 0).sim
+    sim = sim.replace(
+        target_pos=jnp.asarray(native._target_pos, jnp.float32),
+        obj_init_pos=jnp.asarray(native.obj_init_pos, jnp.float32),
+        init_tcp=jnp.asarray(native.init_tcp, jnp.float32),
+    )
+    reward_fn = jax.jit(env.task.reward)
+    policy = expert(name)
+    rewards, successes = [], []
+    for _ in range(100):
+        a = policy.get_action(obs)
+        obs, reward, _, _, info = native.step(a)
+        f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
+        r = Readout(
+            f32(obs[:3]), f32(native.tcp_center), f32(native.get_body_com("leftpad")), f32(native.get_body_com("rightpad")), f32(obs[:18]), f32(obs)
+        )
+        got, success, metrics = reward_fn(jnp.asarray(a, jnp.float32), r, sim)
+        assert abs(float(got) - reward) < 1e-4  # measured 4e-6 (float32)
+        assert bool(success) == bool(info["success"])
+        rewards.append(reward)
+        successes.append(info["success"])
+    assert any(successes) and max(rewards) > 8.0  # the high-reward branch was compared too
+
+
+def test_scripted_expert_succeeds_in_mjx(mjx_env):
+    """Natively the expert first succeeds at step 87 (open) / 79 (close) on variation 0; MJX: 86 / 78."""
+    name, env, reset, step = mjx_env
+    native, native_obs = native_env(name, 0)
+    native_policy, policy = expert(name), expert(name)
+    state = reset(jax.random.PRNGKey(0), 0)
+    native_first = mjx_first = None
+    obs_err = []
+    for t in range(1, 111):
+        native_obs, _, _, _, info = native.step(native_policy.get_action(native_obs))
+        state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs)), jnp.float32))
+        obs_err.append(np.abs(np.asarray(state.obs) - native_obs).max())
+        native_first = native_first or (t if info["success"] else None)
+        mjx_first = mjx_first or (t if bool(state.success) else None)
+        assert 0.0 <= float(state.reward) <= 10.0
+    assert native_first is not None and mjx_first is not None
+    assert mjx_first <= native_first + 3
+    # measured: 0.019 (open: the hand mesh, not collided in MJX, grazes the handle natively), 0.007 (close)
+    assert max(obs_err) < 0.03
+    # where the expert left the drawer (open: pulled past the joint range; close: shut against the wall)
+    np.testing.assert_allclose(float(state.sim.data.qpos[9]), native.data.qpos[9], atol=1e-3)
