@@ -1,4 +1,4 @@
-"""Pieces several tasks share: metaworld's own variation vectors."""
+"""Pieces every task shares: metaworld's own variation vectors, mocap bounds."""
 from __future__ import annotations
 
 import pickle
@@ -21,3 +21,22 @@ def metaworld_rand_vecs(env_name: str, n: int, seed: int) -> np.ndarray:
     if not 1 <= n <= len(tasks):
         raise ValueError(f"{env_name}: n_variations={n}, expected 1..{len(tasks)}")
     return np.stack([pickle.loads(t.data)["rand_vec"] for t in tasks[:n]])
+
+
+class MetaworldTask:
+    """Mixin for task dataclasses with `metaworld_name`, `hand_low` and `hand_high`.
+
+    metaworld's SawyerXYZEnv uses the hand bounds as mocap bounds when a task
+    gives none (all tasks here), and draws variations from its MT1 tasks.
+    """
+
+    @property
+    def mocap_low(self):
+        return self.hand_low
+
+    @property
+    def mocap_high(self):
+        return self.hand_high
+
+    def variations(self, n: int, seed: int) -> np.ndarray:
+        return metaworld_rand_vecs(self.metaworld_name, n, seed)

@@ -48,7 +48,7 @@ from flax import struct
 from envs.metaworld import reward_utils
 from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.common import metaworld_rand_vecs
+from envs.metaworld.tasks.common import MetaworldTask
 
 XML = "sawyer_xyz/sawyer_drawer.xml"
 HANDLE_GEOMS = ("geom49", "geom50", "geom51")  # the U handle: arm, bar, arm (capsules on drawer_link)
@@ -112,7 +112,7 @@ class DrawerCloseMetrics:
 
 
 @dataclass(frozen=True)
-class _Drawer:
+class _Drawer(MetaworldTask):
     """What both drawer tasks share: the scene, bounds, variations and the drawer body's move."""
 
     hand_init_pos: tuple = (0.0, 0.6, 0.2)
@@ -120,17 +120,6 @@ class _Drawer:
     hand_high: tuple = (0.5, 1.0, 0.5)
     goal_low: tuple = (-0.5, 0.40, 0.05)  # metaworld: goal space = hand space
     goal_high: tuple = (0.5, 1.0, 0.5)
-
-    @property
-    def mocap_low(self):
-        return self.hand_low
-
-    @property
-    def mocap_high(self):
-        return self.hand_high
-
-    def variations(self, n: int, seed: int) -> np.ndarray:
-        return metaworld_rand_vecs(self.metaworld_name, n, seed)
 
     def _handle(self, ids: SceneIds, data, lift: float) -> jax.Array:
         return data.xpos[ids.body("drawer_link")] + jnp.asarray(HANDLE_OFFSET) + jnp.asarray([0.0, 0.0, lift])

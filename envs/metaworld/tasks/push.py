@@ -5,13 +5,12 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from envs.metaworld import reward_utils
 from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds, mat_to_quat_wxyz
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.common import metaworld_rand_vecs
+from envs.metaworld.tasks.common import MetaworldTask
 
 TARGET_RADIUS = 0.05
 
@@ -26,7 +25,7 @@ class PushMetrics:
 
 
 @dataclass(frozen=True)
-class Push:
+class Push(MetaworldTask):
     name: str = "push"
     metaworld_name: str = "push-v3"
     plan: CollisionPlan = CollisionPlan("sawyer_xyz/sawyer_push_v3.xml", touched=("objGeom",), support=(("objGeom", "body:tablelink"),))
@@ -35,17 +34,6 @@ class Push:
     hand_high: tuple = (0.5, 1.0, 0.5)
     goal_low: tuple = (-0.1, 0.8, 0.01)
     goal_high: tuple = (0.1, 0.9, 0.02)
-
-    @property
-    def mocap_low(self):
-        return self.hand_low
-
-    @property
-    def mocap_high(self):
-        return self.hand_high
-
-    def variations(self, n: int, seed: int) -> np.ndarray:
-        return metaworld_rand_vecs(self.metaworld_name, n, seed)
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
         """metaworld's reset_model: puck at rand_vec[:2], goal at rand_vec[3:5], both at the puck's resting height."""

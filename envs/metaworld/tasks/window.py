@@ -71,7 +71,7 @@ from flax import struct
 from envs.metaworld import reward_utils
 from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.common import metaworld_rand_vecs
+from envs.metaworld.tasks.common import MetaworldTask
 
 TARGET_RADIUS = 0.05
 HANDLE_RADIUS = 0.02
@@ -146,7 +146,7 @@ def _site_in_window(model: mujoco.MjModel, site: str) -> tuple[np.ndarray, np.nd
 
 
 @dataclass(frozen=True)
-class Window:
+class Window(MetaworldTask):
     """Either window task; WindowOpen / WindowClose fix the constants (defaults: window-open)."""
 
     name: str = "window-open"
@@ -169,17 +169,6 @@ class Window:
     @property
     def goal_high(self):
         return self.hand_high
-
-    @property
-    def mocap_low(self):
-        return self.hand_low
-
-    @property
-    def mocap_high(self):
-        return self.hand_high
-
-    def variations(self, n: int, seed: int) -> np.ndarray:
-        return metaworld_rand_vecs(self.metaworld_name, n, seed)
 
     def _handle(self, ids: SceneIds, window_pos: jax.Array, slide: jax.Array) -> jax.Array:
         offset, axis = _site_in_window(ids.model, self.site)
