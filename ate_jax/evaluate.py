@@ -30,16 +30,18 @@ def summarise(batch: Batch, n_tasks: int) -> EvalResult:
     )
 
 
-def make_evaluate(networks: Networks, env: Env, episodes_per_task: int, deterministic: bool):
-    """A jittable `evaluate(params, key) -> (EvalResult, Batch)`.
+def make_evaluate(networks: Networks, env: Env, episodes_per_task: int):
+    """A jittable `evaluate(params, key, deterministic) -> (EvalResult, Batch)`.
 
-    deterministic: encoder mean and policy mean action; otherwise latent and
-    actions are sampled as in training.
+    deterministic (a bool, may be traced: one compile serves both modes):
+    encoder mean and policy mean action; otherwise latent and actions are
+    sampled as in training.
     """
     batched = compose(env, episodes_per_task)
 
-    def evaluate(params: Params, key: jax.Array) -> tuple[EvalResult, Batch]:
-        batch = rollout(networks, params, batched, key, sample_latent=not deterministic, sample_action=not deterministic)
+    def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
+        sample = jnp.logical_not(deterministic)
+        batch = rollout(networks, params, batched, key, sample_latent=sample, sample_action=sample)
         return summarise(batch, env.tasks.n_tasks), batch
 
     return evaluate

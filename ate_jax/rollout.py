@@ -51,26 +51,28 @@ def rollout(
     params: Params,
     env: BatchedEnv,
     key: jax.Array,
-    sample_latent: bool = True,
-    sample_action: bool = True,
+    sample_latent: bool | jax.Array = True,
+    sample_action: bool | jax.Array = True,
     latent_override: jax.Array | None = None,
 ) -> Batch:
     """Runs one episode in each of env.n_envs slots.
 
     Training samples both; deterministic evaluation uses the encoder mean and
-    the policy mean. `latent_override` [E, D] replaces the latent (analysis).
+    the policy mean. The two flags may be traced (one compile serves both
+    evaluation modes): not sampling is sampling with zero noise.
+    `latent_override` [E, D] replaces the latent (analysis).
     """
     k_reset, k_latent, k_steps = jax.random.split(key, 3)
     state = env.reset(k_reset)
     embedding = networks.embed(params.encoder, env.task_ids)
-    noise = jax.random.normal(k_latent, embedding.mean.shape) if sample_latent else jnp.zeros_like(embedding.mean)
+    noise = jax.random.normal(k_latent, embedding.mean.shape) * jnp.asarray(sample_latent, embedding.mean.dtype)
     latent = embedding.mean + embedding.std * noise
     if latent_override is not None:
         latent = latent_override
 
     def step(state, step_key):
         dist = networks.act(params.policy, state.obs, latent)
-        action = dist.sample(step_key) if sample_action else dist.mean
+        action = dist.mean + dist.std * jax.random.normal(step_key, dist.mean.shape) * jnp.asarray(sample_action, dist.mean.dtype)
         next_state = env.step(state, action)
         out = _StepOut(state.obs, action, next_state.reward, next_state.terminated, next_state.truncated, next_state.success)
         return next_state, out

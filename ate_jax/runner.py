@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ate_jax import checkpoint, plots
@@ -25,9 +26,9 @@ def evaluate_policy(trainer: Trainer, params, key: jax.Array) -> dict:
     """Deterministic (encoder mean, mean action) and stochastic evaluation, per task."""
     names = trainer.base_env.tasks.names
     out = {}
+    evaluate = jax.jit(make_evaluate(trainer.networks, trainer.base_env, trainer.config.eval_episodes))
     for mode, deterministic in (("deterministic", True), ("stochastic", False)):
-        evaluate = jax.jit(make_evaluate(trainer.networks, trainer.base_env, trainer.config.eval_episodes, deterministic))
-        result, _ = evaluate(params, jax.random.fold_in(key, int(deterministic)))
+        result, _ = evaluate(params, jax.random.fold_in(key, int(deterministic)), jnp.asarray(deterministic))
         result = jax.device_get(result)
         out[mode] = {
             "return_mean": float(np.mean(result.return_mean)),
