@@ -60,14 +60,9 @@ def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0) -> dict:
 
 def _native_worker(args) -> float:
     name, steps, seed = args
-    import metaworld
+    from envs.metaworld.native import make_native_env
 
-    from envs.metaworld import compat
-
-    compat.apply()
-    mt1 = metaworld.MT1(f"{name}-v3", seed=0)
-    env = mt1.train_classes[f"{name}-v3"]()
-    env.set_task(mt1.train_tasks[0])
+    env = make_native_env(f"{name}-v3")
     rng = np.random.default_rng(seed)
     env.reset()
     t0 = time.perf_counter()

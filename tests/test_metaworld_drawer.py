@@ -11,7 +11,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.metaworld import compat
+from envs.metaworld.native import make_native_env
 from envs.metaworld.sawyer import Readout, SawyerEnv
 from envs.metaworld.tasks import drawer
 from envs.metaworld.tasks.drawer import DrawerClose, DrawerOpen
@@ -37,12 +37,7 @@ def mjx_env(request):
 
 
 def native_env(name: str, variation: int):
-    import metaworld
-
-    compat.apply()
-    mt1 = metaworld.MT1(name, seed=0)
-    env = mt1.train_classes[name]()
-    env.set_task(mt1.train_tasks[variation])
+    env = make_native_env(name, variation)
     obs, _ = env.reset()
     return env, obs
 

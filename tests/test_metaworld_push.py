@@ -8,7 +8,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.metaworld import compat
+from envs.metaworld.native import make_native_env
 from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks.push import Push
 
@@ -24,12 +24,7 @@ def mjx_push():
 
 
 def native_push(variation: int):
-    import metaworld
-
-    compat.apply()
-    mt1 = metaworld.MT1("push-v3", seed=0)
-    env = mt1.train_classes["push-v3"]()
-    env.set_task(mt1.train_tasks[variation])
+    env = make_native_env("push-v3", variation)
     obs, _ = env.reset()
     return env, obs
 

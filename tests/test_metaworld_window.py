@@ -9,7 +9,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.metaworld import compat
+from envs.metaworld.native import make_native_env
 from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
 
@@ -29,12 +29,7 @@ def mjx_window(request):
 
 
 def native_window(name: str, variation: int):
-    import metaworld
-
-    compat.apply()
-    mt1 = metaworld.MT1(name, seed=0)
-    env = mt1.train_classes[name]()
-    env.set_task(mt1.train_tasks[variation])
+    env = make_native_env(name, variation)
     obs, _ = env.reset()
     return env, obs
 

@@ -51,11 +51,15 @@ def load_native(plan: CollisionPlan) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(xml_path(plan.xml))
 
 
-def _resolve(spec: mujoco.MjSpec, name: str, colliding: set[int]) -> list:
-    """Geoms named by `name` (a geom name or body:<body>); the body form keeps only colliding geoms."""
+def _resolve(spec: mujoco.MjSpec, name: str, colliding: set[str]) -> list:
+    """Geoms named by `name` (a geom name or body:<body>); the body form keeps only colliding geoms.
+
+    `colliding` holds geom names: MjSpec hands out new Python wrappers on every
+    access, so object identities are not stable keys.
+    """
     if name.startswith("body:"):
         body = name.split(":", 1)[1]
-        found = [g for g in spec.geoms if g.parent.name == body and id(g) in colliding]
+        found = [g for g in spec.geoms if g.parent.name == body and g.name in colliding]
     else:
         found = [g for g in spec.geoms if g.name == name]
     if not found:
@@ -87,16 +91,16 @@ def _add_pair(spec: mujoco.MjSpec, a, b) -> None:
 def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
     """The surgery above, applied to the plan's stock scene; returns the compiled MjModel."""
     spec = mujoco.MjSpec.from_file(xml_path(plan.xml))
-    colliding = {id(g) for g in spec.geoms if g.contype or g.conaffinity}
     for i, g in enumerate(spec.geoms):
         _name(g, f"geom{i}")
+    colliding = {g.name for g in spec.geoms if g.contype or g.conaffinity}
     gripper = [g for n in GRIPPER_GEOMS for g in _resolve(spec, n, colliding)]
     touched = [g for n in plan.touched for g in _resolve(spec, n, colliding)]
     support = [(a, b) for na, nb in plan.support for a in _resolve(spec, na, colliding) for b in _resolve(spec, nb, colliding)]
     for g in spec.geoms:
         g.contype = 0
         g.conaffinity = 0
-    for g in {id(g): g for g in touched + [x for pair in support for x in pair]}.values():
+    for g in {g.name: g for g in touched + [x for pair in support for x in pair]}.values():
         if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
             r, h = g.size[0], g.size[1]
             g.type = mujoco.mjtGeom.mjGEOM_BOX
