@@ -27,6 +27,8 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import jax.numpy as jnp
+import typing
+
 import numpy as np
 
 Array = Any  # a jax.Array or anything jnp.asarray accepts
@@ -44,16 +46,7 @@ SIGMOID_TYPE = Literal[
     "quadratic",
     "tanh_squared",
 ]
-SIGMOID_TYPES: tuple[str, ...] = (
-    "gaussian",
-    "hyperbolic",
-    "long_tail",
-    "reciprocal",
-    "cosine",
-    "linear",
-    "quadratic",
-    "tanh_squared",
-)
+SIGMOID_TYPES: tuple[str, ...] = typing.get_args(SIGMOID_TYPE)
 
 
 def _static_float(v: Any) -> float | None:
