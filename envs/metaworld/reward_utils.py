@@ -24,10 +24,9 @@ Conventions:
 """
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import jax.numpy as jnp
-import typing
 
 import numpy as np
 
@@ -46,7 +45,7 @@ SIGMOID_TYPE = Literal[
     "quadratic",
     "tanh_squared",
 ]
-SIGMOID_TYPES: tuple[str, ...] = typing.get_args(SIGMOID_TYPE)
+SIGMOID_TYPES: tuple[str, ...] = get_args(SIGMOID_TYPE)
 
 
 def _static_float(v: Any) -> float | None:
