@@ -15,7 +15,7 @@ from typing import Any
 import jax
 import orbax.checkpoint as ocp
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: TrainState.hyper (traced hyperparameters)
 
 
 class CheckpointError(ValueError):

@@ -29,6 +29,7 @@ class Config:
     env: str = _f("pointmass", "registered env name (envs.registry)")
     algo: str = _f("ate-ppo", "te-ppo or ate-ppo", choices=ALGOS)
     env_variant: str = _f("paper", "paper (default) or reference: the env variant of REFERENCE.md", choices=("paper", "reference"))
+    env_options: str = _f("", "the env's own options as KEY=VALUE[,KEY=VALUE], e.g. n_variations=50 (Meta-World); checked by envs.registry.parse_options")
     # --- general (paper tables)
     discount: float = _f(0.99, "discount gamma", gt=0.0, le=1.0)
     gae_lambda: float = _f(0.98, "GAE lambda (reference code: 0.98)", ge=0.0, le=1.0)
@@ -211,16 +212,30 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
+def _table_name(env: str) -> str | None:
+    """Which table an env trains with: its own, or MT5's for every single Meta-World task (the paper
+    fine-tunes its transfer tasks with the MT5 settings)."""
+    from envs.metaworld import catalog  # names only: imports neither mujoco nor metaworld
+
+    if env in _TABLES:
+        return env
+    return "mt5" if env in catalog.TASKS else None
+
+
 def preset_names() -> tuple[str, ...]:
     return tuple(f"{env}/{algo}" for env in _TABLES for algo in ALGOS)
 
 
 def preset(name: str) -> Config:
-    """`<env>/<algo>`, e.g. `pointmass/te-ppo`: the paper's table row as a Config."""
+    """`<env>/<algo>`, e.g. `pointmass/te-ppo`: the paper's table row as a Config.
+
+    A single Meta-World task (`push/te-ppo`, `push-wall/ate-ppo`, ...) takes the MT5 row with its own env name.
+    """
     env, _, algo = name.partition("/")
-    if env not in _TABLES or algo not in ALGOS:
-        raise ConfigError(f"unknown preset {name!r}: expected one of {', '.join(preset_names())}")
-    table = _TABLES[env]
+    table_name = _table_name(env)
+    if table_name is None or algo not in ALGOS:
+        raise ConfigError(f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>)")
+    table = _TABLES[table_name]
     values = {**table["common"], **table[algo]}
     # the adversary's alpha' defaults to the encoder entropy coefficient, as in the reference
     values.setdefault("ad_mi_coeff", values["enc_ent_coeff"])
@@ -228,7 +243,7 @@ def preset(name: str) -> Config:
 
 
 def has_preset(env: str) -> bool:
-    return env in _TABLES
+    return _table_name(env) is not None
 
 
 def to_dict(config: Config) -> dict[str, Any]:

@@ -45,7 +45,7 @@ def clipped_surrogate(
     # outside any clip range; clipping it there only zeroes those gradients.
     log_ratio = jnp.clip(logp - jax.lax.stop_gradient(old_logp), -MAX_LOG_RATIO, MAX_LOG_RATIO)
     if clamp_log_ratio:
-        log_ratio = jnp.minimum(log_ratio, math.log1p(clip_eps))
+        log_ratio = jnp.minimum(log_ratio, jnp.log1p(clip_eps))
     ratio = jnp.exp(log_ratio)
     clipped = jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps)
     objective = masked_mean(jnp.minimum(ratio * adv, clipped * adv), mask)

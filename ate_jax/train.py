@@ -9,6 +9,7 @@ The host runs `Trainer.run(state, n)` (a lax.scan of n iterations) in chunks.
 from __future__ import annotations
 
 import collections
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -28,9 +29,53 @@ from envs.wrappers import BatchedEnv, compose
 # How many times each jitted body was traced (tests assert one trace per config).
 TRACE_COUNT: collections.Counter = collections.Counter()
 
+# Config fields the trainer reads as traced values (TrainState.hyper): a sweep
+# vmaps over them in one compile. Every other field shapes the program.
+TRACED_FIELDS = (
+    "discount",
+    "gae_lambda",
+    "lr_clip_range",
+    "policy_ent_coeff",
+    "enc_ent_coeff",
+    "inf_ent_coeff",
+    "ad_mi_coeff",
+    "baseline_reg",
+    "pr_lr",
+    "ad_lr",
+    "inf_lr",
+    "vf_lr",
+)
+
+
+@struct.dataclass
+class Hyper:
+    """The traced hyperparameters of one run ([] float32 each; [M] under a sweep's vmap).
+
+    The learning rates are copied into the Adam states at init
+    (optax.inject_hyperparams), which is where the updates read them.
+    """
+
+    discount: jax.Array
+    gae_lambda: jax.Array
+    lr_clip_range: jax.Array
+    policy_ent_coeff: jax.Array
+    enc_ent_coeff: jax.Array
+    inf_ent_coeff: jax.Array
+    ad_mi_coeff: jax.Array
+    baseline_reg: jax.Array
+    pr_lr: jax.Array
+    ad_lr: jax.Array
+    inf_lr: jax.Array
+    vf_lr: jax.Array
+
+
+def hyper_from_config(config: Config) -> Hyper:
+    return Hyper(**{name: jnp.asarray(getattr(config, name), jnp.float32) for name in TRACED_FIELDS})
+
 
 @struct.dataclass
 class TrainState:
+    hyper: Hyper
     params: Params
     pr_opt: Any  # Adam over (encoder, policy)
     ad_opt: Any  # Adam over encoder (ATE-PPO adversary)
@@ -146,21 +191,26 @@ class Trainer:
     def use_adversary(self) -> bool:
         return self.config.algo == "ate-ppo" and self.config.adversary_steps > 0
 
-    def optimizers(self) -> dict[str, optax.GradientTransformation]:
-        c = self.config
+    def optimizers(self, hyper: Hyper | None = None) -> dict[str, optax.GradientTransformation]:
+        """Adam per network. Updates read the learning rate from the optimizer state, so the
+        rates given here matter only at init (`hyper`; the config's when None)."""
+        h = hyper_from_config(self.config) if hyper is None else hyper
         adam = optax.inject_hyperparams(optax.adam)
-        return dict(pr=adam(learning_rate=c.pr_lr), ad=adam(learning_rate=c.ad_lr), inf=adam(learning_rate=c.inf_lr), vf=adam(learning_rate=c.vf_lr))
+        return dict(pr=adam(learning_rate=h.pr_lr), ad=adam(learning_rate=h.ad_lr), inf=adam(learning_rate=h.inf_lr), vf=adam(learning_rate=h.vf_lr))
 
     def critic(self):
         return baselines.make_critic(self.config.vf_hidden_sizes, self.config.hidden_nonlinearity)
 
-    def init(self, key: jax.Array) -> TrainState:
+    def init(self, key: jax.Array, hyper: Hyper | None = None) -> TrainState:
+        """A fresh train state; `hyper` (default: the config's values) may be traced."""
+        hyper = hyper_from_config(self.config) if hyper is None else hyper
         k_params, k_critic, key = jax.random.split(key, 3)
         params = self.networks.init(k_params)
-        opt = self.optimizers()
+        opt = self.optimizers(hyper)
         n_feat = baselines.n_linear_features(self.networks.obs_size, self.derived.n_tasks, self.networks.latent_size)
         critic_params = self.critic().init(k_critic, jnp.zeros(n_feat))
         return TrainState(
+            hyper=hyper,
             params=params,
             pr_opt=opt["pr"].init((params.encoder, params.policy)),
             ad_opt=opt["ad"].init(params.encoder),
@@ -187,15 +237,14 @@ class Trainer:
     def all_task_embeddings(self, encoder: dict):
         return self.networks.embed(encoder, jnp.arange(self.derived.n_tasks))
 
-    def augmented_rewards(self, params: Params, batch: Batch, windows: jax.Array, key: jax.Array) -> jax.Array:
+    def augmented_rewards(self, h: Hyper, params: Params, batch: Batch, windows: jax.Array, key: jax.Array) -> jax.Array:
         """[E, T] stop-gradient augmented reward with a fresh encoder sample per step."""
-        c = self.config
         embedding = self.networks.embed(params.encoder, batch.task_id)  # [E, D]
         shape = batch.rewards.shape + (self.networks.latent_size,)
         z_step = embedding.mean[:, None] + embedding.std[:, None] * jax.random.normal(key, shape)
         inference_ce = -self.networks.infer(params.inference, windows).log_prob(z_step)
         neg_logp = -self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
-        reward = advantages.augmented_reward(batch.rewards, inference_ce, neg_logp, batch.valid, c.inf_ent_coeff, c.policy_ent_coeff)
+        reward = advantages.augmented_reward(batch.rewards, inference_ce, neg_logp, batch.valid, h.inf_ent_coeff, h.policy_ent_coeff)
         return jax.lax.stop_gradient(reward)
 
     def value_features(self, batch: Batch) -> jax.Array:
@@ -210,28 +259,28 @@ class Trainer:
         return self.critic().apply(baseline.critic, features)[..., 0]
 
     # ---------------------------------------------------------------- losses on minibatches
-    def _protagonist_loss(self, trainable, mb: PolicyData, weight):
+    def _protagonist_loss(self, h: Hyper, trainable, mb: PolicyData, weight):
         encoder, policy = trainable
         c = self.config
         logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id, mb.latent_noise)
-        objective, sm = losses.clipped_surrogate(logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], c.lr_clip_range, c.clamp_log_ratio)
+        objective, sm = losses.clipped_surrogate(logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], h.lr_clip_range, c.clamp_log_ratio)
         entropy = self.all_task_embeddings(encoder).entropy().mean()
-        return losses.protagonist_loss(objective, sm, entropy, c.enc_ent_coeff)
+        return losses.protagonist_loss(objective, sm, entropy, h.enc_ent_coeff)
 
-    def _adversary_loss(self, encoder, mb: PolicyData, weight, policy):
+    def _adversary_loss(self, h: Hyper, encoder, mb: PolicyData, weight, policy):
         c = self.config
         logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id, mb.latent_noise)
         objective, sm = losses.adversary_surrogate(
-            logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], c.lr_clip_range, c.clamp_log_ratio, c.adversary_trust_region
+            logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], h.lr_clip_range, c.clamp_log_ratio, c.adversary_trust_region
         )
         emb = self.all_task_embeddings(encoder)
         mi = losses.task_latent_mutual_information(emb.mean, emb.log_std)
-        return losses.adversary_loss(objective, sm, mi, c.ad_mi_coeff, c.mi_stop_gradient)
+        return losses.adversary_loss(objective, sm, mi, h.ad_mi_coeff, c.mi_stop_gradient)
 
-    def _inference_loss(self, inference, mb: InferenceData, weight):
+    def _inference_loss(self, h: Hyper, inference, mb: InferenceData, weight):
         latent = jnp.broadcast_to(mb.latent[:, None, :], mb.windows.shape[:2] + mb.latent.shape[-1:])
         logp = self.networks.infer(inference, mb.windows).log_prob(latent)
-        loss, loglik = losses.inference_loss(logp, mb.valid * weight[:, None], self.config.discount)
+        loss, loglik = losses.inference_loss(logp, mb.valid * weight[:, None], h.discount)
         return loss, (loss, loglik)
 
     def _value_loss(self, critic, mb: ValueData, weight):
@@ -244,9 +293,9 @@ class Trainer:
         carry, metrics = jax.lax.scan(lambda c, k: update(c, k), carry, jax.random.split(key, n))
         return carry, jax.tree.map(lambda m: m[-1], metrics)
 
-    def adversary_update(self, params: Params, ad_opt, data: PolicyData, key):
+    def adversary_update(self, h: Hyper, params: Params, ad_opt, data: PolicyData, key):
         c, opt = self.config, self.optimizers()["ad"]
-        loss = lambda enc, mb, w: self._adversary_loss(enc, mb, w, params.policy)
+        loss = lambda enc, mb, w: self._adversary_loss(h, enc, mb, w, params.policy)
 
         def one(carry, k):
             enc, o, m = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.ad_batch_size, k)
@@ -255,71 +304,73 @@ class Trainer:
         (encoder, ad_opt), metrics = self._repeat(c.adversary_steps, one, (params.encoder, ad_opt), key)
         return params.replace(encoder=encoder), ad_opt, metrics
 
-    def protagonist_update(self, params: Params, pr_opt, data: PolicyData, key):
+    def protagonist_update(self, h: Hyper, params: Params, pr_opt, data: PolicyData, key):
         c, opt = self.config, self.optimizers()["pr"]
+        loss = functools.partial(self._protagonist_loss, h)
 
         def one(carry, k):
-            trainable, o, m = minibatch_sgd(self._protagonist_loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
+            trainable, o, m = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
             return (trainable, o), m
 
         ((encoder, policy), pr_opt), metrics = self._repeat(c.protagonist_steps, one, ((params.encoder, params.policy), pr_opt), key)
         return params.replace(encoder=encoder, policy=policy), pr_opt, metrics
 
-    def inference_update(self, params: Params, inf_opt, data: InferenceData, key):
+    def inference_update(self, h: Hyper, params: Params, inf_opt, data: InferenceData, key):
         c = self.config
         inference, inf_opt, (loss, loglik) = minibatch_sgd(
-            self._inference_loss, params.inference, inf_opt, self.optimizers()["inf"], data, c.opt_epochs, c.inf_batch_size, key
+            functools.partial(self._inference_loss, h), params.inference, inf_opt, self.optimizers()["inf"], data, c.opt_epochs, c.inf_batch_size, key
         )
         return params.replace(inference=inference), inf_opt, loss, loglik
 
-    def refit_baseline(self, baseline: baselines.BaselineState, data: ValueData, key) -> baselines.BaselineState:
+    def refit_baseline(self, h: Hyper, baseline: baselines.BaselineState, data: ValueData, key) -> baselines.BaselineState:
         c = self.config
         if c.baseline == "linear":
             f = data.features.reshape(-1, data.features.shape[-1])
-            coeffs = baselines.fit_linear(f, data.target.reshape(-1), data.valid.reshape(-1), c.baseline_reg)
+            coeffs = baselines.fit_linear(f, data.target.reshape(-1), data.valid.reshape(-1), h.baseline_reg)
             return baseline.replace(linear=coeffs)
         critic, opt, _ = minibatch_sgd(self._value_loss, baseline.critic, baseline.critic_opt, self.optimizers()["vf"], data, c.opt_epochs, c.vf_batch_size, key)
         return baseline.replace(critic=critic, critic_opt=opt)
 
-    def _zero_adversary_metrics(self, data: PolicyData, params: Params) -> losses.AdversaryMetrics:
+    def _zero_adversary_metrics(self, h: Hyper, data: PolicyData, params: Params) -> losses.AdversaryMetrics:
         """Shape-matching placeholder for TE-PPO, whose adversary never runs."""
-        _, m = self._adversary_loss(params.encoder, jax.tree.map(lambda x: x[:1], data), jnp.ones(1), params.policy)
+        _, m = self._adversary_loss(h, params.encoder, jax.tree.map(lambda x: x[:1], data), jnp.ones(1), params.policy)
         return jax.tree.map(jnp.zeros_like, m)
 
     # ---------------------------------------------------------------- one iteration
     def iteration(self, state: TrainState) -> tuple[TrainState, Metrics]:
         TRACE_COUNT["iteration"] += 1
-        c, nets = self.config, self.networks
+        c, h, nets = self.config, state.hyper, self.networks
         key, k_roll, k_aug, k_adv, k_pro, k_inf, k_refit_aug, k_vf = jax.random.split(state.key, 8)
         params = state.params
 
         batch = rollout(nets, params, self.env, k_roll)
         windows = jax.vmap(observation_windows, in_axes=(0, 0, None))(batch.obs, batch.valid, c.inference_window)
-        reward = self.augmented_rewards(params, batch, windows, k_aug)
+        reward = self.augmented_rewards(h, params, batch, windows, k_aug)
         features = self.value_features(batch)
         values = self.predict_values(state.baseline, features)
-        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, c.discount, c.gae_lambda)
+        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, h.discount, h.gae_lambda)
         adv = advantages.center_per_timestep(adv, batch.valid)
         old_logp = self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
         data = PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old_logp, batch.valid)
 
         ad_opt = state.ad_opt
         if self.use_adversary:
-            params, ad_opt, adversary_metrics = self.adversary_update(params, ad_opt, data, k_adv)
+            params, ad_opt, adversary_metrics = self.adversary_update(h, params, ad_opt, data, k_adv)
             if c.protagonist_old_policy == "post-adversary":
                 data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise))
         else:
-            adversary_metrics = self._zero_adversary_metrics(data, params)
-        params, pr_opt, protagonist_metrics = self.protagonist_update(params, state.pr_opt, data, k_pro)
-        params, inf_opt, inf_loss, inf_loglik = self.inference_update(params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf)
+            adversary_metrics = self._zero_adversary_metrics(h, data, params)
+        params, pr_opt, protagonist_metrics = self.protagonist_update(h, params, state.pr_opt, data, k_pro)
+        params, inf_opt, inf_loss, inf_loglik = self.inference_update(h, params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf)
 
         # refit on returns recomputed with the updated networks, as the reference
-        refit_reward = self.augmented_rewards(params, batch, windows, k_refit_aug)
-        returns = jax.vmap(advantages.discounted_returns, in_axes=(0, 0, None))(refit_reward, batch.valid, c.discount)
-        baseline = self.refit_baseline(state.baseline, ValueData(features, returns, batch.valid), k_vf)
+        refit_reward = self.augmented_rewards(h, params, batch, windows, k_refit_aug)
+        returns = jax.vmap(advantages.discounted_returns, in_axes=(0, 0, None))(refit_reward, batch.valid, h.discount)
+        baseline = self.refit_baseline(h, state.baseline, ValueData(features, returns, batch.valid), k_vf)
 
         metrics = self._metrics(state, params, batch, reward, values, returns, data, protagonist_metrics, adversary_metrics, inf_loss, inf_loglik)
         new_state = TrainState(
+            hyper=h,
             params=params,
             pr_opt=pr_opt,
             ad_opt=ad_opt,

@@ -15,12 +15,13 @@ from envs.navigation import Navigation
 from envs.point_mass import PointMass
 
 
-def _fields(cls) -> tuple[str, ...]:
-    return tuple(f.name for f in dataclasses.fields(cls))
+def _fields(cls) -> dict[str, type]:
+    """A dataclass env's options: its fields, typed by their defaults."""
+    return {f.name: type(f.default) for f in dataclasses.fields(cls)}
 
 
-# name -> (constructor, the override names it accepts)
-_REGISTRY: dict[str, tuple[Callable[..., Env], tuple[str, ...]]] = {
+# name -> (constructor, the options it accepts and their types)
+_REGISTRY: dict[str, tuple[Callable[..., Env], dict[str, type]]] = {
     "pointmass": (PointMass, _fields(PointMass)),
     "navigation": (Navigation, _fields(Navigation)),
     "mt5": (catalog.make_mt5, catalog.OPTIONS),
@@ -30,7 +31,7 @@ _REGISTRY: dict[str, tuple[Callable[..., Env], tuple[str, ...]]] = {
 ENV_NAMES: tuple[str, ...] = tuple(_REGISTRY)
 
 
-def register(name: str, constructor: Callable[..., Env], options: tuple[str, ...]) -> None:
+def register(name: str, constructor: Callable[..., Env], options: dict[str, type]) -> None:
     """Adds an env family."""
     _REGISTRY[name] = (constructor, options)
 
@@ -47,7 +48,36 @@ def check_env_name(name: str) -> None:
 def env_fields(name: str) -> tuple[str, ...]:
     """The override names `make(name, ...)` accepts."""
     check_env_name(name)
-    return _REGISTRY[name][1]
+    return tuple(_REGISTRY[name][1])
+
+
+def parse_options(name: str, text: str) -> dict:
+    """`"n_variations=50,variation_seed=1"` -> typed keyword arguments for `make(name, ...)`.
+
+    Raises ValueError naming the option, the value and what is allowed.
+    """
+    check_env_name(name)
+    types = _REGISTRY[name][1]
+    options = {}
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        key, sep, value = (t.strip() for t in item.partition("="))
+        if not sep:
+            raise ValueError(f"env option {item!r}: expected KEY=VALUE")
+        if key not in types:
+            raise ValueError(f"env {name!r} has no option {key!r}: expected one of {', '.join(types)}")
+        kind = types[key]
+        try:
+            if kind is bool:
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                options[key] = value.lower() in ("true", "1")
+            else:
+                options[key] = kind(value)
+        except ValueError:
+            raise ValueError(f"env option {key}={value!r}: expected {kind.__name__}") from None
+    return options
 
 
 def make(name: str, **overrides) -> Env:

@@ -46,6 +46,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--out", default=None, help="run folder (default runs/<env>-<algo>-s<seed>-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE", help="override a config field (repeatable); see the list below")
+    p.add_argument("--env-option", dest="env_options", action="append", default=[], metavar="KEY=VALUE", help="an option of the env itself, e.g. n_variations=50 (repeatable; same as --set env_options=...)")
     p.add_argument("--reference-mode", action="store_true", help="the authors' code variants (same as --set reference_mode=true)")
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default: every 10 chunks); one is always written at the end")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
@@ -69,6 +70,8 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
         changes[name] = cfg.parse_value(name, text.strip())
     if args.reference_mode:
         changes["reference_mode"] = True
+    if args.env_options:
+        changes["env_options"] = ",".join(filter(None, [changes.get("env_options", config.env_options), *args.env_options]))
     config = config.replace(**changes)
     if args.total_steps is not None:
         if args.total_steps < config.batch_size:
@@ -82,10 +85,11 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
 
 
 def build_env(config: cfg.Config):
-    """The env named by the config, in the config's variant where the env has variants."""
-    fields = registry.env_fields(config.env)
-    variant = cfg.resolve(config).env_variant
-    return registry.make(config.env, **({"variant": variant} if "variant" in fields else {}))
+    """The env named by the config with its `env_options`, in the config's variant where the env has variants."""
+    options = registry.parse_options(config.env, config.env_options)
+    if "variant" in registry.env_fields(config.env):
+        options.setdefault("variant", cfg.resolve(config).env_variant)
+    return registry.make(config.env, **options)
 
 
 def prepare_run_dir(args: argparse.Namespace) -> Path:

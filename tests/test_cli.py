@@ -32,6 +32,11 @@ BAD_INPUTS = [
     (["--total-steps", "10"], "--total-steps 10: must be at least batch_size=4000"),
     (["--seed", "-1"], "--seed -1: must be >= 0"),
     (["--set", "embedding_init_std=0.5"], "embedding_init_std=0.5: must lie in [embedding_min_std, embedding_max_std]"),
+    (["--env-option", "n_variations=50"], "env 'pointmass' has no option 'n_variations': expected one of"),
+    (["--env-option", "goal_radius"], "env option 'goal_radius': expected KEY=VALUE"),
+    (["--env", "push", "--env-option", "n_variations=many"], "env option n_variations='many': expected int"),
+    (["--env", "mt5", "--env-option", "n_variations=51"], "n_variations=51: expected 1..50"),
+    (["--env", "push-wall", "--env-option", "variation_seed=-3"], "variation_seed=-3: must be >= 0"),
 ]
 
 
@@ -65,6 +70,26 @@ def test_help_documents_every_field(capsys):
     for name in cfg.FIELDS:
         if name not in ("env", "algo"):
             assert name in text, name
+
+
+def test_env_options_reach_the_env():
+    args = cli.parse_args(["--env", "navigation", "--env-option", "variant=reference", "--set", "env_variant=paper"])
+    config = cli.build_config(args)
+    assert config.env_options == "variant=reference"
+    assert cli.build_env(config).variant == "reference"  # an explicit env option wins over env_variant
+    config = cli.build_config(cli.parse_args(["--env", "push-wall", "--env-option", "n_variations=3", "--env-option", "variation_seed=2"]))
+    assert config.env_options == "n_variations=3,variation_seed=2"
+    env = cli.build_env(config)  # builds the task description only (no MJX until reset)
+    assert (env.n_variations, env.variation_seed) == (3, 2)
+
+
+def test_meta_world_tasks_train_with_the_mt5_table():
+    mt5 = cfg.preset("mt5/te-ppo")
+    for name in ("push", "push-wall", "faucet-open"):
+        config = cfg.preset(f"{name}/te-ppo")
+        assert config.env == name and config.replace(env="mt5") == mt5
+    assert cli.build_env(cfg.preset("push-wall/te-ppo")).n_variations == 50  # transfer tasks: 50 goals
+    assert cli.build_env(cfg.preset("push/te-ppo")).n_variations == 1
 
 
 def test_every_preset_is_valid():

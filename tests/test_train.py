@@ -24,7 +24,7 @@ def _policy_data(trainer, state, key):
     c = trainer.config
     batch = rollout(trainer.networks, state.params, trainer.env, key)
     windows = jax.vmap(observation_windows, in_axes=(0, 0, None))(batch.obs, batch.valid, c.inference_window)
-    reward = trainer.augmented_rewards(state.params, batch, windows, key)
+    reward = trainer.augmented_rewards(state.hyper, state.params, batch, windows, key)
     values = trainer.predict_values(state.baseline, trainer.value_features(batch))
     adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, c.discount, c.gae_lambda)
     adv = advantages.center_per_timestep(adv, batch.valid)
@@ -50,7 +50,7 @@ def test_adversary_lowers_surrogate_and_leaves_policy_untouched(ate_trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     before = _protagonist_objective(trainer, state.params, data)
-    params, _, _ = jax.jit(trainer.adversary_update)(state.params, state.ad_opt, data, jax.random.PRNGKey(2))
+    params, _, _ = jax.jit(trainer.adversary_update)(state.hyper, state.params, state.ad_opt, data, jax.random.PRNGKey(2))
     after = _protagonist_objective(trainer, params, data)
     assert float(after) < float(before) - 1e-3
     for a, b in zip(jax.tree.leaves(params.policy), jax.tree.leaves(state.params.policy)):
@@ -66,7 +66,7 @@ def test_protagonist_raises_surrogate(ate_trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     before = _protagonist_objective(trainer, state.params, data)
-    params, _, _ = jax.jit(trainer.protagonist_update)(state.params, state.pr_opt, data, jax.random.PRNGKey(2))
+    params, _, _ = jax.jit(trainer.protagonist_update)(state.hyper, state.params, state.pr_opt, data, jax.random.PRNGKey(2))
     assert float(_protagonist_objective(trainer, params, data)) > float(before)
 
 
@@ -76,7 +76,7 @@ def _mi_gradient_norm(config):
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     data = data.replace(advantage=jnp.zeros_like(data.advantage))  # only the MI term is left
     weight = jnp.ones(data.obs.shape[0])
-    grads = jax.grad(lambda enc: trainer._adversary_loss(enc, data, weight, state.params.policy)[0])(state.params.encoder)
+    grads = jax.grad(lambda enc: trainer._adversary_loss(state.hyper, enc, data, weight, state.params.policy)[0])(state.params.encoder)
     return float(sum(jnp.abs(g).sum() for g in jax.tree.leaves(grads)))
 
 
@@ -120,6 +120,26 @@ def test_vmap_over_seeds_equals_separate_runs(name):
         s, _ = single(keys[i])
         for a, b in zip(jax.tree.leaves(s.params), jax.tree.leaves(batched.params)):
             np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=2e-6)
+
+
+def test_traced_hyperparameters_vmap_in_one_compile_and_match_separate_runs():
+    """A sweep over learning rate and a reward coefficient: one trace; each member equals its own run."""
+    config = tiny("pointmass/te-ppo")
+    env = make("pointmass", variant="reference")
+    points = [dict(pr_lr=1e-4, inf_ent_coeff=0.05), dict(pr_lr=3e-3, inf_ent_coeff=0.5)]
+    hypers = jax.tree.map(lambda *x: jnp.stack(x), *[train_mod.hyper_from_config(config.replace(**p)) for p in points])
+    trainer = make_trainer(config, env)
+    keys = jnp.stack([jax.random.PRNGKey(5)] * 2)
+    before = train_mod.TRACE_COUNT["iteration"]
+    batched, _ = jax.jit(jax.vmap(lambda k, h: trainer.run(trainer.init(k, h), config.n_epochs)))(keys, hypers)
+    assert train_mod.TRACE_COUNT["iteration"] - before == 1
+    np.testing.assert_allclose(batched.pr_opt.hyperparams["learning_rate"], [1e-4, 3e-3], rtol=1e-6)
+    for i, p in enumerate(points):
+        s, _ = jax.jit(make_train(config.replace(**p), env))(keys[i])
+        for a, b in zip(jax.tree.leaves(s.params), jax.tree.leaves(batched.params)):
+            np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=2e-6)
+    differs = [not np.allclose(b[0], b[1]) for b in jax.tree.leaves(batched.params.policy)]
+    assert any(differs)  # the two points really trained differently
 
 
 def test_mlp_critic_option_trains():

@@ -10,9 +10,25 @@ TASKS: dict[str, tuple[str, str]] = {
     "drawer-close": ("envs.metaworld.tasks.drawer", "DrawerClose"),
     "window-open": ("envs.metaworld.tasks.window", "WindowOpen"),
     "window-close": ("envs.metaworld.tasks.window", "WindowClose"),
+    "push-wall": ("envs.metaworld.tasks.push_wall", "PushWall"),
+    "push-back": ("envs.metaworld.tasks.push_back", "PushBack"),
+    "coffee-button": ("envs.metaworld.tasks.coffee_button", "CoffeeButton"),
+    "faucet-open": ("envs.metaworld.tasks.faucet", "FaucetOpen"),
 }
 MT5 = ("push", "window-open", "window-close", "drawer-open", "drawer-close")
-OPTIONS = ("n_variations", "variation_seed")
+TRANSFER = ("push-wall", "coffee-button", "push-back", "faucet-open")
+# goal variations per task by default: the paper trains MT5 on one per task and
+# transfers to 50 (metaworld's MT1 train tasks)
+DEFAULT_VARIATIONS = {**{name: 1 for name in MT5}, **{name: 50 for name in TRANSFER}}
+OPTIONS = {"n_variations": int, "variation_seed": int}
+MAX_VARIATIONS = 50  # metaworld's MT1 train tasks per env
+
+
+def check_options(n_variations: int, variation_seed: int) -> None:
+    if not 1 <= n_variations <= MAX_VARIATIONS:
+        raise ValueError(f"n_variations={n_variations}: expected 1..{MAX_VARIATIONS} (metaworld's MT1 train tasks)")
+    if variation_seed < 0:
+        raise ValueError(f"variation_seed={variation_seed}: must be >= 0")
 
 
 def task(name: str):
@@ -20,15 +36,19 @@ def task(name: str):
     return getattr(importlib.import_module(module), cls)()
 
 
-def make_task(name: str, n_variations: int = 1, variation_seed: int = 0):
-    """One task; its task ids are its goal variations (metaworld's MT1 tasks), `n_variations` of them."""
+def make_task(name: str, n_variations: int | None = None, variation_seed: int = 0):
+    """One task; its task ids are its goal variations (metaworld's MT1 tasks), `n_variations` of them
+    (default: DEFAULT_VARIATIONS)."""
     from envs.metaworld.sawyer import SawyerEnv
 
-    return SawyerEnv(task(name), n_variations=n_variations, variation_seed=variation_seed)
+    n = DEFAULT_VARIATIONS[name] if n_variations is None else n_variations
+    check_options(n, variation_seed)
+    return SawyerEnv(task(name), n_variations=n, variation_seed=variation_seed)
 
 
 def make_mt5(n_variations: int = 1, variation_seed: int = 0):
     """MT5: five tasks, each episode on one of its task's first `n_variations` variations (the paper: 1)."""
     from envs.metaworld.multitask import MultiSceneTasks
 
+    check_options(n_variations, variation_seed)
     return MultiSceneTasks(tuple(make_task(name, n_variations, variation_seed) for name in MT5))
