@@ -92,6 +92,11 @@ FIELDS: dict[str, dataclasses.Field] = {f.name: f for f in dataclasses.fields(Co
 _HINTS = typing.get_type_hints(Config)
 
 
+def is_tuple_field(name: str) -> bool:
+    """Fields like hidden sizes, whose --set value is itself comma-separated."""
+    return _HINTS[name] not in (bool, int, float, str)
+
+
 def field_doc(name: str) -> str:
     return FIELDS[name].metadata["doc"]
 

@@ -96,7 +96,8 @@ def _duration(seconds: float) -> str:
 class Progress:
     """One line per chunk: iteration, env steps, return, success, env-steps/s, ETA."""
 
-    def __init__(self, total_iterations: int, steps_per_iteration: int, stream=sys.stdout):
+    def __init__(self, total_iterations: int, steps_per_iteration: int, stream=sys.stdout, prefix: str = ""):
+        self.prefix = prefix
         self.total = total_iterations
         self.steps_per_iteration = steps_per_iteration
         self.stream = stream
@@ -112,7 +113,7 @@ class Progress:
         else:
             rate = (iteration - self._first_done) * self.steps_per_iteration / max(now - self._t_first, 1e-9)
         eta = (self.total - iteration) * self.steps_per_iteration / rate if rate == rate and rate > 0 else float("nan")
-        line = (
+        line = self.prefix + (
             f"iter {iteration:>5d}/{self.total}  env_steps {int(row['env_steps']):>10,d}  "
             f"return {row['train_return/mean']:9.2f}  success {row['train_success/mean']:.2f}  "
             f"{rate:10,.0f} steps/s  elapsed {_duration(now - self._start)}  "

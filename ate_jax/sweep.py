@@ -1,0 +1,336 @@
+"""Seeds x algorithms x hyperparameter points, each group of runs one vmapped train call.
+
+A *group* is one compile: one algorithm and one value of every shape-changing
+(static) field. Its *members* are seeds x points of the traced fields
+(`train.TRACED_FIELDS`: learning rates, coefficients), stacked on one vmapped
+axis. A member is trained exactly as `experiments.train --seed s` with the
+same config would train it (same keys), and gets the same run folder.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ate_jax import checkpoint, plots
+from ate_jax import config as cfg
+from ate_jax.evaluate import make_evaluate
+from ate_jax.logging import CsvSink, Progress, TensorBoardSink
+from ate_jax.runner import EVAL_MODES, eval_key, eval_report, metric_rows, seed_keys, write_run_config, write_summary
+from ate_jax.train import TRACED_FIELDS, Trainer, hyper_from_config, make_trainer
+
+PROTOCOLS = ("paper", "matched")
+
+# What the paper printed (REFERENCE.md "Headline figures"): (mean, std) or a value.
+PAPER = {
+    "navigation": {"return": {"te-ppo": (-170.03, 47.98), "ate-ppo": (-102.39, 44.44)}, "embedding_efficiency": {"te-ppo": 1.97e-1, "ate-ppo": 8.13e-1}},
+    "pointmass": {"embedding_efficiency": {"te-ppo": 5.88e-15, "ate-ppo": 1.87e-2}},
+    "mt5": {"success": {"te-ppo": (0.20, 0.01), "ate-ppo": (0.41, 0.08)}, "embedding_efficiency": {"te-ppo": 4.99e-16, "ate-ppo": 8.95e-8}},
+}
+
+
+def _label(items) -> str:
+    return ",".join(f"{k}={v}" for k, v in items)
+
+
+@dataclass(frozen=True)
+class Member:
+    seed: int
+    traced: tuple[tuple[str, Any], ...] = ()  # this member's values of traced fields
+
+    @property
+    def point(self) -> str:
+        return _label(self.traced)
+
+    @property
+    def label(self) -> str:
+        return f"{self.point}/s{self.seed}" if self.traced else f"s{self.seed}"
+
+
+@dataclass(frozen=True)
+class Group:
+    algo: str
+    config: cfg.Config  # static overrides applied; traced fields at their base values
+    static: tuple[tuple[str, Any], ...]
+    members: tuple[Member, ...]
+
+    @property
+    def label(self) -> str:
+        return self.algo + (f"/{_label(self.static)}" if self.static else "")
+
+    def member_config(self, member: Member) -> cfg.Config:
+        return self.config.replace(**dict(member.traced))
+
+
+def base_config(env: str, algo: str, protocol: str) -> cfg.Config:
+    """`paper`: each algorithm's own preset; `matched`: ATE-PPO's preset for both (REFERENCE.md's confound)."""
+    if protocol not in PROTOCOLS:
+        raise cfg.ConfigError(f"protocol {protocol!r}: expected one of {', '.join(PROTOCOLS)}")
+    source = algo if protocol == "paper" else "ate-ppo"
+    if not cfg.has_preset(env):
+        return cfg.Config(env=env, algo=algo)
+    return cfg.preset(f"{env}/{source}").replace(algo=algo)
+
+
+def parse_sets(items: Sequence[str]) -> dict[str, tuple]:
+    """`["pr_lr=1e-3,1e-4", "latent_length=2,4"]` -> {field: (values...)}, typed by the field."""
+    sets: dict[str, tuple] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not text.strip():
+            raise cfg.ConfigError(f"--set {item!r}: expected FIELD=VALUE[,VALUE...]")
+        if name in ("env", "algo"):
+            raise cfg.ConfigError(f"--set {name}: use --env / --algos instead")
+        if name not in cfg.FIELDS:
+            raise cfg.ConfigError(f"unknown config field {name!r}: see python -m experiments.train --help")
+        if cfg.is_tuple_field(name):  # hidden sizes hold commas themselves: values are separated by ';'
+            values = tuple(cfg.parse_value(name, v) for v in text.split(";"))
+        else:
+            values = tuple(cfg.parse_value(name, v) for v in text.split(","))
+        sets[name] = values
+    return sets
+
+
+def plan(env: str, algos: Sequence[str], seeds: Sequence[int], sets: dict[str, tuple], protocol: str = "paper", changes: dict | None = None) -> list[Group]:
+    """The groups of a sweep. A field given one value is a plain override; given several, a traced
+    field becomes a member axis of each group, any other field separate groups."""
+    fixed = {n: v[0] for n, v in sets.items() if len(v) == 1}
+    axes = {n: v for n, v in sets.items() if len(v) > 1}
+    static_names = [n for n in axes if n not in TRACED_FIELDS]
+    traced_names = [n for n in axes if n in TRACED_FIELDS]
+    sets = axes
+    changes = {**(changes or {}), **fixed}
+    groups = []
+    for algo in algos:
+        if algo not in cfg.ALGOS:
+            raise cfg.ConfigError(f"unknown algo {algo!r}: expected one of {', '.join(cfg.ALGOS)}")
+        base = base_config(env, algo, protocol).replace(**changes)
+        for static_values in itertools.product(*(sets[n] for n in static_names)):
+            static = tuple(zip(static_names, static_values))
+            members = tuple(
+                Member(seed, tuple(zip(traced_names, traced_values)))
+                for traced_values in itertools.product(*(sets[n] for n in traced_names))
+                for seed in seeds
+            )
+            groups.append(Group(algo, base.replace(**dict(static)), static, members))
+    return groups
+
+
+def check(groups: list[Group], env) -> list[Trainer]:
+    """Every member's config validated against the env (ConfigError) before anything is traced."""
+    trainers = []
+    for g in groups:
+        for m in g.members:
+            c = cfg.resolve(g.member_config(m))
+            cfg.validate(c, env.tasks.n_tasks, env.max_episode_steps)
+        trainers.append(make_trainer(g.config, env))
+    return trainers
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *x: jnp.stack(x), *trees)
+
+
+def _member(tree, i: int):
+    return jax.tree.map(lambda x: x[i], tree)
+
+
+def run_group(group: Group, trainer: Trainer, root: Path, prefix: str = "", checkpoint_every: int | None = None) -> list[dict]:
+    """Trains all members of `group` as one vmapped call in chunks; writes each member's run folder.
+
+    Returns the members' summaries (with `label`, `point`, the trained `params` kept out of the JSON).
+    """
+    c = trainer.config
+    names = trainer.base_env.tasks.names
+    members = group.members
+    configs = [cfg.resolve(group.member_config(m)) for m in members]
+    keys = [seed_keys(m.seed) for m in members]
+    k_train, k_eval = jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
+    state = jax.jit(jax.vmap(trainer.init))(k_train, _stack([hyper_from_config(mc) for mc in configs]))
+    run = jax.jit(lambda s, n: jax.vmap(lambda x: trainer.run(x, n))(s), static_argnums=1)
+
+    dirs = [root / group.label / m.label for m in members]
+    metas = []
+    for d, m, mc in zip(dirs, members, configs):
+        d.mkdir(parents=True, exist_ok=True)
+        metas.append({"env": c.env, "algo": c.algo, "seed": m.seed, "config": cfg.to_dict(mc)})
+        write_run_config(d, trainer, metas[-1], {"sweep_group": group.label, "sweep_point": m.point})
+    sinks = [(CsvSink(d / "metrics.csv"), TensorBoardSink(d / "tb")) for d in dirs]
+    progress = Progress(c.n_epochs, c.batch_size * len(members), prefix=prefix)
+    every = checkpoint_every or 10 * c.log_every
+    rows: list[list[dict]] = [[] for _ in members]
+    non_finite: list[int | None] = [None] * len(members)
+    t_start = time.perf_counter()
+    done = last_saved = 0
+    try:
+        while done < c.n_epochs:
+            n = min(c.log_every, c.n_epochs - done)
+            state, metrics = run(state, n)
+            metrics = jax.device_get(metrics)
+            wall = time.perf_counter() - t_start
+            for i, (csv_sink, tb_sink) in enumerate(sinks):
+                chunk = metric_rows(_member(metrics, i), names, done, wall)
+                rows[i] += chunk
+                csv_sink.write(chunk)
+                tb_sink.write(chunk)
+                bad = [r["iteration"] for r in chunk if not r["all_finite"]]
+                if bad and non_finite[i] is None:
+                    non_finite[i] = int(bad[0])
+            done += n
+            mean_row = {k: float(np.mean([r[-1][k] for r in rows])) for k in ("env_steps", "train_return/mean", "train_success/mean")}
+            progress.update(done, mean_row)
+            if done - last_saved >= every or done == c.n_epochs:
+                for i, d in enumerate(dirs):
+                    if non_finite[i] is None:  # a member that went non-finite keeps its last good checkpoint
+                        checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i])
+                last_saved = done
+    finally:
+        for csv_sink, tb_sink in sinks:
+            csv_sink.close()
+            tb_sink.close()
+    wall_s = time.perf_counter() - t_start
+
+    evaluate = jax.jit(jax.vmap(make_evaluate(trainer.networks, trainer.base_env, c.eval_episodes), in_axes=(0, 0, None)))
+    reports, trajectories = [{} for _ in members], None
+    for mode, deterministic in EVAL_MODES:
+        eval_keys = jax.vmap(lambda k: eval_key(k, deterministic))(k_eval)
+        result, batch = jax.device_get(evaluate(state.params, eval_keys, jnp.asarray(deterministic)))
+        for i in range(len(members)):
+            reports[i][mode] = eval_report(_member(result, i), names)
+        if not deterministic:  # the paper's trajectory plots show sampled rollouts
+            trajectories = batch
+    embeddings = jax.device_get(jax.vmap(trainer.all_task_embeddings)(state.params.encoder))
+
+    summaries = []
+    for i, (d, m) in enumerate(zip(dirs, members)):
+        stopped = f"non-finite loss or parameter at iteration {non_finite[i]}" if non_finite[i] else None
+        np.savez_compressed(
+            d / "trajectories.npz",
+            obs=trajectories.obs[i],
+            valid=trajectories.valid[i],
+            task_id=trajectories.task_id[i],
+        )
+        plots.learning_curve(rows[i], names, d / "learning_curve.png", f"{c.env} {c.algo} {m.label}")
+        extra = {
+            "sweep_group": group.label,
+            "sweep_point": m.point,
+            "encoder_means": np.asarray(embeddings.mean[i]).tolist(),
+            "encoder_stds": np.asarray(embeddings.std[i]).tolist(),
+        }
+        summary = write_summary(d, c, m.seed, rows[i], wall_s, stopped, reports[i] if not stopped else None, extra)
+        summaries.append({**summary, "rows": rows[i], "params": _member(state.params, i), "member": m, "group": group})
+    return summaries
+
+
+# ------------------------------------------------------------------ tables
+
+
+def _mean_std(values) -> dict:
+    v = np.asarray([x for x in values if x is not None], np.float64)
+    return {"mean": float(v.mean()) if v.size else None, "std": float(v.std()) if v.size else None, "n": int(v.size)}
+
+
+def cells(summaries: list[dict]) -> dict[str, list[dict]]:
+    """Members grouped by (group, traced point): the runs that differ only in seed."""
+    out: dict[str, list[dict]] = {}
+    for s in summaries:
+        label = s["group"].label + (f"/{s['member'].point}" if s["member"].point else "")
+        out.setdefault(label, []).append(s)
+    return out
+
+
+def table(env: str, protocol: str, summaries: list[dict], task_names, extra_columns: dict[str, dict] | None = None) -> dict:
+    """table.json: per cell, mean +- std over seeds of the final evaluation and the last training batch."""
+    result = {"env": env, "protocol": protocol, "tasks": list(task_names), "cells": {}}
+    for label, runs in cells(summaries).items():
+        algo = runs[0]["group"].algo
+        ok = [r for r in runs if r["eval"] is not None]
+        entry = {
+            "algo": algo,
+            "seeds": [r["seed"] for r in runs],
+            "failed_seeds": [r["seed"] for r in runs if r["eval"] is None],
+            "eval": {
+                mode: {
+                    "return": _mean_std(r["eval"][mode]["return_mean"] for r in ok),
+                    "success": _mean_std(r["eval"][mode]["success_mean"] for r in ok),
+                    "per_task": {
+                        t: {
+                            "return": _mean_std(r["eval"][mode]["per_task"][t]["return_mean"] for r in ok),
+                            "success": _mean_std(r["eval"][mode]["per_task"][t]["success"] for r in ok),
+                        }
+                        for t in task_names
+                    },
+                }
+                for mode, _ in EVAL_MODES
+            },
+            "train_last": {
+                "return": _mean_std(r["rows"][-1]["train_return/mean"] for r in runs),
+                "success": _mean_std(r["rows"][-1]["train_success/mean"] for r in runs),
+                "per_task": {
+                    t: {"return": _mean_std(r["rows"][-1][f"train_return/{t}"] for r in runs), "success": _mean_std(r["rows"][-1][f"train_success/{t}"] for r in runs)}
+                    for t in task_names
+                },
+            },
+            "wall_s": max(r["wall_s"] for r in runs),
+            "paper": {k: v[algo] for k, v in PAPER.get(env, {}).items()},
+        }
+        for name, per_cell in (extra_columns or {}).items():
+            entry[name] = per_cell.get(label)
+        result["cells"][label] = entry
+    return result
+
+
+def _fmt(ms: dict | None, digits: int = 2) -> str:
+    if not ms or ms.get("mean") is None:
+        return "-"
+    return f"{ms['mean']:.{digits}f} +- {ms['std']:.{digits}f}"
+
+
+def _paper(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, tuple):
+        return f"{value[0]:g} +- {value[1]:g}"
+    return f"{value:.3g}"
+
+
+def table_markdown(t: dict, command: str) -> str:
+    lines = [
+        f"# {t['env']}: protocol `{t['protocol']}`",
+        "",
+        f"Command: `{command}`",
+        "",
+        "Final separate evaluation (deterministic: encoder mean and mean action; stochastic: sampled), "
+        "and the last training batch (stochastic, what the paper reported); mean +- std over seeds.",
+        "",
+        "| run | seeds | eval return (det.) | eval success (det.) | eval return (stoch.) | eval success (stoch.) "
+        "| last train-batch return | last train-batch success | paper | wall s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, e in t["cells"].items():
+        det, sto = e["eval"]["deterministic"], e["eval"]["stochastic"]
+        paper = "; ".join(f"{k}: {_paper(v)}" for k, v in e["paper"].items() if k != "embedding_efficiency") or "-"
+        failed = f" ({len(e['failed_seeds'])} non-finite)" if e["failed_seeds"] else ""
+        lines.append(
+            f"| {label} | {len(e['seeds'])}{failed} | {_fmt(det['return'])} | {_fmt(det['success'])} | {_fmt(sto['return'])} | {_fmt(sto['success'])} "
+            f"| {_fmt(e['train_last']['return'])} | {_fmt(e['train_last']['success'])} | {paper} | {e['wall_s']:.0f} |"
+        )
+    lines += ["", "Per task (deterministic evaluation, return / success):", ""]
+    lines += ["| run | " + " | ".join(t["tasks"]) + " |", "|---|" + "---|" * len(t["tasks"])]
+    for label, e in t["cells"].items():
+        per = e["eval"]["deterministic"]["per_task"]
+        lines.append(f"| {label} | " + " | ".join(f"{_fmt(per[k]['return'], 1)} / {_fmt(per[k]['success'])}" for k in t["tasks"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(out: Path, t: dict, command: str, sections: Sequence[str] = ()) -> None:
+    (out / "table.json").write_text(json.dumps({**t, "command": command}, indent=1))
+    (out / "table.md").write_text(table_markdown(t, command) + "".join("\n" + s for s in sections))

@@ -1,0 +1,136 @@
+"""The paper's latent analysis of one trained run: ACE, importance, input perturbation, embedding efficiency.
+
+    python -m experiments.analyze --run DIR [--rollouts 5] [--alphas -3,3,13] [--reference-ace] [--seed 0]
+
+Loads DIR's latest checkpoint and writes into DIR: analysis.json (ACE per
+latent x alpha x task, normalised importance, det(Z Z^T), singular values and
+log-volume of the encoder means), ace.png, perturbation.png.
+"""
+from __future__ import annotations
+
+from envs.xla_flags import set_mjx_cpu_flags
+
+set_mjx_cpu_flags()
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ate_jax import config as cfg  # noqa: E402
+from ate_jax.checkpoint import CheckpointError  # noqa: E402
+
+
+def parse_alphas(text: str) -> tuple[float, ...]:
+    """`lo,hi,n` -> n evenly spaced values."""
+    parts = text.split(",")
+    try:
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except (ValueError, IndexError):
+        raise ValueError(f"--alphas {text!r}: expected LO,HI,N, e.g. -3,3,13") from None
+    if len(parts) != 3 or n < 2 or not lo < hi:
+        raise ValueError(f"--alphas {text!r}: expected LO,HI,N with LO < HI and N >= 2")
+    return tuple(np.linspace(lo, hi, n).tolist())
+
+
+class RunAnalyzer:
+    """Compiled once per (networks, env); `__call__` analyses one run's params."""
+
+    def __init__(self, trainer, rollouts: int = 5, alphas=None, reference: bool = False):
+        import jax.numpy as jnp
+
+        from ate_jax import analysis
+
+        self.trainer = trainer
+        self.reference = reference
+        self.alphas = jnp.asarray(alphas or analysis.DEFAULT_ALPHAS, jnp.float32)
+        self.perturb_alphas = jnp.asarray(analysis.PERTURBATION_ALPHAS, jnp.float32)
+        self.ace = analysis.make_ace(trainer.networks, trainer.base_env, 1 if reference else rollouts)
+        self.perturbation = analysis.make_perturbation(trainer.networks, trainer.base_env)
+
+    def __call__(self, params, key, out: Path | None = None, title: str = "") -> dict:
+        import jax
+
+        from ate_jax import analysis, plots
+
+        names = list(self.trainer.base_env.tasks.names)
+        k_ace, k_perturb = jax.random.split(key)
+        result = analysis.ace_from_returns(self.alphas, jax.device_get(self.ace(params, k_ace, self.alphas)), self.reference)
+        means = jax.device_get(self.trainer.all_task_embeddings(params.encoder).mean)
+        eff = analysis.embedding_efficiency(means)
+        report = {
+            "tasks": names,
+            "alphas": result.alphas.tolist(),
+            "ace_variant": "reference (1 rollout per alpha, L2 of raw returns)" if self.reference else "paper (L1 of ACE)",
+            "intervention_returns": result.returns.tolist(),  # [latent, alpha, task]
+            "ace": result.ace.tolist(),
+            "importance": result.importance.tolist(),
+            "embedding_efficiency": {"det_gram": eff.det_gram, "singular_values": eff.singular_values, "log_volume": eff.log_volume},
+            "encoder_means": np.asarray(means).tolist(),
+        }
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "analysis.json").write_text(json.dumps(report, indent=1))
+            plots.ace_curves(result.alphas, result.ace, names, out / "ace.png", f"ACE {title}")
+            obs, valid, task_id = jax.device_get(self.perturbation(params, k_perturb, self.perturb_alphas))
+            plots.perturbation_grid(obs, valid, task_id, np.asarray(self.perturb_alphas).tolist(), names, out / "perturbation.png", f"input perturbation {title}")
+        return report
+
+
+def load_run(run: Path):
+    """(trainer, params, seed) of a run folder's latest checkpoint; CheckpointError / ValueError on bad input."""
+    import jax
+
+    from ate_jax import checkpoint
+    from ate_jax.train import make_trainer
+    from experiments.train import build_env
+
+    if not run.is_dir():
+        raise ValueError(f"--run {run}: not a folder")
+    config_file = run / "config.json"
+    if not config_file.is_file():
+        raise ValueError(f"--run {run}: no config.json (not a run folder)")
+    try:
+        saved = json.loads(config_file.read_text())
+        config = cfg.from_dict(saved["config"])
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"--run {run}: config.json unreadable ({type(e).__name__})") from None
+    trainer = make_trainer(config, build_env(config))
+    like = trainer.init(jax.random.PRNGKey(0))
+    state, meta = checkpoint.restore(run / "checkpoints", like, {"env": config.env, "algo": config.algo})
+    return trainer, state.params, int(meta.get("seed", 0))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m experiments.analyze", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", required=True, help="a run folder (experiments.train or a sweep member)")
+    p.add_argument("--rollouts", type=int, default=5, help="rollouts per task per alpha (default 5)")
+    p.add_argument("--alphas", default="-3,3,13", help="LO,HI,N: the alpha grid in encoder stds (default -3,3,13)")
+    p.add_argument("--reference-ace", action="store_true", help="the reference code's ACE: one rollout per alpha, L2 of raw returns")
+    p.add_argument("--seed", type=int, default=0, help="rollout key (default 0)")
+    p.add_argument("--debug", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        if args.rollouts < 1:
+            raise ValueError(f"--rollouts {args.rollouts}: must be >= 1")
+        if args.seed < 0:
+            raise ValueError(f"--seed {args.seed}: must be >= 0")
+        alphas = parse_alphas(args.alphas)
+        trainer, params, _ = load_run(Path(args.run))
+    except (ValueError, CheckpointError, cfg.ConfigError) as e:
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    import jax
+
+    report = RunAnalyzer(trainer, args.rollouts, alphas, args.reference_ace)(params, jax.random.PRNGKey(args.seed), Path(args.run), Path(args.run).name)
+    print(json.dumps({"importance": report["importance"], "embedding_efficiency": report["embedding_efficiency"]}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

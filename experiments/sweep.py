@@ -1,0 +1,205 @@
+"""The paper's experiments in one command: seeds x algorithms (x hyperparameter values), vmapped.
+
+    python -m experiments.sweep --env pointmass [--algos te-ppo,ate-ppo] [--seeds 5]
+        [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched]
+        [--reference-mode] [--env-option key=value] [--out results/<name>] [--overwrite] [--no-analysis]
+
+All seeds (and all values of traced fields such as learning rates and
+coefficients) of one algorithm run as one jax.jit(jax.vmap(train)) call;
+values of shape fields (latent_length, hidden sizes, ...) are separate
+compiles. Writes results/<name>/: table.md, table.json, learning_curves.png,
+trajectories.png (PointMass / navigation), importance.png, and one run folder
+per member under <algo>[/<static point>]/[<traced point>/]s<seed>/ (as
+experiments.train writes, plus analysis.json, ace.png, perturbation.png).
+"""
+from __future__ import annotations
+
+from envs.xla_flags import set_mjx_cpu_flags
+
+set_mjx_cpu_flags()
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import shutil  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ate_jax import config as cfg  # noqa: E402
+from envs import registry  # noqa: E402
+
+
+class UsageError(ValueError):
+    pass
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="pointmass", help=f"environment: {', '.join(registry.env_names())}")
+    p.add_argument("--algos", default="te-ppo,ate-ppo", help="comma-separated algorithms (default te-ppo,ate-ppo)")
+    p.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
+    p.add_argument("--total-steps", type=int, default=None, help="env steps per run (default: the preset's n_epochs)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=V1,V2,...", help="a config field's value or values (a list sweeps it; hidden sizes: separate values by ';')")
+    p.add_argument("--protocol", default="paper", choices=("paper", "matched"), help="paper: each algorithm's preset; matched: ATE-PPO's hyperparameters for both")
+    p.add_argument("--reference-mode", action="store_true", help="the authors' code variants")
+    p.add_argument("--env-option", dest="env_options", action="append", default=[], metavar="KEY=VALUE", help="an option of the env itself (repeatable)")
+    p.add_argument("--out", default=None, help="results folder (default results/<env>-<protocol>[-reference])")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
+    p.add_argument("--no-analysis", action="store_true", help="skip ACE / perturbation / importance")
+    p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default every 10 chunks)")
+    p.add_argument("--debug", action="store_true", help="tracebacks on errors")
+    return p.parse_args(argv)
+
+
+def build_plan(args):
+    """(env, groups, trainers, out) after every check; nothing traced yet."""
+    from ate_jax import sweep
+    from experiments.train import build_env
+
+    registry.check_env_name(args.env)
+    algos = [a for a in args.algos.split(",") if a]
+    if not algos:
+        raise UsageError("--algos: give at least one of te-ppo, ate-ppo")
+    if args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}: must be >= 1")
+    if args.checkpoint_every is not None and args.checkpoint_every <= 0:
+        raise UsageError(f"--checkpoint-every {args.checkpoint_every}: must be > 0")
+    sets = sweep.parse_sets(args.sets)
+    changes = {}
+    if args.reference_mode:
+        changes["reference_mode"] = True
+    if args.env_options:
+        changes["env_options"] = ",".join(args.env_options)
+    groups = sweep.plan(args.env, algos, range(args.seeds), sets, args.protocol, changes)
+    if args.total_steps is not None:
+        for g in groups:
+            if args.total_steps < g.config.batch_size:
+                raise UsageError(f"--total-steps {args.total_steps}: must be at least batch_size={g.config.batch_size}")
+        groups = [type(g)(g.algo, g.config.replace(n_epochs=args.total_steps // g.config.batch_size), g.static, g.members) for g in groups]
+    env = build_env(groups[0].config)
+    trainers = sweep.check(groups, env)
+    name = f"{args.env}-{args.protocol}" + ("-reference" if args.reference_mode else "")
+    out = Path(args.out) if args.out else Path("results") / name
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not args.overwrite:
+        raise UsageError(f"--out {out}: exists and is not empty (pass --overwrite to replace it)")
+    return env, groups, trainers, out
+
+
+def _goal_plot_info(env):
+    goals = getattr(env, "goals", None)
+    radius = getattr(env, "goal_tolerance", None)
+    if goals is None or radius is None or env.obs_size > 3:
+        return None
+    return np.asarray(goals), float(radius)
+
+
+def figures(out: Path, env, summaries: list[dict], title: str) -> None:
+    from ate_jax import plots, sweep
+
+    names = list(env.tasks.names)
+    curves = {}
+    for label, runs in sweep.cells(summaries).items():
+        n = min(len(r["rows"]) for r in runs)
+        curves[label] = {
+            "env_steps": np.asarray([row["env_steps"] for row in runs[0]["rows"][:n]]),
+            "return": np.asarray([[row["train_return/mean"] for row in r["rows"][:n]] for r in runs]),
+            "success": np.asarray([[row["train_success/mean"] for row in r["rows"][:n]] for r in runs]),
+        }
+    plots.learning_curves_band(curves, out / "learning_curves.png", title)
+    info = _goal_plot_info(env)
+    if info is not None:
+        panels = {}
+        for label, runs in sweep.cells(summaries).items():
+            best = best_run(runs)
+            if best is None:
+                continue
+            data = np.load(Path(best["run_dir"]) / "trajectories.npz")
+            panels[f"{label} (seed {best['seed']})"] = {k: data[k] for k in ("obs", "valid", "task_id")}
+        if panels:
+            plots.trajectories(panels, info[0], info[1], names, out / "trajectories.png", f"{title}: sampled rollouts of the best seed")
+
+
+def best_run(runs: list[dict]) -> dict | None:
+    ok = [r for r in runs if r["eval"] is not None]
+    return max(ok, key=lambda r: r["eval_return_mean"]) if ok else None
+
+
+def analyze_all(out: Path, trainers, groups, summaries: list[dict], title: str) -> tuple[dict, str]:
+    """ACE / importance / efficiency for every member; figures for each cell's best seed.
+    -> (per-cell table columns, a Markdown section)."""
+    import jax
+
+    from ate_jax import plots, sweep
+    from experiments.analyze import RunAnalyzer
+
+    analyzers = {g.label: RunAnalyzer(t) for g, t in zip(groups, trainers)}
+    reports = {}
+    for s in summaries:
+        if s["eval"] is None:
+            continue
+        run_dir = Path(s["run_dir"])
+        reports[s["run_dir"]] = analyzers[s["group"].label](s["params"], jax.random.PRNGKey(s["seed"]), run_dir, f"{s['group'].label} {s['member'].label}")
+    columns, importance = {"importance": {}, "embedding_efficiency": {}}, {}
+    lines = ["## Latent analysis", "", "Importance per latent (paper's normalised L1 of ACE, mean +- std over seeds); embedding efficiency of the encoder means Z: det(Z Z^T) (the paper's) and the log-volume of Z's top min(tasks, latents) singular directions.", ""]
+    lines += ["| run | importance | det(Z Z^T) | log-volume | paper det |", "|---|---|---|---|---|"]
+    for label, runs in sweep.cells(summaries).items():
+        reps = [reports[r["run_dir"]] for r in runs if r["run_dir"] in reports]
+        if not reps:
+            continue
+        imp = np.asarray([r["importance"] for r in reps])
+        importance[label] = imp
+        dets = [r["embedding_efficiency"]["det_gram"] for r in reps]
+        logv = [r["embedding_efficiency"]["log_volume"] for r in reps]
+        columns["importance"][label] = {"mean": imp.mean(axis=0).tolist(), "std": imp.std(axis=0).tolist()}
+        columns["embedding_efficiency"][label] = {"det_gram": sweep._mean_std(dets), "log_volume": sweep._mean_std(logv)}
+        paper = sweep.PAPER.get(runs[0]["group"].config.env, {}).get("embedding_efficiency", {}).get(runs[0]["group"].algo)
+        imp_text = ", ".join(f"z{i + 1} {m:.2f}+-{sd:.2f}" for i, (m, sd) in enumerate(zip(imp.mean(axis=0), imp.std(axis=0))))
+        lines.append(f"| {label} | {imp_text} | {np.mean(dets):.3g} +- {np.std(dets):.2g} | {np.mean(logv):.2f} +- {np.std(logv):.2f} | {paper if paper is not None else '-'} |")
+    if importance:
+        plots.importance_bars(importance, out / "importance.png", f"{title}: latent importance")
+    return columns, "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        env, groups, trainers, out = build_plan(args)
+    except (UsageError, cfg.ConfigError, ValueError) as e:
+        if args.debug:
+            traceback.print_exc()
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from ate_jax import sweep
+
+    if out.is_dir():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    command = "python -m experiments.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
+    n_runs = sum(len(g.members) for g in groups)
+    print(f"sweep: {len(groups)} compiled group(s), {n_runs} runs -> {out}", flush=True)
+    t0 = time.perf_counter()
+    summaries = []
+    for i, (g, t) in enumerate(zip(groups, trainers)):
+        prefix = f"[{i + 1}/{len(groups)} {g.label} x{len(g.members)}] "
+        summaries += sweep.run_group(g, t, out, prefix, args.checkpoint_every)
+    title = f"{args.env} ({args.protocol} protocol)"
+    figures(out, env, summaries, title)
+    columns, sections = {}, []
+    if not args.no_analysis:
+        columns, section = analyze_all(out, trainers, groups, summaries, title)
+        sections.append(section)
+    table = sweep.table(args.env, args.protocol, summaries, env.tasks.names, columns)
+    table["wall_s"] = time.perf_counter() - t0
+    sweep.write_table(out, table, command, sections)
+    print((out / "table.md").read_text())
+    print(json.dumps({"out": str(out), "runs": n_runs, "wall_s": round(table["wall_s"], 1)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""experiments.sweep and the latent analysis: vmapped members equal single runs, one trace per group, the table's shape, ACE, efficiency."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ate_jax import analysis, checkpoint, sweep
+from ate_jax import config as cfg
+from ate_jax import train as train_mod
+from ate_jax.train import make_trainer
+from envs import make
+from experiments import sweep as sweep_cli
+from experiments import train as train_cli
+
+TINY = ["batch_size=800", "n_epochs=2", "opt_epochs=1", "log_every=1", "eval_episodes=2", "pr_batch_size=4", "ad_batch_size=4", "inf_batch_size=4"]
+
+
+def _sets(extra=()):
+    return [a for s in [*TINY, *extra] for a in ("--set", s)]
+
+
+def _params(run_dir, config):
+    trainer = make_trainer(config, train_cli.build_env(config))
+    state, _ = checkpoint.restore(run_dir / "checkpoints", trainer.init(jax.random.PRNGKey(0)), {"env": config.env})
+    return state.params
+
+
+@pytest.fixture(scope="module")
+def small_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "pm"
+    before = train_mod.TRACE_COUNT["iteration"]
+    argv = ["--env", "pointmass", "--seeds", "2", "--out", str(out), *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"])]
+    assert sweep_cli.main(argv) == 0
+    return out, train_mod.TRACE_COUNT["iteration"] - before
+
+
+def test_list_over_a_traced_field_is_one_compile_per_algorithm(small_sweep):
+    out, traces = small_sweep
+    assert traces == 2  # te-ppo and ate-ppo; 2 learning rates x 2 seeds each ride one vmapped axis
+    for algo in ("te-ppo", "ate-ppo"):
+        for lr in ("0.001", "0.003"):
+            for seed in (0, 1):
+                run = out / algo / f"pr_lr={lr}" / f"s{seed}"
+                for f in ("config.json", "metrics.csv", "summary.json", "learning_curve.png", "trajectories.npz", "analysis.json", "ace.png", "perturbation.png"):
+                    assert (run / f).is_file(), run / f
+                assert json.loads((run / "config.json").read_text())["config"]["pr_lr"] == float(lr)
+
+
+def test_members_equal_single_runs(small_sweep, tmp_path):
+    out, _ = small_sweep
+    for seed in (0, 1):
+        single = tmp_path / f"single{seed}"
+        argv = ["--env", "pointmass", "--algo", "ate-ppo", "--seed", str(seed), "--out", str(single), *_sets(["env_variant=reference", "pr_lr=3e-3"])]
+        assert train_cli.main(argv) == 0
+        config = cfg.from_dict(json.loads((single / "config.json").read_text())["config"])
+        a = _params(single, config)
+        b = _params(out / "ate-ppo" / "pr_lr=0.003" / f"s{seed}", config)
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+            np.testing.assert_allclose(x, y, rtol=2e-5, atol=2e-6)
+        ours = json.loads((out / "ate-ppo" / "pr_lr=0.003" / f"s{seed}" / "summary.json").read_text())
+        theirs = json.loads((single / "summary.json").read_text())
+        assert ours["train_return_mean"] == pytest.approx(theirs["train_return_mean"], abs=1e-4)
+
+
+def test_table_has_the_promised_keys_and_shapes(small_sweep):
+    out, _ = small_sweep
+    t = json.loads((out / "table.json").read_text())
+    assert t["env"] == "pointmass" and t["protocol"] == "paper" and t["tasks"] == ["up", "right", "down", "left"]
+    assert set(t["cells"]) == {f"{a}/pr_lr={lr}" for a in ("te-ppo", "ate-ppo") for lr in ("0.001", "0.003")}
+    for label, cell in t["cells"].items():
+        assert cell["seeds"] == [0, 1]
+        for mode in ("deterministic", "stochastic"):
+            assert set(cell["eval"][mode]["per_task"]) == set(t["tasks"])
+            assert cell["eval"][mode]["return"]["n"] == 2 and cell["eval"][mode]["success"]["std"] is not None
+        assert set(cell["train_last"]) == {"return", "success", "per_task"}
+        assert len(cell["importance"]["mean"]) == (2 if label.startswith("te-ppo") else 4)
+        assert set(cell["embedding_efficiency"]) == {"det_gram", "log_volume"}
+        assert "embedding_efficiency" in cell["paper"]
+    for f in ("table.md", "learning_curves.png", "trajectories.png", "importance.png"):
+        assert (out / f).is_file(), f
+
+
+def test_shape_fields_make_separate_groups_and_bad_sets_fail_early(capsys, tmp_path):
+    groups = sweep.plan("pointmass", ["te-ppo"], [0, 1], sweep.parse_sets(["latent_length=2,3", "pr_lr=1e-3,1e-4", "n_epochs=3"]))
+    assert [g.label for g in groups] == ["te-ppo/latent_length=2", "te-ppo/latent_length=3"]
+    assert all(len(g.members) == 4 and g.config.n_epochs == 3 for g in groups)
+    matched = sweep.plan("navigation", ["te-ppo"], [0], {}, "matched")[0].config
+    assert matched.algo == "te-ppo" and matched.pr_lr == cfg.preset("navigation/ate-ppo").pr_lr
+    for argv, message in [
+        (["--set", "pr_lr=1e-3,-1"], "pr_lr=-1.0: must be > 0.0"),
+        (["--set", "nope=1,2"], "unknown config field 'nope'"),
+        (["--algos", "te-ppo,sac"], "unknown algo 'sac'"),
+        (["--seeds", "0"], "--seeds 0: must be >= 1"),
+        (["--env", "mars"], "unknown env 'mars'"),
+        (["--set", "latent_length=2,0"], "latent_length=0: must be > 0"),
+    ]:
+        assert sweep_cli.main(argv + ["--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: ") and message in err and "\n" not in err, err
+        assert not (tmp_path / "x").exists()
+
+
+def test_ace_gives_all_importance_to_the_one_latent_the_policy_reads():
+    config = cfg.preset("pointmass/ate-ppo").replace(env_variant="reference", batch_size=800)
+    env = make("pointmass", variant="reference")
+    trainer = make_trainer(config, env)
+    params = trainer.init(jax.random.PRNGKey(0)).params
+    # the policy's first layer sees [obs (3), latent (4)]: zero the rows of latents 2..4
+    kernel_path = [p for p, _ in jax.tree_util.tree_flatten_with_path(params.policy)[0] if "kernel" in jax.tree_util.keystr(p)][0]
+    first = jax.tree_util.keystr(kernel_path)
+    def zero_rows(path, x):
+        if jax.tree_util.keystr(path) == first:
+            return x.at[env.obs_size + 1 :].set(0.0).at[env.obs_size].multiply(50.0)
+        return x
+    params = params.replace(policy=jax.tree_util.tree_map_with_path(zero_rows, params.policy))
+    returns = analysis.make_ace(trainer.networks, env, rollouts=2)(params, jax.random.PRNGKey(1), jnp.linspace(-3, 3, 7))
+    result = analysis.ace_from_returns(np.linspace(-3, 3, 7), returns)
+    assert result.returns.shape == (4, 7, 4)
+    np.testing.assert_allclose(result.ace[1:], 0.0, atol=1e-4)  # common random numbers: exactly no effect
+    assert result.importance[0] > 0.99 and result.importance.sum() == pytest.approx(1.0)
+    ref = analysis.ace_from_returns(np.linspace(-3, 3, 7), returns, reference=True)
+    assert ref.importance.sum() == pytest.approx(1.0)
+
+
+def test_embedding_efficiency_matches_numpy():
+    z = np.array([[1.0, 0.0, 2.0], [0.5, 1.5, 0.0]])
+    eff = analysis.embedding_efficiency(z)
+    assert eff.det_gram == pytest.approx(np.linalg.det(z @ z.T))
+    s = np.linalg.svd(z, compute_uv=False)
+    np.testing.assert_allclose(eff.singular_values, s)
+    assert eff.log_volume == pytest.approx(0.5 * np.log(np.linalg.det(z @ z.T)))  # K <= D: the same volume
+    tall = np.random.default_rng(0).normal(size=(5, 4))  # more tasks than latents: det is 0 by construction
+    eff = analysis.embedding_efficiency(tall)
+    assert abs(eff.det_gram) < 1e-10
+    assert eff.log_volume == pytest.approx(np.sum(np.log(np.linalg.svd(tall, compute_uv=False)[:4])))
