@@ -148,6 +148,29 @@ def mat_to_quat_wxyz(mat: jax.Array) -> jax.Array:
     return q * jnp.where(q[0] < 0, -1.0, 1.0)
 
 
+def mat_to_quat_scipy(mat: jax.Array) -> jax.Array:
+    """Rotation matrix [3, 3] -> scipy's `Rotation.from_matrix(mat).as_quat()`: (x, y, z, w), branch-free.
+
+    scipy picks the largest of (m00, m11, m22, trace), builds the quaternion
+    from that branch and only normalises it: the branch's own component is
+    positive and w keeps its sign (a puck spun about z by -135 deg reads
+    (0, 0, 0.92, -0.38)). `mat_to_quat_wxyz` uses the same branches
+    but flips to w >= 0, so it differs from scipy in sign past 90 deg.
+    """
+    m = mat
+    t = jnp.trace(m)
+    cands = jnp.stack(
+        [
+            jnp.array([1 - t + 2 * m[0, 0], m[1, 0] + m[0, 1], m[2, 0] + m[0, 2], m[2, 1] - m[1, 2]]),
+            jnp.array([m[0, 1] + m[1, 0], 1 - t + 2 * m[1, 1], m[2, 1] + m[1, 2], m[0, 2] - m[2, 0]]),
+            jnp.array([m[0, 2] + m[2, 0], m[1, 2] + m[2, 1], 1 - t + 2 * m[2, 2], m[1, 0] - m[0, 1]]),
+            jnp.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1], 1 + t]),
+        ]
+    )
+    q = cands[jnp.argmax(jnp.stack([m[0, 0], m[1, 1], m[2, 2], t]))]
+    return q / jnp.linalg.norm(q)
+
+
 @dataclass(frozen=True)
 class SawyerEnv:
     """One Meta-World task in MJX. task_id indexes the variation table (`n_variations` rows)."""

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.metaworld import reward_utils
-from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds, mat_to_quat_wxyz
+from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds, mat_to_quat_scipy
 from envs.metaworld.scene import CollisionPlan
 from envs.metaworld.tasks.common import MetaworldTask
 
@@ -44,10 +44,10 @@ class Push(MetaworldTask):
         return Placement(qpos.at[adr : adr + 3].set(obj_init_pos), obj_init_pos, target, body_pos)
 
     def objects(self, ids: SceneIds, data) -> jax.Array:
-        """[14]: puck position and quaternion in scipy's (x, y, z, w) order, then zeros."""
-        q = mat_to_quat_wxyz(data.geom_xmat[ids.geom("objGeom")].reshape(3, 3))
+        """[14]: puck position and quaternion as scipy gives it ((x, y, z, w), w's sign kept), then zeros."""
+        q = mat_to_quat_scipy(data.geom_xmat[ids.geom("objGeom")].reshape(3, 3))
         pos = data.xpos[ids.body("obj")]
-        return jnp.concatenate([pos, q[1:], q[:1], jnp.zeros(7)])
+        return jnp.concatenate([pos, q, jnp.zeros(7)])
 
     def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
         obj = r.obs[4:7]
