@@ -74,6 +74,7 @@ class SawyerTask(Protocol):
     hand_high: tuple
     goal_low: tuple
     goal_high: tuple
+    reset_zero_qvel: tuple  # qvel entries the task's reset zeroes after the hand reset
 
     def variations(self, n: int, seed: int) -> np.ndarray: ...  # [n, k] rand_vecs
     def place(self, ids: "SceneIds", qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement: ...
@@ -207,7 +208,9 @@ class SawyerEnv:
 
     @cached_property
     def _reset_qpos_qvel(self):
-        return hand_reset_state(self.model, np.asarray(self.task.hand_init_pos))
+        qpos, qvel = hand_reset_state(self.model, np.asarray(self.task.hand_init_pos))
+        qvel[list(self.task.reset_zero_qvel)] = 0.0
+        return qpos, qvel
 
     @property
     def tasks(self) -> TaskSet:

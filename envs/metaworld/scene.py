@@ -18,6 +18,14 @@ candidate pairs through high-vertex meshes. The surgery:
 4. Solver iterations are cut from 50 / 50 (Newton, line search) to the
    task's `iterations` / `ls_iterations`: with a handful of contacts Newton
    converges in a few iterations, and MJX unrolls every one.
+5. Optionally (`fold_finger_margin`), each finger box collides through a
+   massless copy with its 1 mm margin folded into its size (margin 0; the
+   original keeps the mass). MJX's box-box and capsule-box colliders make a
+   contact only on penetration, where C MuJoCo makes it within the margin, so
+   a pad riding 1e-5 to 1e-3 m off a handle pushes it natively but not in MJX.
+   Folding makes both engines agree on when the pad touches (faucet-open: MJX's
+   first success moves from 0-6 steps late to the native step); the price is
+   the box's corners reaching up to 0.7 mm beyond the rounded margin natively.
 """
 from __future__ import annotations
 
@@ -38,6 +46,7 @@ class CollisionPlan:
     support: tuple[tuple[str, str], ...] = ()  # extra pairs, e.g. (("objGeom", "body:tablelink"),)
     iterations: int = 5
     ls_iterations: int = 10
+    fold_finger_margin: bool = False  # step 5 above
 
 
 def xml_path(relative: str) -> str:
@@ -73,6 +82,32 @@ def _name(geom, fallback: str) -> str:
     return geom.name
 
 
+def _folded_collider(geom):
+    """A massless copy of box `geom` with its margin folded into its size (step 5), on the same body.
+
+    The original keeps its mass (metaworld's claws take theirs from their
+    size), so the arm's dynamics are unchanged; only the copy collides.
+    """
+    margin = float(geom.margin)
+    return geom.parent.add_geom(
+        name=f"{geom.name}_folded",
+        type=geom.type,
+        size=list(np.asarray(geom.size) + margin),
+        pos=list(geom.pos),
+        quat=list(geom.quat),
+        mass=0.0,
+        margin=0.0,
+        gap=float(geom.gap),
+        friction=list(geom.friction),
+        condim=int(geom.condim),
+        solref=list(geom.solref),
+        solimp=list(geom.solimp),
+        contype=0,
+        conaffinity=0,
+        rgba=[0.0, 0.0, 0.0, 0.0],
+    )
+
+
 def _add_pair(spec: mujoco.MjSpec, a, b) -> None:
     fa, fb = np.asarray(a.friction), np.asarray(b.friction)
     f = np.maximum(fa, fb)
@@ -100,6 +135,8 @@ def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
     for g in spec.geoms:
         g.contype = 0
         g.conaffinity = 0
+    if plan.fold_finger_margin:
+        gripper = [_folded_collider(f) for f in gripper]
     for g in {g.name: g for g in touched + [x for pair in support for x in pair]}.values():
         if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
             r, h = g.size[0], g.size[1]

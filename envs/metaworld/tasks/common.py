@@ -30,6 +30,9 @@ class MetaworldTask:
     gives none (all tasks here), and draws variations from its MT1 tasks.
     """
 
+    # qvel entries a task's reset_model zeroes after the hand reset (metaworld's _set_obj_xyz)
+    reset_zero_qvel: tuple = ()
+
     @property
     def mocap_low(self):
         return self.hand_low
