@@ -1,6 +1,8 @@
 # ate-jax: two commands do all set-up.
 #   make train [ENV=pointmass] [ALGO=ate-ppo] [SEED=0] [ARGS="--total-steps 200000 --set pr_lr=3e-4"]
 #   make test
+#   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
+#   make paper [PAPER_ENVS=pointmass,navigation]   (add mt5 on a GPU)
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -8,8 +10,10 @@ ENV    ?= pointmass
 ALGO   ?= ate-ppo
 SEED   ?= 0
 ARGS   ?=
+SEEDS  ?= 5
+PAPER_ENVS ?= pointmass,navigation
 
-.PHONY: train test install clean
+.PHONY: train test sweep paper install clean
 
 # Re-install whenever pyproject.toml changes.
 $(VENV)/.installed: pyproject.toml
@@ -23,9 +27,15 @@ install: $(VENV)/.installed
 train: $(VENV)/.installed
 	$(PY) -m experiments.train --env $(ENV) --algo $(ALGO) --seed $(SEED) $(ARGS)
 
+sweep: $(VENV)/.installed
+	$(PY) -m experiments.sweep --env $(ENV) --seeds $(SEEDS) $(ARGS)
+
+paper: $(VENV)/.installed
+	$(PY) -m experiments.paper --envs $(PAPER_ENVS) --seeds $(SEEDS) $(ARGS)
+
 # CPU only, tiny batches (CI has no GPU and 2 cores).
 test: $(VENV)/.installed
-	JAX_PLATFORMS=cpu $(PY) -m pytest tests
+	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -60,7 +60,9 @@ def trajectories(panels: dict[str, dict], goals: np.ndarray, goal_radius: float,
             k = int(p["task_id"][e])
             ax.plot(p["obs"][e, :n, 0], p["obs"][e, :n, 1], lw=0.8, alpha=0.7, color=colors[k % len(colors)])
         for k, (g, name) in enumerate(zip(goals, task_names)):
-            ax.add_patch(plt.Circle(g, goal_radius, fill=False, lw=2, color=colors[k % len(colors)], label=name))
+            # the success radius, drawn at least 3% of the goal spread so that it shows
+            radius = max(goal_radius, 0.03 * float(np.ptp(goals)))
+            ax.add_patch(plt.Circle(g, radius, fill=False, lw=2, color=colors[k % len(colors)], label=name))
         ax.set(title=label, xlabel="x", ylabel="y", aspect="equal")
         ax.legend(fontsize=8, loc="best")
     fig.suptitle(title)
