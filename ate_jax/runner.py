@@ -12,9 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ate_jax import checkpoint, plots
-from ate_jax.config import to_dict
+from ate_jax.config import Config, from_dict, to_dict
 from ate_jax.evaluate import EvalResult, make_evaluate
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink, flatten_metrics
+from ate_jax.stopping import StopControl
 from ate_jax.train import Trainer, TrainState
 
 
@@ -56,46 +57,140 @@ def evaluate_policy(trainer: Trainer, params, key: jax.Array) -> dict:
     return out
 
 
-def run_training(trainer: Trainer, seed: int, out: Path, checkpoint_every: int | None = None) -> dict:
-    """Trains `trainer.config.n_epochs` iterations from `seed`, writing the run folder `out`."""
+@dataclasses.dataclass
+class LoopEnd:
+    state: TrainState  # the last good state (after `done` iterations)
+    done: int
+    stopped: str | None  # None: finished; "time limit" / "SIGINT" / "SIGTERM": resumable; "non-finite": failed
+
+
+def train_in_chunks(run_chunk, state, start: int, n_epochs: int, log_every: int, every: int, on_chunk, save, stop: StopControl | None) -> LoopEnd:
+    """The host loop shared by single runs and sweeps: jitted chunks of `log_every` iterations from `start`.
+
+    `on_chunk(host metrics, done before the chunk)` writes the rows and returns True when the
+    chunk went non-finite: its state is dropped and the last good one checkpointed. `save(state,
+    done)` runs every `every` iterations, at the end and when `stop` asks, always at a chunk
+    boundary: chunks of a resumed run are those of an uninterrupted one, hence bitwise equal on CPU.
+    """
+    done = last_saved = start
+    while done < n_epochs:
+        n = min(log_every, n_epochs - done)
+        new_state, metrics = run_chunk(state, n)
+        if on_chunk(jax.device_get(metrics), done):
+            if done > last_saved:
+                save(state, done)
+            return LoopEnd(state, done, "non-finite")
+        state, done = new_state, done + n
+        reason = stop.reason() if stop is not None else None
+        if done - last_saved >= every or done == n_epochs or reason:
+            save(state, done)
+            last_saved = done
+        if reason:
+            return LoopEnd(state, done, reason)
+    return LoopEnd(state, done, None)
+
+
+# Metrics.finite's groups in causal order (a bad reward spoils the losses, then gradients, then parameters)
+FINITE_WORDS = {"rollout": "from the env", "loss": "loss", "grad": "gradient", "params": "parameters"}
+
+
+def non_finite_quantities(row: dict[str, float]) -> list[str]:
+    """Names of the quantities flagged non-finite in a metric row, cause first: 'reward from the env', ..., 'policy parameters'."""
+    flagged = [key.split("/")[1:] for key, value in row.items() if key.startswith("finite/") and key.count("/") == 2 and not value]
+    order = list(FINITE_WORDS)
+    flagged.sort(key=lambda parts: order.index(parts[0]) if parts[0] in order else len(order))
+    return [f"{name} {FINITE_WORDS.get(group, group)}" for group, name in flagged]
+
+
+def first_non_finite(rows: list[dict[str, float]]) -> tuple[int, str] | None:
+    """(iteration, 'non-finite at iteration N: <quantities>') of the first row that is not all finite."""
+    for row in rows:
+        if not row["all_finite"]:
+            quantities = non_finite_quantities(row) or ["a logged metric"]
+            return int(row["iteration"]), f"non-finite at iteration {int(row['iteration'])}: {', '.join(quantities)}"
+    return None
+
+
+def resume_rows(out: Path, like: TrainState, expect: dict, step: int | None = None) -> tuple[TrainState, list[dict[str, float]]]:
+    """The checkpoint of run folder `out` at `step` (default the latest) and its metric rows; metrics.csv rewritten to match."""
+    state, meta = checkpoint.restore(out / "checkpoints", like, expect, step)
+    rows = checkpoint.restore_rows(out / "checkpoints", meta)
+    (out / "metrics.csv").unlink(missing_ok=True)
+    sink = CsvSink(out / "metrics.csv")
+    sink.write(rows)
+    sink.close()
+    return state, rows
+
+
+def run_training(
+    trainer: Trainer, seed: int, out: Path, checkpoint_every: int | None = None, initial: tuple[TrainState, list[dict]] | None = None, stop: StopControl | None = None
+) -> dict:
+    """Trains `trainer.config.n_epochs` iterations from `seed`, writing the run folder `out`; or,
+    given `initial` = (state, metric rows) from `resume_rows`, continues that run. Stops early when
+    `stop` asks. Returns the summary (also summary.json)."""
     c = trainer.config
     out = Path(out)
     names = trainer.base_env.tasks.names
     meta = checkpoint_meta(trainer, seed)
-    write_run_config(out, trainer, meta)
     k_train, k_eval = seed_keys(seed)
-    state: TrainState = jax.jit(trainer.init)(k_train)
+    if initial is None:
+        state: TrainState = jax.jit(trainer.init)(k_train)
+        rows: list[dict[str, float]] = []
+        write_run_config(out, trainer, meta)
+    else:
+        state, rows = initial[0], list(initial[1])
     run = jax.jit(trainer.run, static_argnums=1)
     csv_sink, tb_sink = CsvSink(out / "metrics.csv"), TensorBoardSink(out / "tb")
     progress = Progress(c.n_epochs, c.batch_size)
-    every = checkpoint_every or 10 * c.log_every
+    failure: list[str] = []
+
+    def on_chunk(metrics, done: int) -> bool:
+        chunk_rows = metric_rows(metrics, names, done, time.perf_counter() - t_start)
+        bad = first_non_finite(chunk_rows)
+        if bad:  # rows up to the first bad iteration only
+            chunk_rows = [r for r in chunk_rows if r["iteration"] <= bad[0]]
+            failure.append(bad[1])
+        rows.extend(chunk_rows)
+        csv_sink.write(chunk_rows)
+        tb_sink.write(chunk_rows)
+        progress.update(chunk_rows[-1]["iteration"], chunk_rows[-1])
+        return bool(bad)
+
+    def save(state, done: int) -> None:
+        checkpoint.save(out / "checkpoints", done, state, meta, rows[:done])
+
     t_start = time.perf_counter()
-    rows: list[dict[str, float]] = []
-    done, last_saved, stopped = 0, 0, None
     try:
-        while done < c.n_epochs:
-            n = min(c.log_every, c.n_epochs - done)
-            state, metrics = run(state, n)
-            chunk_rows = metric_rows(metrics, names, done, time.perf_counter() - t_start)
-            done += n
-            rows += chunk_rows
-            csv_sink.write(chunk_rows)
-            tb_sink.write(chunk_rows)
-            progress.update(done, chunk_rows[-1])
-            if not all(r["all_finite"] for r in chunk_rows):
-                stopped = "non-finite loss or parameter"
-                print(f"stopping: {stopped} in iterations {done - n + 1}..{done}; last good checkpoint kept")
-                break
-            if done - last_saved >= every or done == c.n_epochs:
-                checkpoint.save(out / "checkpoints", done, state, meta)
-                last_saved = done
+        end = train_in_chunks(run, state, len(rows), c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
     finally:
         csv_sink.close()
         tb_sink.close()
     wall_s = time.perf_counter() - t_start
+    stopped = failure[0] if end.stopped == "non-finite" else end.stopped
     plots.learning_curve(rows, names, out / "learning_curve.png", f"{c.env} {c.algo} seed {seed}")
-    evaluation = evaluate_policy(trainer, state.params, k_eval) if stopped is None else None
-    return write_summary(out, c, seed, rows, wall_s, stopped, evaluation)
+    evaluation = evaluate_policy(trainer, end.state.params, k_eval) if end.stopped is None else None
+    return write_summary(out, c, seed, rows, wall_s, stopped, evaluation, {"status": run_status(end.stopped)})
+
+
+def run_status(stopped: str | None) -> str:
+    return "done" if stopped is None else "failed" if stopped == "non-finite" else "interrupted"
+
+
+def read_run_config(run: Path, flag: str) -> tuple[dict, Config, int]:
+    """(config.json's contents, its Config, its seed) of a run folder; ValueError naming `flag` on bad input."""
+    if not run.is_dir():
+        raise ValueError(f"{flag} {run}: not a folder")
+    config_file = run / "config.json"
+    if not config_file.is_file():
+        raise ValueError(f"{flag} {run}: no config.json (not a run folder)")
+    try:
+        saved = json.loads(config_file.read_text())
+        config, seed = from_dict(saved["config"]), saved["seed"]
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"{flag} {run}: config.json unreadable ({type(e).__name__})") from None
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"{flag} {run}: config.json seed={seed!r}, expected an integer >= 0")
+    return saved, config, seed
 
 
 def seed_keys(seed: int) -> tuple[jax.Array, jax.Array]:

@@ -23,7 +23,19 @@ from ate_jax import checkpoint, plots
 from ate_jax import config as cfg
 from ate_jax.evaluate import make_evaluate
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink
-from ate_jax.runner import EVAL_MODES, eval_key, eval_report, metric_rows, seed_keys, write_run_config, write_summary
+from ate_jax.runner import (
+    EVAL_MODES,
+    eval_key,
+    eval_report,
+    first_non_finite,
+    metric_rows,
+    resume_rows,
+    seed_keys,
+    train_in_chunks,
+    write_run_config,
+    write_summary,
+)
+from ate_jax.stopping import StopControl
 from ate_jax.train import TRACED_FIELDS, Trainer, hyper_from_config, make_trainer
 
 PROTOCOLS = ("paper", "matched")
@@ -143,10 +155,34 @@ def _member(tree, i: int):
     return jax.tree.map(lambda x: x[i], tree)
 
 
-def run_group(group: Group, trainer: Trainer, root: Path, prefix: str = "", checkpoint_every: int | None = None) -> list[dict]:
+FAILED_FILE = "non-finite.txt"  # in a member's folder: why it stopped (its checkpoint is its last good state)
+
+
+def _resume_group(dirs: list[Path], state, metas: list[dict]):
+    """(state, rows, failures) of a group from its members' checkpoints, at the latest step all the
+    healthy members share (a crash mid-save may leave one a step ahead); a fresh start when one has none."""
+    failures = [(d / FAILED_FILE).read_text().strip() if (d / FAILED_FILE).is_file() else None for d in dirs]
+    latest = [checkpoint.latest_step(d / "checkpoints") for d in dirs]
+    healthy = [s for s, f in zip(latest, failures) if f is None]
+    if not healthy or None in latest:
+        return state, [[] for _ in dirs], [None] * len(dirs)
+    step = min(healthy)
+    members, rows = [], []
+    for i, d in enumerate(dirs):
+        member_state, member_rows = resume_rows(d, _member(state, i), metas[i], None if failures[i] else step)
+        members.append(member_state)
+        rows.append(member_rows)
+    return _stack(members), rows, failures
+
+
+def run_group(
+    group: Group, trainer: Trainer, root: Path, prefix: str = "", checkpoint_every: int | None = None, resume: bool = False, stop: StopControl | None = None
+) -> tuple[list[dict] | None, str | None]:
     """Trains all members of `group` as one vmapped call in chunks; writes each member's run folder.
 
-    Returns the members' summaries (with `label`, `point`, the trained `params` kept out of the JSON).
+    With `resume`, continues from the members' checkpoints. Returns (the members' summaries, with
+    `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
+    group) and the stop reason (None when the group finished).
     """
     c = trainer.config
     names = trainer.base_env.tasks.names
@@ -158,45 +194,54 @@ def run_group(group: Group, trainer: Trainer, root: Path, prefix: str = "", chec
     run = jax.jit(lambda s, n: jax.vmap(lambda x: trainer.run(x, n))(s), static_argnums=1)
 
     dirs = [root / group.label / m.label for m in members]
-    metas = []
-    for d, m, mc in zip(dirs, members, configs):
-        d.mkdir(parents=True, exist_ok=True)
-        metas.append({"env": c.env, "algo": c.algo, "seed": m.seed, "config": cfg.to_dict(mc)})
-        write_run_config(d, trainer, metas[-1], {"sweep_group": group.label, "sweep_point": m.point})
+    metas = [{"env": c.env, "algo": c.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)]
+    rows: list[list[dict]] = [[] for _ in members]
+    failures: list[str | None] = [None] * len(members)
+    if resume and all((d / "config.json").is_file() for d in dirs):
+        state, rows, failures = _resume_group(dirs, state, metas)
+    else:
+        for d, m, meta in zip(dirs, members, metas):
+            d.mkdir(parents=True, exist_ok=True)
+            write_run_config(d, trainer, meta, {"sweep_group": group.label, "sweep_point": m.point})
+    start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
     sinks = [(CsvSink(d / "metrics.csv"), TensorBoardSink(d / "tb")) for d in dirs]
     progress = Progress(c.n_epochs, c.batch_size * len(members), prefix=prefix)
-    every = checkpoint_every or 10 * c.log_every
-    rows: list[list[dict]] = [[] for _ in members]
-    non_finite: list[int | None] = [None] * len(members)
     t_start = time.perf_counter()
-    done = last_saved = 0
+
+    def on_chunk(metrics, done: int) -> bool:
+        wall = time.perf_counter() - t_start
+        for i, ((csv_sink, tb_sink), d) in enumerate(zip(sinks, dirs)):
+            if failures[i] is not None:
+                continue
+            chunk = metric_rows(_member(metrics, i), names, done, wall)
+            bad = first_non_finite(chunk)
+            if bad:  # this member stops here; the others go on
+                chunk = [r for r in chunk if r["iteration"] <= bad[0]]
+                failures[i] = bad[1]
+                (d / FAILED_FILE).write_text(bad[1] + "\n")
+            rows[i] += chunk
+            csv_sink.write(chunk)
+            tb_sink.write(chunk)
+        live = [r for r, f in zip(rows, failures) if f is None] or rows
+        mean_row = {k: float(np.mean([r[-1][k] for r in live])) for k in ("env_steps", "train_return/mean", "train_success/mean")}
+        progress.update(done + jax.tree.leaves(metrics)[0].shape[1], mean_row)  # leaves: [members, chunk, ...]
+        return all(f is not None for f in failures)
+
+    def save(state, done: int) -> None:
+        for i, d in enumerate(dirs):
+            if failures[i] is None:  # a member that went non-finite keeps its last good checkpoint
+                checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i], rows[i][:done])
+
     try:
-        while done < c.n_epochs:
-            n = min(c.log_every, c.n_epochs - done)
-            state, metrics = run(state, n)
-            metrics = jax.device_get(metrics)
-            wall = time.perf_counter() - t_start
-            for i, (csv_sink, tb_sink) in enumerate(sinks):
-                chunk = metric_rows(_member(metrics, i), names, done, wall)
-                rows[i] += chunk
-                csv_sink.write(chunk)
-                tb_sink.write(chunk)
-                bad = [r["iteration"] for r in chunk if not r["all_finite"]]
-                if bad and non_finite[i] is None:
-                    non_finite[i] = int(bad[0])
-            done += n
-            mean_row = {k: float(np.mean([r[-1][k] for r in rows])) for k in ("env_steps", "train_return/mean", "train_success/mean")}
-            progress.update(done, mean_row)
-            if done - last_saved >= every or done == c.n_epochs:
-                for i, d in enumerate(dirs):
-                    if non_finite[i] is None:  # a member that went non-finite keeps its last good checkpoint
-                        checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i])
-                last_saved = done
+        end = train_in_chunks(run, state, start, c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
     finally:
         for csv_sink, tb_sink in sinks:
             csv_sink.close()
             tb_sink.close()
     wall_s = time.perf_counter() - t_start
+    state = end.state
+    if end.stopped not in (None, "non-finite"):
+        return None, end.stopped
 
     evaluate = jax.jit(jax.vmap(make_evaluate(trainer.networks, trainer.base_env, c.eval_episodes), in_axes=(0, 0, None)))
     reports, trajectories = [{} for _ in members], None
@@ -211,7 +256,7 @@ def run_group(group: Group, trainer: Trainer, root: Path, prefix: str = "", chec
 
     summaries = []
     for i, (d, m) in enumerate(zip(dirs, members)):
-        stopped = f"non-finite loss or parameter at iteration {non_finite[i]}" if non_finite[i] else None
+        stopped = failures[i]
         np.savez_compressed(
             d / "trajectories.npz",
             obs=trajectories.obs[i],
@@ -225,9 +270,9 @@ def run_group(group: Group, trainer: Trainer, root: Path, prefix: str = "", chec
             "encoder_means": np.asarray(embeddings.mean[i]).tolist(),
             "encoder_stds": np.asarray(embeddings.std[i]).tolist(),
         }
-        summary = write_summary(d, c, m.seed, rows[i], wall_s, stopped, reports[i] if not stopped else None, extra)
+        summary = write_summary(d, c, m.seed, rows[i], wall_s, stopped, reports[i] if not stopped else None, {**extra, "status": "failed" if stopped else "done"})
         summaries.append({**summary, "rows": rows[i], "params": _member(state.params, i), "member": m, "group": group})
-    return summaries
+    return summaries, None
 
 
 # ------------------------------------------------------------------ tables

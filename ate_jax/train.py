@@ -131,7 +131,8 @@ class Metrics:
     encoder_std: jax.Array  # mean encoder std over tasks and latent dims
     mutual_information: jax.Array  # H(z) - H(z|task) estimate after the update
     baseline_explained_variance: jax.Array
-    all_finite: jax.Array  # bool: losses and parameters all finite
+    finite: dict  # bool per quantity: {"rollout": {reward, obs}, "loss"/"grad": {per update}, "params": {per network}}
+    all_finite: jax.Array  # bool: every entry of `finite` and every metric
 
 
 def minibatch_sgd(
@@ -148,8 +149,9 @@ def minibatch_sgd(
 
     As garage's BatchDataset: ceil(E / m) minibatches per epoch, the last one
     smaller (here: padded with zero-weight episodes). `loss_fn(trainable,
-    minibatch, weight[m])` -> (loss, metrics). Returns metrics averaged over
-    the last epoch.
+    minibatch, weight[m])` -> (loss, metrics). Returns the trained params, the
+    optimizer state, metrics averaged over the last epoch and whether every
+    gradient of every step was finite.
     """
     n = jax.tree.leaves(data)[0].shape[0]
     size = min(minibatch_size, n)
@@ -166,12 +168,12 @@ def minibatch_sgd(
             minibatch = jax.tree.map(lambda x: x[idx], data)
             (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, minibatch, w)
             updates, opt = optimizer.update(grads, opt, params)
-            return (optax.apply_updates(params, updates), opt), metrics
+            return (optax.apply_updates(params, updates), opt), (metrics, _all_finite(grads))
 
         return jax.lax.scan(update, carry, (perm.reshape(n_mb, size), weight.reshape(n_mb, size)))
 
-    (trainable, opt_state), metrics = jax.lax.scan(epoch, (trainable, opt_state), jax.random.split(key, n_epochs))
-    return trainable, opt_state, jax.tree.map(lambda m: m[-1].mean(axis=0), metrics)
+    (trainable, opt_state), (metrics, grads_finite) = jax.lax.scan(epoch, (trainable, opt_state), jax.random.split(key, n_epochs))
+    return trainable, opt_state, jax.tree.map(lambda m: m[-1].mean(axis=0), metrics), jnp.all(grads_finite)
 
 
 def _all_finite(tree) -> jax.Array:
@@ -298,8 +300,8 @@ class Trainer:
         loss = lambda enc, mb, w: self._adversary_loss(h, enc, mb, w, params.policy)
 
         def one(carry, k):
-            enc, o, m = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.ad_batch_size, k)
-            return (enc, o), m
+            enc, o, m, grads_finite = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.ad_batch_size, k)
+            return (enc, o), (m, grads_finite)
 
         (encoder, ad_opt), metrics = self._repeat(c.adversary_steps, one, (params.encoder, ad_opt), key)
         return params.replace(encoder=encoder), ad_opt, metrics
@@ -309,18 +311,18 @@ class Trainer:
         loss = functools.partial(self._protagonist_loss, h)
 
         def one(carry, k):
-            trainable, o, m = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
-            return (trainable, o), m
+            trainable, o, m, grads_finite = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
+            return (trainable, o), (m, grads_finite)
 
         ((encoder, policy), pr_opt), metrics = self._repeat(c.protagonist_steps, one, ((params.encoder, params.policy), pr_opt), key)
         return params.replace(encoder=encoder, policy=policy), pr_opt, metrics
 
     def inference_update(self, h: Hyper, params: Params, inf_opt, data: InferenceData, key):
         c = self.config
-        inference, inf_opt, (loss, loglik) = minibatch_sgd(
+        inference, inf_opt, (loss, loglik), grads_finite = minibatch_sgd(
             functools.partial(self._inference_loss, h), params.inference, inf_opt, self.optimizers()["inf"], data, c.opt_epochs, c.inf_batch_size, key
         )
-        return params.replace(inference=inference), inf_opt, loss, loglik
+        return params.replace(inference=inference), inf_opt, (loss, loglik), grads_finite
 
     def refit_baseline(self, h: Hyper, baseline: baselines.BaselineState, data: ValueData, key) -> baselines.BaselineState:
         c = self.config
@@ -328,7 +330,7 @@ class Trainer:
             f = data.features.reshape(-1, data.features.shape[-1])
             coeffs = baselines.fit_linear(f, data.target.reshape(-1), data.valid.reshape(-1), h.baseline_reg)
             return baseline.replace(linear=coeffs)
-        critic, opt, _ = minibatch_sgd(self._value_loss, baseline.critic, baseline.critic_opt, self.optimizers()["vf"], data, c.opt_epochs, c.vf_batch_size, key)
+        critic, opt, _, _ = minibatch_sgd(self._value_loss, baseline.critic, baseline.critic_opt, self.optimizers()["vf"], data, c.opt_epochs, c.vf_batch_size, key)
         return baseline.replace(critic=critic, critic_opt=opt)
 
     def _zero_adversary_metrics(self, h: Hyper, data: PolicyData, params: Params) -> losses.AdversaryMetrics:
@@ -355,13 +357,15 @@ class Trainer:
 
         ad_opt = state.ad_opt
         if self.use_adversary:
-            params, ad_opt, adversary_metrics = self.adversary_update(h, params, ad_opt, data, k_adv)
+            params, ad_opt, (adversary_metrics, adversary_grads_finite) = self.adversary_update(h, params, ad_opt, data, k_adv)
             if c.protagonist_old_policy == "post-adversary":
                 data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise))
         else:
-            adversary_metrics = self._zero_adversary_metrics(h, data, params)
-        params, pr_opt, protagonist_metrics = self.protagonist_update(h, params, state.pr_opt, data, k_pro)
-        params, inf_opt, inf_loss, inf_loglik = self.inference_update(h, params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf)
+            adversary_metrics, adversary_grads_finite = self._zero_adversary_metrics(h, data, params), jnp.ones((), bool)
+        params, pr_opt, (protagonist_metrics, protagonist_grads_finite) = self.protagonist_update(h, params, state.pr_opt, data, k_pro)
+        params, inf_opt, (inf_loss, inf_loglik), inference_grads_finite = self.inference_update(
+            h, params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf
+        )
 
         # refit on returns recomputed with the updated networks, as the reference
         refit_reward = self.augmented_rewards(h, params, batch, windows, k_refit_aug)
@@ -369,6 +373,22 @@ class Trainer:
         baseline = self.refit_baseline(h, state.baseline, ValueData(features, returns, batch.valid), k_vf)
 
         metrics = self._metrics(state, params, batch, reward, values, returns, data, protagonist_metrics, adversary_metrics, inf_loss, inf_loglik)
+        finite = {
+            "rollout": {"reward": _all_finite(batch.rewards), "obs": _all_finite(batch.obs)},
+            "loss": {
+                "adversary": _all_finite(adversary_metrics.loss),
+                "protagonist": _all_finite(protagonist_metrics.loss),
+                "inference": _all_finite(inf_loss),
+            },
+            "grad": {"adversary": adversary_grads_finite, "protagonist": protagonist_grads_finite, "inference": inference_grads_finite},
+            "params": {
+                "encoder": _all_finite(params.encoder),
+                "policy": _all_finite(params.policy),
+                "inference": _all_finite(params.inference),
+                "baseline": _all_finite(baseline.linear if c.baseline == "linear" else baseline.critic),
+            },
+        }
+        metrics = metrics.replace(finite=finite, all_finite=metrics.all_finite & jnp.all(jnp.stack(jax.tree.leaves(finite))))
         new_state = TrainState(
             hyper=h,
             params=params,
@@ -410,6 +430,7 @@ class Trainer:
             encoder_std=emb.std.mean(),
             mutual_information=losses.task_latent_mutual_information(emb.mean, emb.log_std),
             baseline_explained_variance=advantages.explained_variance(values, returns, batch.valid),
+            finite={},
             all_finite=jnp.zeros((), bool),
         )
         return m.replace(all_finite=_all_finite(params) & _all_finite(m))

@@ -15,13 +15,13 @@ set_mjx_cpu_flags()
 import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
-import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
 from ate_jax.checkpoint import CheckpointError  # noqa: E402
+from ate_jax.cli import OneLineParser, report  # noqa: E402
 
 
 def parse_alphas(text: str) -> tuple[float, ...]:
@@ -85,27 +85,19 @@ def load_run(run: Path):
     import jax
 
     from ate_jax import checkpoint
+    from ate_jax.runner import read_run_config
     from ate_jax.train import make_trainer
     from experiments.train import build_env
 
-    if not run.is_dir():
-        raise ValueError(f"--run {run}: not a folder")
-    config_file = run / "config.json"
-    if not config_file.is_file():
-        raise ValueError(f"--run {run}: no config.json (not a run folder)")
-    try:
-        saved = json.loads(config_file.read_text())
-        config = cfg.from_dict(saved["config"])
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise ValueError(f"--run {run}: config.json unreadable ({type(e).__name__})") from None
+    _, config, seed = read_run_config(run, "--run")
     trainer = make_trainer(config, build_env(config))
-    like = trainer.init(jax.random.PRNGKey(0))
-    state, meta = checkpoint.restore(run / "checkpoints", like, {"env": config.env, "algo": config.algo})
-    return trainer, state.params, int(meta.get("seed", 0))
+    like = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    state, _ = checkpoint.restore(run / "checkpoints", like, {"env": config.env, "algo": config.algo, "seed": seed})
+    return trainer, state.params, seed
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.analyze", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m experiments.analyze", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", required=True, help="a run folder (experiments.train or a sweep member)")
     p.add_argument("--rollouts", type=int, default=5, help="rollouts per task per alpha (default 5)")
     p.add_argument("--alphas", default="-3,3,13", help="LO,HI,N: the alpha grid in encoder stds (default -3,3,13)")
@@ -121,14 +113,11 @@ def main(argv=None) -> int:
         alphas = parse_alphas(args.alphas)
         trainer, params, _ = load_run(Path(args.run))
     except (ValueError, CheckpointError, cfg.ConfigError) as e:
-        if args.debug:
-            traceback.print_exc()
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return report(e, args.debug)
     import jax
 
-    report = RunAnalyzer(trainer, args.rollouts, alphas, args.reference_ace)(params, jax.random.PRNGKey(args.seed), Path(args.run), Path(args.run).name)
-    print(json.dumps({"importance": report["importance"], "embedding_efficiency": report["embedding_efficiency"]}, indent=1))
+    result = RunAnalyzer(trainer, args.rollouts, alphas, args.reference_ace)(params, jax.random.PRNGKey(args.seed), Path(args.run), Path(args.run).name)
+    print(json.dumps({"importance": result["importance"], "embedding_efficiency": result["embedding_efficiency"]}, indent=1))
     return 0
 
 

@@ -38,6 +38,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ate_jax.cli import OneLineParser  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
 from envs.wrappers import compose  # noqa: E402
@@ -140,7 +141,7 @@ def machine() -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--suite", default="envs", choices=("envs",), help="what to measure (train comes with the benchmark issue)")
     p.add_argument("--envs", default="push", help="comma-separated env names")
     p.add_argument("--batch-sizes", default="256,2048,8192", help="comma-separated numbers of envs")
@@ -156,9 +157,12 @@ def main(argv=None) -> int:
         print(json.dumps(env_throughput(name, int(n), args.steps, lock=args.lock)), flush=True)
         return 0
     names = [n for n in args.envs.split(",") if n]
-    for n in names:
-        registry.check_env_name(n)
-    sizes = [int(b) for b in args.batch_sizes.split(",")]
+    try:
+        for n in names:
+            registry.check_env_name(n)
+        sizes = [int(b) for b in args.batch_sizes.split(",")]
+    except ValueError as e:
+        p.error(str(e) if names else "--envs: give at least one env")
     for label, value in (("--steps", args.steps), ("--jobs", args.jobs), *(("--batch-sizes", b) for b in sizes)):
         if value < 1:
             p.error(f"{label} must be >= 1, got {value}")

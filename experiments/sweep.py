@@ -3,6 +3,8 @@
     python -m experiments.sweep --env pointmass [--algos te-ppo,ate-ppo] [--seeds 5]
         [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched]
         [--reference-mode] [--env-option key=value] [--out results/<name>] [--overwrite] [--no-analysis]
+        [--max-minutes M]
+    python -m experiments.sweep --resume results/<name> [--max-minutes M]
 
 All seeds (and all values of traced fields such as learning rates and
 coefficients) of one algorithm run as one jax.jit(jax.vmap(train)) call;
@@ -11,6 +13,9 @@ compiles. Writes results/<name>/: table.md, table.json, learning_curves.png,
 trajectories.png (PointMass / navigation), importance.png, and one run folder
 per member under <algo>[/<static point>]/[<traced point>/]s<seed>/ (as
 experiments.train writes, plus analysis.json, ace.png, perturbation.png).
+The command is kept in sweep.json, so `--resume` continues each member from
+its last checkpoint. Exit codes as experiments.train (3: --max-minutes
+reached; 130 / 143: stopped by a signal; both resumable).
 """
 from __future__ import annotations
 
@@ -23,21 +28,21 @@ import json  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
+from ate_jax.checkpoint import CheckpointError  # noqa: E402
+from ate_jax.cli import OneLineParser, UsageError, number, report  # noqa: E402
+from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
 
-
-class UsageError(ValueError):
-    pass
+SESSION_FLAGS = ("resume", "max_minutes", "debug")  # what may change when a sweep is resumed
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m experiments.sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="pointmass", help=f"environment: {', '.join(registry.env_names())}")
     p.add_argument("--algos", default="te-ppo,ate-ppo", help="comma-separated algorithms (default te-ppo,ate-ppo)")
     p.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
@@ -50,8 +55,27 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
     p.add_argument("--no-analysis", action="store_true", help="skip ACE / perturbation / importance")
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default every 10 chunks)")
+    p.add_argument("--resume", default=None, metavar="OUT", help="continue the sweep in folder OUT (its own command, from sweep.json)")
+    p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with checkpoints (exit code 3)")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.resume is None:
+        return args
+    given = [a for a in (argv if argv is not None else sys.argv[1:]) if a.startswith("--") and a.split("=")[0][2:].replace("-", "_") not in SESSION_FLAGS]
+    if given:
+        p.error(f"--resume takes the sweep's own settings: drop {', '.join(given)}")
+    saved_file = Path(args.resume) / "sweep.json"
+    if not saved_file.is_file():
+        p.error(f"--resume {args.resume}: no sweep.json (not a sweep folder)")
+    try:
+        saved = json.loads(saved_file.read_text())["argv"]
+        assert isinstance(saved, list) and all(isinstance(a, str) for a in saved)
+    except (json.JSONDecodeError, KeyError, TypeError, AssertionError):
+        p.error(f"--resume {args.resume}: sweep.json unreadable")
+    resumed = p.parse_args(saved)
+    resumed.out, resumed.overwrite = args.resume, True
+    resumed.resume, resumed.max_minutes, resumed.debug = args.resume, args.max_minutes, args.debug
+    return resumed
 
 
 def build_plan(args):
@@ -85,7 +109,7 @@ def build_plan(args):
     out = Path(args.out) if args.out else Path("results") / name
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not args.overwrite:
+    if out.is_dir() and any(out.iterdir()) and not args.overwrite and args.resume is None:
         raise UsageError(f"--out {out}: exists and is not empty (pass --overwrite to replace it)")
     return env, groups, trainers, out
 
@@ -165,28 +189,26 @@ def analyze_all(out: Path, trainers, groups, summaries: list[dict], title: str) 
     return columns, "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    try:
-        env, groups, trainers, out = build_plan(args)
-    except (UsageError, cfg.ConfigError, ValueError) as e:
-        if args.debug:
-            traceback.print_exc()
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: StopControl) -> int:
     from ate_jax import sweep
 
-    if out.is_dir():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
-    command = "python -m experiments.sweep " + " ".join(sys.argv[1:] if argv is None else argv)
+    if args.resume is None:
+        if out.is_dir():
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        (out / "sweep.json").write_text(json.dumps({"argv": argv}, indent=1))
+    command = "python -m experiments.sweep " + " ".join(argv)
     n_runs = sum(len(g.members) for g in groups)
-    print(f"sweep: {len(groups)} compiled group(s), {n_runs} runs -> {out}", flush=True)
+    print(f"sweep: {len(groups)} compiled group(s), {n_runs} runs -> {out}" + (" (resumed)" if args.resume else ""), flush=True)
     t0 = time.perf_counter()
     summaries = []
     for i, (g, t) in enumerate(zip(groups, trainers)):
         prefix = f"[{i + 1}/{len(groups)} {g.label} x{len(g.members)}] "
-        summaries += sweep.run_group(g, t, out, prefix, args.checkpoint_every)
+        group_summaries, stopped = sweep.run_group(g, t, out, prefix, args.checkpoint_every, resume=args.resume is not None, stop=stop)
+        if stopped is not None:
+            print(f"stopped ({stopped}) in group {g.label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
+            return stop.exit_code()
+        summaries += group_summaries
     title = f"{args.env} ({args.protocol} protocol)"
     figures(out, env, summaries, title)
     columns, sections = {}, []
@@ -198,7 +220,18 @@ def main(argv=None) -> int:
     sweep.write_table(out, table, command, sections)
     print((out / "table.md").read_text())
     print(json.dumps({"out": str(out), "runs": n_runs, "wall_s": round(table["wall_s"], 1)}))
-    return 0
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        env, groups, trainers, out = build_plan(args)
+    except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
+        return report(e, args.debug)
+    argv = json.loads((out / "sweep.json").read_text())["argv"] if args.resume else list(sys.argv[1:] if argv is None else argv)
+    stop = StopControl(args.max_minutes)
+    return run_interruptible(lambda: run_sweep(args, env, groups, trainers, out, argv, stop), stop)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,16 @@
 """Train TE-PPO or ATE-PPO on one env and write a run folder.
 
     python -m experiments.train --env pointmass --algo ate-ppo --seed 0 \
-        [--total-steps N] [--out DIR] [--set field=value ...]
+        [--total-steps N] [--out DIR] [--set field=value ...] [--max-minutes M]
+    python -m experiments.train --resume DIR [--max-minutes M]
 
 The run folder (default runs/<env>-<algo>-s<seed>-<time>/) receives
 config.json, metrics.csv, TensorBoard events (tb/), an orbax checkpoint of the
 whole train state (checkpoints/), learning_curve.png and summary.json.
+
+Exit codes: 0 done; 1 stopped on a non-finite quantity (last good checkpoint
+kept); 2 bad input; 3 --max-minutes reached (resumable); 130 / 143 stopped by
+SIGINT / SIGTERM after checkpointing (resumable).
 """
 from __future__ import annotations
 
@@ -18,30 +23,30 @@ import json
 import shutil
 import sys
 import time
-import traceback
 from pathlib import Path
 
 from ate_jax import config as cfg
 from ate_jax.checkpoint import CheckpointError
+from ate_jax.cli import OneLineParser, UsageError, number, report
+from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
 
 EPILOG_FIELDS = "\n".join(f"  {name:24s} {cfg.field_doc(name)} (default {cfg.FIELDS[name].default})" for name in cfg.FIELDS if name not in ("env", "algo"))
 
 
-class UsageError(ValueError):
-    """Bad command-line input; reported as one line, exit code 2."""
+RUN_FLAGS = ("env", "algo", "seed", "total_steps", "out", "overwrite", "overrides", "env_options", "reference_mode")  # fixed by a resumed run
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m experiments.train",
         description="Train TE-PPO / ATE-PPO (paper presets) and write a run folder.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="--set fields (names as the paper tables' argument_name):\n" + EPILOG_FIELDS,
     )
-    p.add_argument("--env", default="pointmass", help=f"environment: {', '.join(registry.env_names())} (default pointmass)")
-    p.add_argument("--algo", default="ate-ppo", help="te-ppo or ate-ppo (default ate-ppo)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--env", default=None, help=f"environment: {', '.join(registry.env_names())} (default pointmass)")
+    p.add_argument("--algo", default=None, help="te-ppo or ate-ppo (default ate-ppo)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     p.add_argument("--total-steps", type=int, default=None, help="env steps to train; sets n_epochs = total_steps // batch_size (default: the preset's n_epochs)")
     p.add_argument("--out", default=None, help="run folder (default runs/<env>-<algo>-s<seed>-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out folder")
@@ -49,8 +54,19 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--env-option", dest="env_options", action="append", default=[], metavar="KEY=VALUE", help="an option of the env itself, e.g. n_variations=50 (repeatable; same as --set env_options=...)")
     p.add_argument("--reference-mode", action="store_true", help="the authors' code variants (same as --set reference_mode=true)")
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default: every 10 chunks); one is always written at the end")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in folder DIR from its last checkpoint, with its own config")
+    p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.resume is not None:
+        given = [f"--{name.replace('_', '-')}" for name in RUN_FLAGS if getattr(args, name) is not None and getattr(args, name) is not False and getattr(args, name) != []]
+        if given:
+            p.error(f"--resume takes the run's own settings: drop {', '.join(given)}")
+    else:
+        args.env = args.env or "pointmass"
+        args.algo = args.algo or "ate-ppo"
+        args.seed = 0 if args.seed is None else args.seed
+    return args
 
 
 def build_config(args: argparse.Namespace) -> cfg.Config:
@@ -108,25 +124,50 @@ def prepare_run_dir(args: argparse.Namespace) -> Path:
     return out
 
 
+def load_resume(run: Path):
+    """(trainer, seed, initial (state, rows)) of a run folder to continue; every check before tracing."""
+    import jax
+
+    from ate_jax.runner import checkpoint_meta, read_run_config, resume_rows, seed_keys
+    from ate_jax.train import make_trainer
+
+    saved, config, seed = read_run_config(run, "--resume")
+    if saved.get("sweep_group") is not None:
+        raise UsageError(f"--resume {run}: a sweep member; resume its sweep with python -m experiments.sweep --resume {run.parent.parent}")
+    trainer = make_trainer(config, build_env(config))
+    like = jax.eval_shape(trainer.init, seed_keys(seed)[0])  # shapes only: nothing compiled before the checks pass
+    return trainer, seed, resume_rows(run, like, checkpoint_meta(trainer, seed))
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     try:
-        config = build_config(args)
-        env = build_env(config)
-        from ate_jax.train import make_trainer  # imports jax: after the cheap checks
+        if args.checkpoint_every is not None and args.checkpoint_every <= 0:
+            raise UsageError(f"--checkpoint-every {args.checkpoint_every}: must be > 0")
+        if args.resume is not None:
+            out = Path(args.resume)
+            trainer, seed, initial = load_resume(out)
+        else:
+            config = build_config(args)
+            env = build_env(config)
+            from ate_jax.train import make_trainer  # imports jax: after the cheap checks
 
-        trainer = make_trainer(config, env)
-        out = prepare_run_dir(args)
+            trainer, seed, initial = make_trainer(config, env), args.seed, None
+            out = prepare_run_dir(args)
     except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
-        if args.debug:
-            traceback.print_exc()
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return report(e, args.debug)
     from ate_jax.runner import run_training
 
-    summary = run_training(trainer, seed=args.seed, out=out, checkpoint_every=args.checkpoint_every)
-    print(json.dumps({k: summary[k] for k in ("run_dir", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))
-    return 0
+    stop = StopControl(args.max_minutes)
+    summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop), stop)
+    print(json.dumps({k: summary[k] for k in ("run_dir", "status", "iterations", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))
+    if summary["status"] == "failed":
+        print(f"error: training stopped, {summary['stopped']}; the last good checkpoint is kept in {out / 'checkpoints'}", file=sys.stderr)
+        return EXIT_FAILED
+    if summary["status"] == "interrupted":
+        print(f"stopped ({summary['stopped']}) after iteration {summary['iterations']}, checkpointed; resume with: python -m experiments.train --resume {out}", file=sys.stderr)
+        return stop.exit_code()
+    return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -1,0 +1,44 @@
+"""What every entry point shares: one-line errors (exit 2) before anything is traced."""
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from typing import Callable, NoReturn
+
+from ate_jax.stopping import EXIT_USAGE
+
+
+class UsageError(ValueError):
+    """Bad command-line input; reported as one line, exit code 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one `error: ...` line (no usage block), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {self.prog}: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def number(kind: type, minimum=0, strict: bool = True) -> Callable[[str], object]:
+    """An argparse `type`: a finite int / float > minimum (>= with strict=False)."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {'an integer' if kind is int else 'a number'}") from None
+        if not (value == value and abs(value) != float("inf")) or (value <= minimum if strict else value < minimum):
+            raise argparse.ArgumentTypeError(f"{text}: must be {'>' if strict else '>='} {minimum}")
+        return value
+
+    return parse
+
+
+def report(error: BaseException, debug: bool) -> int:
+    """Prints a caught input error as one line (with the traceback under --debug); returns exit code 2."""
+    if debug:
+        traceback.print_exc()
+    print(f"error: {error}", file=sys.stderr)
+    return EXIT_USAGE
