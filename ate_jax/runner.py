@@ -81,7 +81,7 @@ def train_in_chunks(run_chunk, state, start: int, n_epochs: int, log_every: int,
                 save(state, done)
             return LoopEnd(state, done, "non-finite")
         state, done = new_state, done + n
-        reason = stop.reason() if stop is not None else None
+        reason = stop.reason() if stop is not None and done < n_epochs else None  # a finished run is not interrupted
         if done - last_saved >= every or done == n_epochs or reason:
             save(state, done)
             last_saved = done

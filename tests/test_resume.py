@@ -201,3 +201,20 @@ def test_truncated_checkpoint_is_refused_in_one_line(uninterrupted, tmp_path, ca
     assert cli.main(["--resume", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: checkpoint ") and "unreadable" in err and "\n" not in err, err
+
+
+def test_sweep_resumes_per_member_to_the_uninterrupted_result(tmp_path, capsys):
+    from experiments import sweep as sweep_cli
+
+    args = ["--env", "pointmass", "--algos", "ate-ppo", "--seeds", "2", "--no-analysis", "--checkpoint-every", "1",
+            "--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
+    assert sweep_cli.main(args + ["--out", str(tmp_path / "whole")]) == 0
+    assert sweep_cli.main(args + ["--out", str(tmp_path / "cut"), "--max-minutes", "0.0001"]) == 3  # one chunk, then the limit
+    assert "resume with: python -m experiments.sweep --resume" in capsys.readouterr().err
+    codes = []
+    while not codes or codes[-1] == 3:
+        codes.append(sweep_cli.main(["--resume", str(tmp_path / "cut"), "--max-minutes", "0.0001"]))
+    assert codes == [3, 3, 0]  # iterations 2, 3, then 4 and the tables
+    for seed in ("s0", "s1"):
+        assert bitwise_equal(final_params(tmp_path / "whole" / "ate-ppo" / seed), final_params(tmp_path / "cut" / "ate-ppo" / seed))
+    assert json.loads((tmp_path / "cut" / "table.json").read_text()).keys() == json.loads((tmp_path / "whole" / "table.json").read_text()).keys()
