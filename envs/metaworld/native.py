@@ -148,8 +148,16 @@ def mjx_reset_obs(env, tasks: list[NativeTask]) -> np.ndarray:
             continue
         variations = jnp.asarray([tasks[i].variation for i in rows], jnp.int32)
         keys = jax.random.split(jax.random.PRNGKey(0), len(rows))  # reset ignores the key: variations are data
-        out[rows] = np.asarray(jax.jit(jax.vmap(scene.reset))(keys, variations).obs)
+        out[rows] = np.asarray(_batched_reset(scene)(keys, variations).obs)
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _batched_reset(scene):
+    """The jitted vmapped reset of a scene, kept per (equal) scene: a rebuilt env of a reloaded run does not compile again."""
+    import jax
+
+    return jax.jit(jax.vmap(scene.reset))
 
 
 class ResetMismatch(ValueError):
