@@ -89,22 +89,25 @@ def check_native(env_name: str) -> None:
         raise ValueError(f"env {env_name!r} has no native metaworld backend: only mt5 and {', '.join(catalog.TASKS)} do")
 
 
-def _scenes(env) -> tuple[Any, ...]:
-    """The SawyerEnv of each task id's scene: mt5 has one per task id, a single task one for all."""
+def _is_multi_scene(env) -> bool:
+    """mt5 (MultiSceneTasks): one scene per task id; otherwise one SawyerEnv whose task ids are variations."""
     from envs.metaworld.multitask import MultiSceneTasks
 
-    return env.scenes if isinstance(env, MultiSceneTasks) else (env,)
+    return isinstance(env, MultiSceneTasks)
+
+
+def _scenes(env) -> tuple[Any, ...]:
+    return env.scenes if _is_multi_scene(env) else (env,)
 
 
 def tasks_of(env) -> list[NativeTask]:
     """The native tasks of a built Meta-World env (SawyerEnv or MultiSceneTasks), in task-id order."""
     names = env.tasks.names
-    scenes = _scenes(env)
-    if len(scenes) > 1:  # mt5: task id = scene, variations drawn per episode
+    if _is_multi_scene(env):  # mt5: task id = scene, variations drawn per episode
         return [
-            NativeTask(k, names[k], s.task.metaworld_name, v, s.variation_seed) for k, s in enumerate(scenes) for v in range(s.n_variations)
+            NativeTask(k, names[k], s.task.metaworld_name, v, s.variation_seed) for k, s in enumerate(env.scenes) for v in range(s.n_variations)
         ]
-    (s,) = scenes
+    s = env
     return [NativeTask(v, names[v], s.task.metaworld_name, v, s.variation_seed) for v in range(s.n_variations)]
 
 
@@ -140,10 +143,10 @@ def mjx_reset_obs(env, tasks: list[NativeTask]) -> np.ndarray:
     import jax
     import jax.numpy as jnp
 
-    scenes = _scenes(env)
+    multi = _is_multi_scene(env)
     out = np.zeros((len(tasks), env.obs_size), np.float32)
-    for k, scene in enumerate(scenes):
-        rows = [i for i, t in enumerate(tasks) if len(scenes) == 1 or t.task_id == k]
+    for k, scene in enumerate(_scenes(env)):
+        rows = [i for i, t in enumerate(tasks) if not multi or t.task_id == k]
         if not rows:
             continue
         variations = jnp.asarray([tasks[i].variation for i in rows], jnp.int32)
