@@ -3,6 +3,7 @@
 #   make test
 #   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
 #   make paper [PAPER_ENVS=pointmass,navigation]   (add mt5 on a GPU)
+#   make transfer FROM=results/mt5-paper   (its te-ppo/s0 and ate-ppo/s0 -> the four transfer tasks; GPU)
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -13,7 +14,7 @@ ARGS   ?=
 SEEDS  ?= 5
 PAPER_ENVS ?= pointmass,navigation
 
-.PHONY: train test sweep paper install clean
+.PHONY: train test sweep paper transfer install clean
 
 # Re-install whenever pyproject.toml changes.
 $(VENV)/.installed: pyproject.toml
@@ -32,6 +33,13 @@ sweep: $(VENV)/.installed
 
 paper: $(VENV)/.installed
 	$(PY) -m experiments.paper --envs $(PAPER_ENVS) --seeds $(SEEDS) $(ARGS)
+
+FROM ?= results/mt5-paper
+TRANSFER_TASKS ?= push-wall coffee-button push-back faucet-open
+transfer: $(VENV)/.installed
+	for algo in te-ppo ate-ppo; do for task in $(TRANSFER_TASKS); do \
+		$(PY) -m experiments.transfer --from $(FROM)/$$algo/s0 --task $$task --overwrite $(ARGS) || exit 1; \
+	done; done
 
 # CPU only, tiny batches (CI has no GPU and 2 cores).
 test: $(VENV)/.installed

@@ -13,7 +13,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -36,7 +36,7 @@ from ate_jax.runner import (
     write_summary,
 )
 from ate_jax.stopping import StopControl
-from ate_jax.train import TRACED_FIELDS, Trainer, hyper_from_config, make_trainer
+from ate_jax.train import TRACED_FIELDS, Trainer, TrainState, hyper_from_config, make_trainer
 
 PROTOCOLS = ("paper", "matched")
 
@@ -45,6 +45,13 @@ PAPER = {
     "navigation": {"return": {"te-ppo": (-170.03, 47.98), "ate-ppo": (-102.39, 44.44)}, "embedding_efficiency": {"te-ppo": 1.97e-1, "ate-ppo": 8.13e-1}},
     "pointmass": {"embedding_efficiency": {"te-ppo": 5.88e-15, "ate-ppo": 1.87e-2}},
     "mt5": {"success": {"te-ppo": (0.20, 0.01), "ate-ppo": (0.41, 0.08)}, "embedding_efficiency": {"te-ppo": 4.99e-16, "ate-ppo": 8.95e-8}},
+}
+# the paper's transfer table: average return after 10 fine-tuning epochs, by the source model's algorithm
+PAPER_TRANSFER = {
+    "push-wall": {"te-ppo": (2.54, 0.02), "ate-ppo": (2.69, 0.18)},
+    "coffee-button": {"te-ppo": (37.21, 0.82), "ate-ppo": (80.91, 2.80)},
+    "push-back": {"te-ppo": (0.85, 0.01), "ate-ppo": (0.89, 0.05)},
+    "faucet-open": {"te-ppo": (474.41, 269.73), "ate-ppo": (584.29, 237.43)},
 }
 
 
@@ -176,11 +183,19 @@ def _resume_group(dirs: list[Path], state, metas: list[dict]):
 
 
 def run_group(
-    group: Group, trainer: Trainer, root: Path, prefix: str = "", checkpoint_every: int | None = None, resume: bool = False, stop: StopControl | None = None
+    group: Group,
+    trainer: Trainer,
+    root: Path,
+    prefix: str = "",
+    checkpoint_every: int | None = None,
+    resume: bool = False,
+    stop: StopControl | None = None,
+    prepare: Callable[[TrainState], TrainState] | None = None,
 ) -> tuple[list[dict] | None, str | None]:
     """Trains all members of `group` as one vmapped call in chunks; writes each member's run folder.
 
-    With `resume`, continues from the members' checkpoints. Returns (the members' summaries, with
+    `prepare` edits each member's fresh state before training (the transfer experiment copies a
+    source run's weights in). With `resume`, continues from the members' checkpoints. Returns (the members' summaries, with
     `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
     group) and the stop reason (None when the group finished).
     """
@@ -191,6 +206,8 @@ def run_group(
     keys = [seed_keys(m.seed) for m in members]
     k_train, k_eval = jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
     state = jax.jit(jax.vmap(trainer.init))(k_train, _stack([hyper_from_config(mc) for mc in configs]))
+    if prepare is not None:
+        state = _stack([prepare(_member(state, i)) for i in range(len(members))])
     run = jax.jit(lambda s, n: jax.vmap(lambda x: trainer.run(x, n))(s), static_argnums=1)
 
     dirs = [root / group.label / m.label for m in members]

@@ -8,6 +8,7 @@ import random
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,8 +34,14 @@ def train_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "experiments.train", *args]
 
 
+# one persistent compilation cache for this module's subprocesses: each run compiles the same
+# tiny training step, so only the first pays for it (the executables, hence results, are the same)
+COMPILE_CACHE = tempfile.mkdtemp(prefix="ate-jax-test-cache-")
+
+
 def child_env() -> dict:
-    return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
+    cache = {"JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+    return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT), **cache}
 
 
 def run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
@@ -63,10 +70,11 @@ def uninterrupted(tmp_path_factory) -> Path:
     return out
 
 
-def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path):
-    out = tmp_path / "again"
-    done = run(train_cmd(*TINY, "--seed", "3", "--out", str(out)))
-    assert done.returncode == 0, done.stderr
+def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path, capsys):
+    from experiments import train as cli
+
+    out = tmp_path / "again"  # this process (the reference ran in a subprocess), compiled afresh
+    assert cli.main([*TINY, "--seed", "3", "--out", str(out)]) == 0
     assert bitwise_equal(final_params(out), final_params(uninterrupted))
     assert (out / "metrics.csv").read_text().count("\n") == (uninterrupted / "metrics.csv").read_text().count("\n")
 

@@ -45,3 +45,35 @@ def test_missing_paths_and_dtypes_are_kept_and_reported():
     np.testing.assert_array_equal(params["a"], 1.0)
     np.testing.assert_array_equal(params["b"], 0.0)
     np.testing.assert_array_equal(target["a"], 0.0)  # inputs unchanged
+
+
+def test_transfer_cli_fine_tunes_every_seed_from_the_source(tmp_path, capsys):
+    """PointMass -> PointMass stands in for MT5 -> a transfer task (same code path, no MJX compile):
+    the target keeps the source's network fields, every matching leaf is copied, seeds are vmapped."""
+    import json
+
+    from ate_jax.train import TRACE_COUNT
+    from experiments import train as train_cli
+    from experiments import transfer
+
+    tiny = ["--set", "batch_size=800", "--set", "opt_epochs=1", "--set", "eval_episodes=1", "--set", "log_every=1"]
+    source = tmp_path / "source"
+    assert train_cli.main(["--algo", "ate-ppo", "--out", str(source), "--set", "n_epochs=2", "--set", "latent_length=3", *tiny]) == 0
+    out = tmp_path / "transfer"
+    traces = TRACE_COUNT["iteration"]
+    assert transfer.main(["--from", str(source), "--task", "pointmass", "--epochs", "2", "--seeds", "2", "--out", str(out), *tiny]) == 0
+    assert TRACE_COUNT["iteration"] == traces + 1  # both seeds in one compile
+    moved = json.loads((out / "transfer.json").read_text())
+    assert moved["kept"] == [] and any(p.startswith(".inference") for p in moved["copied"]) and any(p.startswith(".policy") for p in moved["copied"])
+    t = json.loads((out / "table.json").read_text())
+    assert t["source_algo"] == "ate-ppo" and t["fine_tune_algo"] == "te-ppo" and t["seeds"] == 2
+    assert t["eval_return_det"]["n"] == 2 and t["paper_return"] is None  # the paper has no PointMass transfer row
+    for seed in ("s0", "s1"):
+        saved = json.loads((out / "te-ppo" / seed / "config.json").read_text())
+        assert saved["config"]["latent_length"] == 3 and saved["config"]["n_epochs"] == 2  # the source's shape, --epochs
+
+    # a target whose observations differ from the source's cannot take its weights
+    capsys.readouterr()
+    assert transfer.main(["--from", str(source), "--task", "navigation", "--out", str(tmp_path / "nav")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --task navigation: obs / action sizes 2 / 2, the source's 3 / 2") and "\n" not in err, err
