@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 import traceback
 from typing import Callable, NoReturn
 
@@ -42,3 +43,22 @@ def report(error: BaseException, debug: bool) -> int:
         traceback.print_exc()
     print(f"error: {error}", file=sys.stderr)
     return EXIT_USAGE
+
+
+COMPILE_CACHE_NAME = ".jax-cache"
+
+
+def enable_compile_cache(results_root: Path) -> Path | None:
+    """jax's persistent compilation cache in `results_root`/.jax-cache (the run folder's parent), so a
+    rerun, a resume or another seed of the same shapes skips XLA compilation. An explicit
+    JAX_COMPILATION_CACHE_DIR wins. Returns the folder used (None if left to the environment)."""
+    import os
+
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return None
+    import jax
+
+    folder = Path(results_root) / COMPILE_CACHE_NAME
+    folder.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    return folder

@@ -96,7 +96,7 @@ def _duration(seconds: float) -> str:
 class Progress:
     """One line per chunk: iteration, env steps, return, success, env-steps/s, ETA."""
 
-    def __init__(self, total_iterations: int, steps_per_iteration: int, stream=sys.stdout, prefix: str = ""):
+    def __init__(self, total_iterations: int, steps_per_iteration: int, stream=None, prefix: str = ""):
         self.prefix = prefix
         self.total = total_iterations
         self.steps_per_iteration = steps_per_iteration
@@ -119,5 +119,5 @@ class Progress:
             f"{rate:10,.0f} steps/s  elapsed {_duration(now - self._start)}  "
             f"ETA {_duration(eta) if eta == eta else '?'}"
         )
-        print(line, file=self.stream, flush=True)
+        print(line, file=self.stream or sys.stdout, flush=True)  # sys.stdout as it is now (tests swap it)
         return line

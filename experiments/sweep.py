@@ -34,11 +34,11 @@ import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
 from ate_jax.checkpoint import CheckpointError  # noqa: E402
-from ate_jax.cli import OneLineParser, UsageError, number, report  # noqa: E402
+from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
 
-SESSION_FLAGS = ("resume", "max_minutes", "debug")  # what may change when a sweep is resumed
+SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache")  # what may change when a sweep is resumed
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -57,6 +57,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default every 10 chunks)")
     p.add_argument("--resume", default=None, metavar="OUT", help="continue the sweep in folder OUT (its own command, from sweep.json)")
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with checkpoints (exit code 3)")
+    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
     args = p.parse_args(argv)
     if args.resume is None:
@@ -74,7 +75,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--resume {args.resume}: sweep.json unreadable")
     resumed = p.parse_args(saved)
     resumed.out, resumed.overwrite = args.resume, True
-    resumed.resume, resumed.max_minutes, resumed.debug = args.resume, args.max_minutes, args.debug
+    resumed.resume, resumed.max_minutes, resumed.debug, resumed.no_compile_cache = args.resume, args.max_minutes, args.debug, args.no_compile_cache
     return resumed
 
 
@@ -230,6 +231,8 @@ def main(argv=None) -> int:
     except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
         return report(e, args.debug)
     argv = json.loads((out / "sweep.json").read_text())["argv"] if args.resume else list(sys.argv[1:] if argv is None else argv)
+    if not args.no_compile_cache:
+        enable_compile_cache(out.absolute().parent)
     stop = StopControl(args.max_minutes)
     return run_interruptible(lambda: run_sweep(args, env, groups, trainers, out, argv, stop), stop)
 

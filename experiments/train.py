@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ate_jax import config as cfg
 from ate_jax.checkpoint import CheckpointError
-from ate_jax.cli import OneLineParser, UsageError, number, report
+from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
 
@@ -56,6 +56,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default: every 10 chunks); one is always written at the end")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in folder DIR from its last checkpoint, with its own config")
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
+    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache (jax's persistent compilation cache)")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     args = p.parse_args(argv)
     if args.resume is not None:
@@ -158,6 +159,8 @@ def main(argv=None) -> int:
         return report(e, args.debug)
     from ate_jax.runner import run_training
 
+    if not args.no_compile_cache:
+        enable_compile_cache(out.absolute().parent)
     stop = StopControl(args.max_minutes)
     summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop), stop)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "iterations", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))

@@ -27,7 +27,7 @@ from pathlib import Path  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
 from ate_jax.checkpoint import CheckpointError  # noqa: E402
-from ate_jax.cli import OneLineParser, UsageError, number, report  # noqa: E402
+from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
 
@@ -176,6 +176,7 @@ def main(argv=None) -> int:
     except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
         return report(e, args.debug)
     command = "python -m experiments.transfer " + " ".join(sys.argv[1:] if argv is None else argv)
+    enable_compile_cache(out.absolute().parent)
     stop = StopControl()
     return run_interruptible(lambda: run_transfer(args, source, trainer, group, out, command, stop), stop)
 
