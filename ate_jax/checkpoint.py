@@ -37,7 +37,11 @@ def _rows_array(rows: list[dict[str, float]]) -> tuple[list[str], np.ndarray]:
 
 
 def save(directory: str | os.PathLike, step: int, state: Any, meta: dict, rows: list[dict[str, float]] | None = None) -> None:
-    """Saves `state` (and the metric `rows` of iterations 1..step) as step `step`; blocks until written."""
+    """Saves `state` (and the metric `rows` of iterations 1..step) as step `step`; blocks until written.
+
+    Arrays are saved from the host, without their device placement, so a checkpoint written on a GPU
+    or by a sharded sweep restores on any machine."""
+    state = jax.device_get(state)
     manager = _manager(directory)
     columns, values = _rows_array(rows or [])
     meta = {**meta, "schema_version": SCHEMA_VERSION, "step": int(step), "metric_columns": columns}

@@ -154,6 +154,17 @@ def check(groups: list[Group], env) -> list[Trainer]:
     return trainers
 
 
+def place_members(tree, n_members: int):
+    """Spreads the members axis (leading) over all local devices with a 1-d Mesh, where it divides
+    evenly; XLA then runs each device's members and keeps the outputs sharded. On one device
+    (or when the count does not divide) the tree is left as it is."""
+    devices = jax.devices()
+    if len(devices) < 2 or n_members % len(devices):
+        return tree
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("members",))
+    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("members")))
+
+
 def _stack(trees):
     return jax.tree.map(lambda *x: jnp.stack(x), *trees)
 
@@ -191,11 +202,13 @@ def run_group(
     resume: bool = False,
     stop: StopControl | None = None,
     prepare: Callable[[TrainState], TrainState] | None = None,
+    shard: bool = True,
 ) -> tuple[list[dict] | None, str | None]:
     """Trains all members of `group` as one vmapped call in chunks; writes each member's run folder.
 
     `prepare` edits each member's fresh state before training (the transfer experiment copies a
-    source run's weights in). With `resume`, continues from the members' checkpoints. Returns (the members' summaries, with
+    source run's weights in). With `resume`, continues from the members' checkpoints. With
+    `shard`, the members are spread over all local devices (`place_members`). Returns (the members' summaries, with
     `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
     group) and the stop reason (None when the group finished).
     """
@@ -221,6 +234,8 @@ def run_group(
             d.mkdir(parents=True, exist_ok=True)
             write_run_config(d, trainer, meta, {"sweep_group": group.label, "sweep_point": m.point})
     start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
+    if shard:
+        state = place_members(state, len(members))
     sinks = [(CsvSink(d / "metrics.csv"), TensorBoardSink(d / "tb")) for d in dirs]
     progress = Progress(c.n_epochs, c.batch_size * len(members), prefix=prefix)
     t_start = time.perf_counter()

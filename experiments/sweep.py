@@ -38,7 +38,7 @@ from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number,
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
 
-SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache")  # what may change when a sweep is resumed
+SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard")  # what may change when a sweep is resumed
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -58,6 +58,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--resume", default=None, metavar="OUT", help="continue the sweep in folder OUT (its own command, from sweep.json)")
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with checkpoints (exit code 3)")
     p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache")
+    p.add_argument("--no-shard", action="store_true", help="keep all members on the first device (default: spread over all local devices where the member count divides evenly)")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
     args = p.parse_args(argv)
     if args.resume is None:
@@ -75,7 +76,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--resume {args.resume}: sweep.json unreadable")
     resumed = p.parse_args(saved)
     resumed.out, resumed.overwrite = args.resume, True
-    resumed.resume, resumed.max_minutes, resumed.debug, resumed.no_compile_cache = args.resume, args.max_minutes, args.debug, args.no_compile_cache
+    for name in SESSION_FLAGS:
+        setattr(resumed, name, getattr(args, name))
     return resumed
 
 
@@ -205,7 +207,7 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
     summaries = []
     for i, (g, t) in enumerate(zip(groups, trainers)):
         prefix = f"[{i + 1}/{len(groups)} {g.label} x{len(g.members)}] "
-        group_summaries, stopped = sweep.run_group(g, t, out, prefix, args.checkpoint_every, resume=args.resume is not None, stop=stop)
+        group_summaries, stopped = sweep.run_group(g, t, out, prefix, args.checkpoint_every, resume=args.resume is not None, stop=stop, shard=not args.no_shard)
         if stopped is not None:
             print(f"stopped ({stopped}) in group {g.label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
             return stop.exit_code()
