@@ -433,7 +433,7 @@ class Trainer:
             finite={},
             all_finite=jnp.zeros((), bool),
         )
-        return m.replace(all_finite=_all_finite(params) & _all_finite(m))
+        return m.replace(all_finite=_all_finite(m))  # the parameters' flags join in `iteration` (Metrics.finite)
 
     def run(self, state: TrainState, n_iterations: int) -> tuple[TrainState, Metrics]:
         """`n_iterations` iterations in one lax.scan; metrics stacked [n]."""

@@ -19,8 +19,6 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ate_jax import config as cfg  # noqa: E402
-from ate_jax.checkpoint import CheckpointError  # noqa: E402
 from ate_jax.cli import OneLineParser, report  # noqa: E402
 
 
@@ -112,7 +110,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--seed {args.seed}: must be >= 0")
         alphas = parse_alphas(args.alphas)
         trainer, params, _ = load_run(Path(args.run))
-    except (ValueError, CheckpointError, cfg.ConfigError) as e:
+    except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     import jax
 

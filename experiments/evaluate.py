@@ -33,7 +33,6 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Callable  # noqa: E402
 
-from ate_jax import config as cfg  # noqa: E402
 from ate_jax.checkpoint import CheckpointError  # noqa: E402
 from ate_jax.cli import OneLineParser, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK  # noqa: E402
@@ -145,7 +144,7 @@ def main(argv=None) -> int:
         from experiments.analyze import load_run
 
         trainer, params, seed = load_run(run)
-    except (ValueError, CheckpointError, cfg.ConfigError) as e:
+    except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     from ate_jax.checkpoint import latest_step
     from ate_jax.runner import eval_key, seed_keys

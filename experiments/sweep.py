@@ -32,8 +32,6 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ate_jax import config as cfg  # noqa: E402
-from ate_jax.checkpoint import CheckpointError  # noqa: E402
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
@@ -230,7 +228,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         env, groups, trainers, out = build_plan(args)
-    except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
+    except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     argv = json.loads((out / "sweep.json").read_text())["argv"] if args.resume else list(sys.argv[1:] if argv is None else argv)
     if not args.no_compile_cache:

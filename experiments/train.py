@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 from ate_jax import config as cfg
-from ate_jax.checkpoint import CheckpointError
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
@@ -155,7 +154,7 @@ def main(argv=None) -> int:
 
             trainer, seed, initial = make_trainer(config, env), args.seed, None
             out = prepare_run_dir(args)
-    except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
+    except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     from ate_jax.runner import run_training
 

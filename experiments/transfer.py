@@ -26,7 +26,6 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
-from ate_jax.checkpoint import CheckpointError  # noqa: E402
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
@@ -141,9 +140,10 @@ def run_transfer(args, source, trainer, group, out: Path, command: str, stop: St
         shutil.rmtree(out)
     out.mkdir(parents=True)
     reports = []
+    source_params = jax.device_get(src_params)
 
     def prepare(state):
-        params, rep = transfer_params(jax.device_get(src_params), state.params)
+        params, rep = transfer_params(source_params, state.params)
         reports.append(rep)
         return state.replace(params=params)
 
@@ -173,7 +173,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         source, trainer, group, out = plan(args)
-    except (UsageError, cfg.ConfigError, CheckpointError, ValueError) as e:
+    except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     command = "python -m experiments.transfer " + " ".join(sys.argv[1:] if argv is None else argv)
     enable_compile_cache(out.absolute().parent)
