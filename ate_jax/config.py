@@ -33,8 +33,18 @@ class Config:
     # --- general (paper tables)
     discount: float = _f(0.99, "discount gamma", gt=0.0, le=1.0)
     gae_lambda: float = _f(0.98, "GAE lambda (reference code: 0.98)", ge=0.0, le=1.0)
-    batch_size: int = _f(4000, "env steps per iteration = episodes x max episode length; a whole number of episodes per task", gt=0)
-    n_epochs: int = _f(600, "training iterations (garage's n_epochs); --total-steps sets it to total_steps // batch_size", gt=0)
+    batch_size: int = _f(4000, "env steps per update (per iteration x rollouts_per_iteration) = episodes x max episode length; a whole number of episodes per task", gt=0)
+    n_epochs: int = _f(600, "training iterations (garage's n_epochs); --total-steps sets it to total_steps // (batch_size * rollouts_per_iteration)", gt=0)
+    rollouts_per_iteration: int = _f(
+        1,
+        "paper batches collected by one rollout (GPU presets, <env>/<algo>/gpu: a GPU rollout is latency-bound): an iteration "
+        "rolls out rollouts_per_iteration x batch_size env steps, cuts them into slices of batch_size (every task equally) and "
+        "runs the paper's whole update once per slice, in turn; n_epochs counts these iterations. Trade-off: slice j trains on "
+        "data j updates old (the PPO ratio's old policy is the rollout's, so it stays importance-weighted but clips more; "
+        "protagonist_old_policy=post-adversary takes this update's post-adversary policy instead) and the adversary/protagonist "
+        "alternation runs k times per rollout; 1 = the paper",
+        gt=0,
+    )
     # --- networks
     enc_hidden_sizes: tuple[int, ...] = _f((20, 20), "encoder hidden sizes")
     inf_hidden_sizes: tuple[int, ...] = _f((20, 20), "inference network hidden sizes")
@@ -86,6 +96,15 @@ class Config:
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
+
+    @property
+    def env_steps_per_iteration(self) -> int:
+        """Env steps one iteration simulates: batch_size per update, rollouts_per_iteration updates."""
+        return self.batch_size * self.rollouts_per_iteration
+
+    @property
+    def total_env_steps(self) -> int:
+        return self.n_epochs * self.env_steps_per_iteration
 
 
 FIELDS: dict[str, dataclasses.Field] = {f.name: f for f in dataclasses.fields(Config)}
@@ -148,8 +167,14 @@ class Derived:
 
     n_tasks: int
     episode_length: int
-    n_episodes: int  # per iteration, all tasks
-    episodes_per_task: int
+    n_episodes: int  # per update (batch_size env steps: one slice of an iteration's rollout), all tasks
+    episodes_per_task: int  # per update
+    rollouts_per_iteration: int = 1  # updates (slices) per iteration
+
+    @property
+    def rollout_episodes_per_task(self) -> int:
+        """Episodes per task in one iteration's rollout (the composed env's batch)."""
+        return self.episodes_per_task * self.rollouts_per_iteration
 
 
 def validate(config: Config, n_tasks: int, episode_length: int) -> Derived:
@@ -169,7 +194,7 @@ def validate(config: Config, n_tasks: int, episode_length: int) -> Derived:
             raise ConfigError(f"{lo}={getattr(config, lo)}: must be <= {hi}={getattr(config, hi)}")
     if config.learn_encoder_std and not (config.embedding_min_std <= config.embedding_init_std <= config.embedding_max_std):
         raise ConfigError(f"embedding_init_std={config.embedding_init_std}: must lie in [embedding_min_std, embedding_max_std]")
-    return Derived(n_tasks, episode_length, n_episodes, n_episodes // n_tasks)
+    return Derived(n_tasks, episode_length, n_episodes, n_episodes // n_tasks, config.rollouts_per_iteration)
 
 
 def parse_value(name: str, text: str) -> Any:
@@ -227,23 +252,38 @@ def _table_name(env: str) -> str | None:
     return "mt5" if env in catalog.TASKS else None
 
 
+# GPU variants (`<env>/<algo>/gpu`): the paper row collecting k paper iterations per rollout
+# (rollouts_per_iteration=k) and n_epochs / k iterations, so the total env steps and every update's
+# sample stay the paper's. MT5: 20 x 50 envs = 1000 envs per rollout, 1000 -> 50 iterations.
+GPU_ROLLOUTS_PER_ITERATION: dict[str, int] = {"pointmass": 8, "navigation": 8, "mt5": 20}
+GPU_SUFFIX = "gpu"
+
+
 def preset_names() -> tuple[str, ...]:
-    return tuple(f"{env}/{algo}" for env in _TABLES for algo in ALGOS)
+    paper = tuple(f"{env}/{algo}" for env in _TABLES for algo in ALGOS)
+    return paper + tuple(f"{name}/{GPU_SUFFIX}" for name in paper)
 
 
 def preset(name: str) -> Config:
-    """`<env>/<algo>`, e.g. `pointmass/te-ppo`: the paper's table row as a Config.
+    """`<env>/<algo>[/gpu]`, e.g. `pointmass/te-ppo`: the paper's table row as a Config.
 
     A single Meta-World task (`push/te-ppo`, `push-wall/ate-ppo`, ...) takes the MT5 row with its own env name.
+    `/gpu` (`mt5/ate-ppo/gpu`): the same row with rollouts_per_iteration = GPU_ROLLOUTS_PER_ITERATION[table]
+    and n_epochs divided by it: the paper's total env steps and per-update batch, fewer, wider rollouts.
     """
-    env, _, algo = name.partition("/")
+    env, _, rest = name.partition("/")
+    algo, _, variant = rest.partition("/")
     table_name = _table_name(env)
-    if table_name is None or algo not in ALGOS:
-        raise ConfigError(f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>)")
+    if table_name is None or algo not in ALGOS or variant not in ("", GPU_SUFFIX):
+        raise ConfigError(f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>[/gpu])")
     table = _TABLES[table_name]
     values = {**table["common"], **table[algo]}
     # the adversary's alpha' defaults to the encoder entropy coefficient, as in the reference
     values.setdefault("ad_mi_coeff", values["enc_ent_coeff"])
+    if variant == GPU_SUFFIX:
+        k = GPU_ROLLOUTS_PER_ITERATION[table_name]
+        assert values["n_epochs"] % k == 0, (table_name, k)  # the paper's total env steps exactly
+        values.update(rollouts_per_iteration=k, n_epochs=values["n_epochs"] // k)
     return Config(env=env, algo=algo, **values)
 
 
@@ -251,11 +291,23 @@ def has_preset(env: str) -> bool:
     return _table_name(env) is not None
 
 
+# Fields added after checkpoints and run folders were first written: `to_dict` leaves them out while
+# they hold their default, so a config that doesn't use them serialises as before and older
+# checkpoints (whose saved config the restore compares with `to_dict` of the current one) still
+# restore; `from_dict` fills any missing field with its default.
+_OMITTED_AT_DEFAULT = ("rollouts_per_iteration",)
+
+
 def to_dict(config: Config) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()}
+    values = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()}
+    for name in _OMITTED_AT_DEFAULT:
+        if values[name] == FIELDS[name].default and type(values[name]) is type(FIELDS[name].default):
+            del values[name]
+    return values
 
 
 def from_dict(values: dict[str, Any]) -> Config:
+    """The Config of `to_dict`'s output; missing fields take their defaults (older run folders)."""
     unknown = set(values) - set(FIELDS)
     if unknown:
         raise ConfigError(f"unknown config field(s) {sorted(unknown)}")

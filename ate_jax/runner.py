@@ -141,7 +141,7 @@ def run_training(
         state, rows = initial[0], list(initial[1])
     run = jax.jit(trainer.run, static_argnums=1)
     csv_sink, tb_sink = CsvSink(out / "metrics.csv"), TensorBoardSink(out / "tb")
-    progress = Progress(c.n_epochs, c.batch_size)
+    progress = Progress(c.n_epochs, c.env_steps_per_iteration)
     failure: list[str] = []
 
     def on_chunk(metrics, done: int) -> bool:

@@ -38,7 +38,7 @@ from ate_jax.runner import (
 from ate_jax.stopping import StopControl
 from ate_jax.train import TRACED_FIELDS, Trainer, TrainState, hyper_from_config, make_trainer
 
-PROTOCOLS = ("paper", "matched")
+PROTOCOLS = ("paper", "matched", "gpu")
 
 # What the paper printed (REFERENCE.md "Headline figures"): (mean, std) or a value.
 PAPER = {
@@ -89,13 +89,16 @@ class Group:
 
 
 def base_config(env: str, algo: str, protocol: str) -> cfg.Config:
-    """`paper`: each algorithm's own preset; `matched`: ATE-PPO's preset for both (REFERENCE.md's confound)."""
+    """`paper`: each algorithm's own preset; `matched`: ATE-PPO's preset for both (REFERENCE.md's confound);
+    `gpu`: each algorithm's GPU preset (`<env>/<algo>/gpu`: the paper's total env steps and per-update
+    batch, rollouts_per_iteration paper batches collected per rollout)."""
     if protocol not in PROTOCOLS:
         raise cfg.ConfigError(f"protocol {protocol!r}: expected one of {', '.join(PROTOCOLS)}")
-    source = algo if protocol == "paper" else "ate-ppo"
+    source = "ate-ppo" if protocol == "matched" else algo
+    suffix = f"/{cfg.GPU_SUFFIX}" if protocol == "gpu" else ""
     if not cfg.has_preset(env):
         return cfg.Config(env=env, algo=algo)
-    return cfg.preset(f"{env}/{source}").replace(algo=algo)
+    return cfg.preset(f"{env}/{source}{suffix}").replace(algo=algo)
 
 
 def parse_sets(items: Sequence[str]) -> dict[str, tuple]:
@@ -203,12 +206,14 @@ def run_group(
     stop: StopControl | None = None,
     prepare: Callable[[TrainState], TrainState] | None = None,
     shard: bool = True,
+    until_now: bool = False,
 ) -> tuple[list[dict] | None, str | None]:
     """Trains all members of `group` as one vmapped call in chunks; writes each member's run folder.
 
     `prepare` edits each member's fresh state before training (the transfer experiment copies a
     source run's weights in). With `resume`, continues from the members' checkpoints. With
-    `shard`, the members are spread over all local devices (`place_members`). Returns (the members' summaries, with
+    `shard`, the members are spread over all local devices (`place_members`). With `until_now` (and
+    `resume`), trains no further: the members are evaluated where their checkpoints stand. Returns (the members' summaries, with
     `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
     group) and the stop reason (None when the group finished).
     """
@@ -234,10 +239,13 @@ def run_group(
             d.mkdir(parents=True, exist_ok=True)
             write_run_config(d, trainer, meta, {"sweep_group": group.label, "sweep_point": m.point})
     start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
+    if until_now and start == 0:
+        raise ValueError(f"--until-now: group {group.label} has no checkpoint to evaluate (in {root / group.label})")
+    end_epoch = start if until_now else c.n_epochs
     if shard:
         state = place_members(state, len(members))
     sinks = [(CsvSink(d / "metrics.csv"), TensorBoardSink(d / "tb")) for d in dirs]
-    progress = Progress(c.n_epochs, c.batch_size * len(members), prefix=prefix)
+    progress = Progress(c.n_epochs, c.env_steps_per_iteration * len(members), prefix=prefix)
     t_start = time.perf_counter()
 
     def on_chunk(metrics, done: int) -> bool:
@@ -265,7 +273,7 @@ def run_group(
                 checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i], rows[i][:done])
 
     try:
-        end = train_in_chunks(run, state, start, c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
+        end = train_in_chunks(run, state, start, end_epoch, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
     finally:
         for csv_sink, tb_sink in sinks:
             csv_sink.close()
@@ -357,6 +365,8 @@ def table(env: str, protocol: str, summaries: list[dict], task_names, extra_colu
                 },
             },
             "wall_s": max(r["wall_s"] for r in runs),
+            "iterations": min(r["iterations"] for r in runs),
+            "planned_iterations": runs[0]["group"].config.n_epochs,
             "paper": {k: v[algo] for k, v in PAPER.get(env, {}).items()},
         }
         for name, per_cell in (extra_columns or {}).items():
@@ -379,6 +389,14 @@ def _paper(value) -> str:
     return f"{value:.3g}"
 
 
+def _iterations(e: dict) -> str:
+    """'1000', or '180 of 1000' for runs evaluated before the end (`--until-now`)."""
+    done, planned = e.get("iterations"), e.get("planned_iterations")
+    if done is None:
+        return "-"
+    return f"{done}" if done == planned else f"{done} of {planned}"
+
+
 def table_markdown(t: dict, command: str) -> str:
     lines = [
         f"# {t['env']}: protocol `{t['protocol']}`",
@@ -388,16 +406,16 @@ def table_markdown(t: dict, command: str) -> str:
         "Final separate evaluation (deterministic: encoder mean and mean action; stochastic: sampled), "
         "and the last training batch (stochastic, what the paper reported); mean +- std over seeds.",
         "",
-        "| run | seeds | eval return (det.) | eval success (det.) | eval return (stoch.) | eval success (stoch.) "
+        "| run | seeds | iterations | eval return (det.) | eval success (det.) | eval return (stoch.) | eval success (stoch.) "
         "| last train-batch return | last train-batch success | paper | wall s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, e in t["cells"].items():
         det, sto = e["eval"]["deterministic"], e["eval"]["stochastic"]
         paper = "; ".join(f"{k}: {_paper(v)}" for k, v in e["paper"].items() if k != "embedding_efficiency") or "-"
         failed = f" ({len(e['failed_seeds'])} non-finite)" if e["failed_seeds"] else ""
         lines.append(
-            f"| {label} | {len(e['seeds'])}{failed} | {_fmt(det['return'])} | {_fmt(det['success'])} | {_fmt(sto['return'])} | {_fmt(sto['success'])} "
+            f"| {label} | {len(e['seeds'])}{failed} | {_iterations(e)} | {_fmt(det['return'])} | {_fmt(det['success'])} | {_fmt(sto['return'])} | {_fmt(sto['success'])} "
             f"| {_fmt(e['train_last']['return'])} | {_fmt(e['train_last']['success'])} | {paper} | {e['wall_s']:.0f} |"
         )
     lines += ["", "Per task (deterministic evaluation, return / success):", ""]
@@ -411,3 +429,41 @@ def table_markdown(t: dict, command: str) -> str:
 def write_table(out: Path, t: dict, command: str, sections: Sequence[str] = ()) -> None:
     (out / "table.json").write_text(json.dumps({**t, "command": command}, indent=1))
     (out / "table.md").write_text(table_markdown(t, command) + "".join("\n" + s for s in sections))
+
+
+def native_columns(summaries: list[dict], task_names) -> dict[str, dict]:
+    """Per cell, mean +- std over seeds of the native bridge's success (s["native"], set by
+    `experiments.sweep --native-eval`), overall and per task."""
+    out = {}
+    for label, runs in cells(summaries).items():
+        done = [r["native"] for r in runs if r.get("native")]
+        if not done:
+            continue
+        out[label] = {
+            "episodes": done[0]["episodes"],
+            "success": _mean_std(n["success_mean"] for n in done),
+            "return": _mean_std(n["return_mean"] for n in done),
+            "per_task": {t: {"success": _mean_std(n["per_task"][t]["success"] for n in done)} for t in task_names},
+        }
+    return out
+
+
+def native_markdown(t: dict) -> str:
+    """The native section of table.md: per task native success, and MJX minus native (deterministic)."""
+    lines = [
+        "## Native metaworld evaluation",
+        "",
+        "Deterministic policy through the bridge (`experiments.evaluate --backend native`); success as "
+        "metaworld.evaluation counts it; mean +- std over seeds. Gap: MJX success minus native success.",
+        "",
+        "| run | episodes / task | " + " | ".join(t["tasks"]) + " | mean | gap (MJX - native) |",
+        "|---|---|" + "---|" * (len(t["tasks"]) + 2),
+    ]
+    for label, e in t["cells"].items():
+        nat = e.get("native_success")
+        if not nat:
+            continue
+        mjx = e["eval"]["deterministic"]["success"]["mean"]
+        gap = f"{mjx - nat['success']['mean']:+.2f}" if mjx is not None else "-"
+        lines.append(f"| {label} | {nat['episodes']} | " + " | ".join(_fmt(nat["per_task"][k]["success"]) for k in t["tasks"]) + f" | {_fmt(nat['success'])} | {gap} |")
+    return "\n".join(lines) + "\n"

@@ -4,6 +4,10 @@ One iteration (REFERENCE.md order):
   rollout -> augmented reward -> baseline prediction -> GAE + per-step centring
   -> [ATE: adversary updates of the encoder alone] -> protagonist updates of
   policy + encoder -> inference update -> baseline refit.
+Everything after the rollout is `Trainer.update_on_batch`. With
+`rollouts_per_iteration` = k > 1 one rollout collects k paper batches at once
+(k times the envs: a GPU rollout is latency-bound) and `split_rollout` cuts it
+into k slices of the paper's layout, each updated in turn (a lax.scan).
 The host runs `Trainer.run(state, n)` (a lax.scan of n iterations) in chunks.
 """
 from __future__ import annotations
@@ -176,6 +180,46 @@ def minibatch_sgd(
     return trainable, opt_state, jax.tree.map(lambda m: m[-1].mean(axis=0), metrics), jnp.all(grads_finite)
 
 
+# Keys one update (`Trainer.update_on_batch`) draws: augmented reward, adversary, protagonist,
+# inference, refit's augmented reward, critic.
+N_UPDATE_KEYS = 6
+
+
+def split_rollout(batch: Batch, n_tasks: int, n_slices: int) -> Batch:
+    """Cuts a task-major rollout into `n_slices` batches of the same layout. [E, ...] -> [S, E/S, ...].
+
+    The rollout holds n_tasks contiguous blocks of E / n_tasks episodes (envs.wrappers.compose);
+    slice j takes episodes j*m .. (j+1)*m - 1 of every block (m = E / (n_tasks * S)), so each slice is
+    task-major with m episodes of every task: exactly what a rollout of m episodes per task gives.
+    """
+    n = jax.tree.leaves(batch)[0].shape[0]
+    if n % (n_tasks * n_slices):
+        raise ValueError(f"{n} episodes do not split into {n_slices} slices of {n_tasks} tasks")
+    m = n // (n_tasks * n_slices)
+
+    def cut(x):
+        x = x.reshape((n_tasks, n_slices, m) + x.shape[1:])
+        return jnp.swapaxes(x, 0, 1).reshape((n_slices, n_tasks * m) + x.shape[3:])
+
+    return jax.tree.map(cut, batch)
+
+
+def combine_slice_metrics(metrics: "Metrics") -> "Metrics":
+    """Metrics stacked over an iteration's slices [S, ...] -> one iteration's.
+
+    Per-update figures are averaged over the slices; flags (`finite`, `all_finite`) must hold in
+    every slice; what describes the state after the iteration (env_steps, encoder_std,
+    mutual_information) is the last slice's.
+    """
+    combined = jax.tree.map(lambda x: jnp.all(x, axis=0) if x.dtype == jnp.bool_ else jnp.mean(x, axis=0), metrics)
+    last = lambda x: x[-1]
+    return combined.replace(
+        env_steps=last(metrics.env_steps),
+        encoder_std=last(metrics.encoder_std),
+        mutual_information=last(metrics.mutual_information),
+    )
+
+
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
@@ -185,7 +229,7 @@ class Trainer:
     config: Config
     derived: Derived
     networks: Networks
-    env: BatchedEnv  # the training batch: n_tasks x episodes_per_task, wrapped
+    env: BatchedEnv  # one iteration's rollout: n_tasks x (episodes_per_task x rollouts_per_iteration), wrapped
     base_env: Env  # the single, unwrapped env (evaluation composes its own batch)
 
     # ---------------------------------------------------------------- pieces
@@ -340,19 +384,54 @@ class Trainer:
 
     # ---------------------------------------------------------------- one iteration
     def iteration(self, state: TrainState) -> tuple[TrainState, Metrics]:
-        TRACE_COUNT["iteration"] += 1
-        c, h, nets = self.config, state.hyper, self.networks
-        key, k_roll, k_aug, k_adv, k_pro, k_inf, k_refit_aug, k_vf = jax.random.split(state.key, 8)
-        params = state.params
+        """Rollout of rollouts_per_iteration * batch_size env steps, then `update_on_batch` per slice.
 
-        batch = rollout(nets, params, self.env, k_roll)
+        Keys: split(state.key, 2 + 6k) = next key, rollout key, six per slice (k=1: the split of 8
+        of the single-rollout trainer, so k=1 reproduces it bit for bit).
+        """
+        TRACE_COUNT["iteration"] += 1
+        n_slices = self.config.rollouts_per_iteration
+        keys = jax.random.split(state.key, 2 + N_UPDATE_KEYS * n_slices)
+        key, k_roll = keys[0], keys[1]
+        update_keys = keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
+
+        batch = rollout(self.networks, state.params, self.env, k_roll)
+        if n_slices == 1:  # no scan: the paper's iteration exactly
+            new_state, metrics = self.update_on_batch(state, batch, update_keys[0])
+        else:
+            slices = split_rollout(batch, self.derived.n_tasks, n_slices)
+            # every slice's PPO ratio is taken against the rollout's policy (state.params), which acted
+            new_state, metrics = jax.lax.scan(lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params), state, (slices, update_keys))
+            per_task = lambda x: x.reshape(self.derived.n_tasks, -1).mean(axis=1)
+            metrics = combine_slice_metrics(metrics).replace(  # over all the rollout's episodes
+                train_return=per_task(batch.rewards.sum(axis=1)),
+                train_success=per_task(batch.success.any(axis=1).astype(jnp.float32)),
+            )
+        return new_state.replace(key=key, iteration=state.iteration + 1), metrics
+
+    def update_on_batch(self, state: TrainState, batch: Batch, keys: jax.Array, behaviour: Params | None = None) -> tuple[TrainState, Metrics]:
+        """The paper's update on one batch (batch_size env steps, task-major): augmented reward,
+        baseline prediction, GAE, centring, [adversary], protagonist, inference, baseline refit.
+
+        `keys` [6, ...] (N_UPDATE_KEYS). `behaviour`: the params that collected `batch` (default
+        state.params, as in the paper), whose log-probs are the PPO ratio's old policy (the
+        adversary's, and the protagonist's unless protagonist_old_policy=post-adversary recomputes
+        them after this update's adversary step). Updates params, optimizer states and baseline,
+        adds the batch's env steps; `state.key` and `state.iteration` are neither read nor changed.
+        """
+        TRACE_COUNT["update_on_batch"] += 1
+        c, h = self.config, state.hyper
+        k_aug, k_adv, k_pro, k_inf, k_refit_aug, k_vf = keys
+        params = state.params
+        behaviour = params if behaviour is None else behaviour
+
         windows = jax.vmap(observation_windows, in_axes=(0, 0, None))(batch.obs, batch.valid, c.inference_window)
         reward = self.augmented_rewards(h, params, batch, windows, k_aug)
         features = self.value_features(batch)
         values = self.predict_values(state.baseline, features)
         adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, h.discount, h.gae_lambda)
         adv = advantages.center_per_timestep(adv, batch.valid)
-        old_logp = self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+        old_logp = self.policy_logp(behaviour.encoder, behaviour.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
         data = PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old_logp, batch.valid)
 
         ad_opt = state.ad_opt
@@ -389,15 +468,12 @@ class Trainer:
             },
         }
         metrics = metrics.replace(finite=finite, all_finite=metrics.all_finite & jnp.all(jnp.stack(jax.tree.leaves(finite))))
-        new_state = TrainState(
-            hyper=h,
+        new_state = state.replace(
             params=params,
             pr_opt=pr_opt,
             ad_opt=ad_opt,
             inf_opt=inf_opt,
             baseline=baseline,
-            key=key,
-            iteration=state.iteration + 1,
             env_steps=state.env_steps + batch.valid.size,
         )
         return new_state, metrics
@@ -445,7 +521,7 @@ def make_trainer(config: Config, env: Env) -> Trainer:
     config = resolve(config)
     derived = validate(config, env.tasks.n_tasks, env.max_episode_steps)
     networks = make_networks(config, env.tasks.n_tasks, env.obs_size, env.action_size)
-    return Trainer(config, derived, networks, compose(env, derived.episodes_per_task), env)
+    return Trainer(config, derived, networks, compose(env, derived.rollout_episodes_per_task), env)
 
 
 def make_train(config: Config, env: Env) -> Callable[[jax.Array], tuple[TrainState, Metrics]]:

@@ -2,15 +2,36 @@
 
     python -m experiments.bench --suite envs [--envs push,drawer-open] [--batch-sizes 256,2048,8192]
         [--steps 100] [--native-steps 2000] [--jobs 1] [--out BENCHMARKS-envs.md]
+    python -m experiments.bench --suite train [--train-envs pointmass,navigation,mt5] [--train-algos te-ppo,ate-ppo]
+        [--seeds 5] [--train-iterations 10] [--train-repeats 1] [--train-presets mt5/te-ppo/gpu,...] [--set FIELD=VALUE ...]
+        [--no-peer] [--out BENCHMARKS-train.md]
+    python -m experiments.bench --suite all [envs and train flags] [--out BENCHMARKS-all.md]
 
-Measures, in one run: env-steps/s of each registered env under jit + vmap with
-random actions (after compilation; compile time reported apart), and, for
-Meta-World tasks, native metaworld on one core and on all cores (one process
-per core). Writes a Markdown table (machine and command included) and the same
-figures as JSON beside it.
+Suite `envs` measures, in one run: env-steps/s of each registered env under
+jit + vmap with random actions (after compilation; compile time reported
+apart), and, for Meta-World tasks, native metaworld on one core and on all
+cores (one process per core).
+
+Suite `train` measures end-to-end training throughput: for each env of
+`--train-envs`, each algorithm's paper preset with `--seeds` seeds vmapped as
+one sweep group (`ate_jax.sweep.plan` / the pieces of `sweep.run_group`; no run
+folders are written), and each preset named in `--train-presets` (any name
+`ate_jax.config.preset` accepts) with as many seeds. One chunk of
+`--train-iterations` iterations is compiled (compile time reported apart), called
+once to warm up and then timed (`--train-repeats` calls, median; default one):
+env-steps/s = members x batch_size x iterations / seconds, every update
+included (batch_size x rollouts_per_iteration for presets that collect several
+batches per rollout). `--set` overrides config fields
+of every trained preset (one value each). Where pointmass is covered, a peer
+row runs Brax's PPO trainer on our PointMass with a matched batch
+(`ate_jax.brax_peer`; "brax not installed" without the `bench` extra;
+`--no-peer` skips it).
+
+Writes Markdown (a section per suite, each with the machine and the command)
+and the same figures as JSON beside it.
 
 MJX compiles take about a minute per scene and dominate a sweep over many
-tasks: `--jobs N` compiles N benchmarks at once in separate processes, while a
+tasks: `--jobs N` compiles N env benchmarks at once in separate processes, while a
 file lock lets only one of them run on the device at a time, so the timed
 figures are those of a device used alone (compile times are then contended).
 """
@@ -22,6 +43,7 @@ set_mjx_cpu_flags()
 
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
+import dataclasses  # noqa: E402
 import fcntl  # noqa: E402
 import json  # noqa: E402
 import multiprocessing as mp  # noqa: E402
@@ -38,6 +60,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ate_jax import config as cfg  # noqa: E402
 from ate_jax.cli import OneLineParser  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
@@ -135,55 +158,174 @@ def native_throughputs(names: list[str], steps: int, processes: int) -> dict[str
     return out
 
 
+# ------------------------------------------------------------------ train suite
+
+TRAIN_ENVS = ("pointmass", "navigation", "mt5")
+PEER_ENV = "pointmass"  # the env the Brax peer trains on
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainTarget:
+    """One row of the train suite: a sweep group (its members vmapped) and its checked trainer."""
+
+    preset: str
+    group: object  # ate_jax.sweep.Group
+    trainer: object  # ate_jax.train.Trainer
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """`--set FIELD=VALUE` items -> {field: value}, typed by the field (one value each)."""
+    from ate_jax import sweep
+
+    sets = sweep.parse_sets(items)
+    many = [n for n, v in sets.items() if len(v) != 1]
+    if many:
+        raise cfg.ConfigError(f"--set {many[0]}: the bench takes one value per field")
+    return {n: v[0] for n, v in sets.items()}
+
+
+def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int, overrides: dict) -> list[TrainTarget]:
+    """Every row of the train suite, validated (ConfigError / ValueError) and nothing traced.
+
+    Per env: `sweep.plan(env, algos, seeds, overrides, "paper")`, one group per algorithm; per extra
+    preset name: one group of that preset's config with the same seeds and overrides."""
+    from ate_jax import sweep
+    from experiments.train import build_env
+
+    for name in envs:
+        registry.check_env_name(name)
+        if not cfg.has_preset(name):
+            raise cfg.ConfigError(f"--train-envs {name}: has no paper preset (expected one of {', '.join(TRAIN_ENVS)} or a Meta-World task)")
+    plans: list[tuple[list[str], list]] = []
+    for name in envs:
+        groups = sweep.plan(name, algos, range(seeds), {k: (v,) for k, v in overrides.items()}, "paper")
+        plans.append(([f"{name}/{g.algo}" for g in groups], groups))
+    members = tuple(sweep.Member(s) for s in range(seeds))
+    for name in presets:
+        config = cfg.preset(name).replace(**overrides)
+        plans.append(([name], [sweep.Group(config.algo, config, (), members)]))
+    targets = []
+    for labels, groups in plans:
+        env = build_env(groups[0].config)
+        for label, group, trainer in zip(labels, groups, sweep.check(groups, env)):
+            targets.append(TrainTarget(label, group, trainer))
+    return targets
+
+
+def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1) -> dict:
+    """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
+    warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
+    the median call's seconds; every call's in `wall_s_all`). Mirrors `sweep.run_group`'s setup."""
+    from ate_jax.runner import seed_keys
+    from ate_jax.sweep import _stack, place_members
+    from ate_jax.train import hyper_from_config
+
+    group, trainer = target.group, target.trainer
+    members = group.members
+    configs = [cfg.resolve(group.member_config(m)) for m in members]
+    k_train = jnp.stack([seed_keys(m.seed)[0] for m in members])
+    t0 = time.perf_counter()
+    state = jax.block_until_ready(jax.jit(jax.vmap(trainer.init))(k_train, _stack([hyper_from_config(mc) for mc in configs])))
+    init_s = time.perf_counter() - t0
+    if shard:
+        state = place_members(state, len(members))
+    run = jax.jit(lambda s: jax.vmap(lambda x: trainer.run(x, iterations))(s))
+    t0 = time.perf_counter()
+    chunk = run.lower(state).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, _ = jax.block_until_ready(chunk(state))
+    warmup_s = time.perf_counter() - t0
+    before = np.asarray(state.env_steps)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        state, metrics = jax.block_until_ready(chunk(state))
+        times.append(time.perf_counter() - t0)
+    wall_s = float(np.median(times))
+    # env steps per iteration per member: batch_size, times rollouts_per_iteration where a preset
+    # collects several batches per rollout (the GPU presets); checked against the trainer's own count
+    rollouts = getattr(trainer.config, "rollouts_per_iteration", 1)
+    batch = trainer.config.batch_size * rollouts
+    counted = np.asarray(state.env_steps) - before
+    if not np.all(counted == batch * iterations * repeats):
+        raise RuntimeError(f"{target.preset}: the timed chunks simulated {counted.tolist()} env steps per member, expected {batch * iterations * repeats}")
+    steps = len(members) * batch * iterations
+    return {
+        "preset": target.preset,
+        "env": trainer.config.env,
+        "algo": trainer.config.algo,
+        "members": len(members),
+        "seeds": [m.seed for m in members],
+        "batch_size": batch,
+        "rollouts_per_iteration": rollouts,
+        "iterations": iterations,
+        "init_s": init_s,
+        "compile_s": compile_s,
+        "warmup_s": warmup_s,
+        "repeats": repeats,
+        "wall_s": wall_s,
+        "wall_s_all": times,
+        "wall_s_per_iteration": wall_s / iterations,
+        "steps_per_s": steps / wall_s,
+        "steps_per_s_per_member": steps / wall_s / len(members),
+        "all_finite": bool(np.all(np.asarray(metrics.all_finite))),
+        "devices": len(jax.devices()) if shard and len(jax.devices()) > 1 and len(members) % len(jax.devices()) == 0 else 1,
+    }
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return f"failed: {type(e).__name__}" + (f": {text[0][:200]}" if text else "")
+
+
+def peer_row(config: cfg.Config, iterations: int) -> dict:
+    """The Brax PPO peer on PointMass (config: our pointmass preset with the bench's overrides);
+    an `error` row when brax is missing or the peer fails."""
+    base = {"preset": "brax-ppo/pointmass", "algo": "brax ppo", "members": 1, "iterations": iterations}
+    from ate_jax import brax_peer
+
+    if not brax_peer.available():
+        return {**base, "error": "brax not installed (pip install .[bench])"}
+    try:
+        return brax_peer.ppo_throughput(config, iterations)
+    except Exception as e:  # a failing peer is a row, not a failed bench
+        return {**base, "error": _one_line(e)}
+
+
+def run_train_suite(targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1) -> list[dict]:
+    rows = []
+    for t in targets:
+        try:
+            rows.append(train_throughput(t, iterations, shard, repeats))
+        except Exception as e:  # e.g. out of device memory: that row fails, the others run
+            c = t.trainer.config
+            rows.append({"preset": t.preset, "env": c.env, "algo": c.algo, "members": len(t.group.members),
+                         "batch_size": c.batch_size * getattr(c, "rollouts_per_iteration", 1), "iterations": iterations, "error": _one_line(e)})
+        print(json.dumps(rows[-1]), flush=True)
+    if peer_config is not None:
+        rows.append(peer_row(peer_config, iterations))
+        print(json.dumps({k: v for k, v in rows[-1].items() if k != "settings"}), flush=True)
+    return rows
+
+
+# ------------------------------------------------------------------ output
+
+
 def machine() -> dict:
     dev = jax.devices()[0]
-    return {"backend": jax.default_backend(), "device": dev.device_kind, "cpu_cores": os.cpu_count(), "jax": jax.__version__, "host": platform.node()}
+    return {"backend": jax.default_backend(), "device": dev.device_kind, "devices": len(jax.devices()), "cpu_cores": os.cpu_count(), "jax": jax.__version__, "host": platform.node()}
 
 
-def main(argv=None) -> int:
-    p = OneLineParser(prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--suite", default="envs", choices=("envs",), help="what to measure (train comes with the benchmark issue)")
-    p.add_argument("--envs", default="push", help="comma-separated env names")
-    p.add_argument("--batch-sizes", default="256,2048,8192", help="comma-separated numbers of envs")
-    p.add_argument("--steps", type=int, default=100, help="steps per timed run")
-    p.add_argument("--native-steps", type=int, default=2000, help="native steps per process (0: skip native)")
-    p.add_argument("--out", default="BENCHMARKS-envs.md", help="Markdown output; JSON beside it")
-    p.add_argument("--jobs", type=int, default=1, help="benchmarks compiled at once, each in its own process (timed runs never overlap)")
-    p.add_argument("--worker", help=argparse.SUPPRESS)  # NAME:N_ENVS, one benchmark in this process
-    p.add_argument("--lock", help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    if args.worker:
-        name, n = args.worker.rsplit(":", 1)
-        print(json.dumps(env_throughput(name, int(n), args.steps, lock=args.lock)), flush=True)
-        return 0
-    names = [n for n in args.envs.split(",") if n]
-    try:
-        for n in names:
-            registry.check_env_name(n)
-        sizes = [int(b) for b in args.batch_sizes.split(",")]
-    except ValueError as e:
-        p.error(str(e) if names else "--envs: give at least one env")
-    for label, value in (("--steps", args.steps), ("--jobs", args.jobs), *(("--batch-sizes", b) for b in sizes)):
-        if value < 1:
-            p.error(f"{label} must be >= 1, got {value}")
-    if args.native_steps < 0:
-        p.error(f"--native-steps must be >= 0, got {args.native_steps}")
-    if args.jobs > 1:  # several processes share the device: none may grab most of its memory
-        os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
-    info = machine()
-    grid = [(name, n) for name in names for n in sizes]
-    if args.jobs > 1:
-        rows = env_throughputs_parallel(grid, args.steps, args.jobs)
-    else:
-        rows = []
-        for name, n in grid:
-            rows.append(env_throughput(name, n, args.steps))
-            print(json.dumps(rows[-1]), flush=True)
-    native_names = [n for n in names if n in catalog.TASKS]
-    native = native_throughputs(native_names, args.native_steps, os.cpu_count() or 1) if args.native_steps and native_names else {}
-    command = "python -m experiments.bench " + " ".join(sys.argv[1:] if argv is None else argv)
+def machine_line(info: dict) -> str:
+    return f"Machine: {info['device']} ({info['backend']}), {info['cpu_cores']} CPU cores, jax {info['jax']}."
+
+
+def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> list[str]:
     lines = [
-        f"Machine: {info['device']} ({info['backend']}), {info['cpu_cores']} CPU cores, jax {info['jax']}.",
+        "## Env throughput (suite envs)",
+        "",
+        machine_line(info),
         f"Command: `{command}`",
         "",
         "| env | envs | env-steps/s | compile s | native 1 core | native all cores | x 1 core | x all cores |",
@@ -200,10 +342,145 @@ def main(argv=None) -> int:
             else "- | - | - | -"
         )
         lines.append(f"| {r['env']} | {r['n_envs']} | {r['steps_per_s']:,.0f} | {r['compile_s']:.0f} | {extra} |")
-    out = Path(args.out)
-    out.write_text("\n".join(lines) + "\n")
-    out.with_suffix(".json").write_text(json.dumps({"machine": info, "command": command, "envs": rows, "native": native}, indent=1))
-    print("\n".join(lines))
+    return lines
+
+
+def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
+    lines = [
+        "## Training throughput (suite train)",
+        "",
+        machine_line(info),
+        f"Command: `{command}`",
+        "",
+        "| preset | algo | members | batch per member | iterations timed | compile s | wall s per iteration | env-steps/s (all members) | env-steps/s per member |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        algo = r["algo"] + (f" {r['brax']}" if r.get("brax") else "")
+        if "error" in r:
+            lines.append(f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |")
+            continue
+        lines.append(
+            f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | {r['iterations']} | {r['compile_s']:.1f} "
+            f"| {r['wall_s_per_iteration']:.3g} | {r['steps_per_s']:,.0f} | {r['steps_per_s'] / r['members']:,.0f} |"
+        )
+    lines += [
+        "",
+        "One compiled chunk of the iterations (rollout, reward augmentation, GAE, every update, baseline refit), members "
+        "(seeds) vmapped, called once to warm up, then timed (the median of --train-repeats calls); env-steps/s = members x batch x iterations / seconds. "
+        "compile s: XLA compilation of that chunk (state init apart, in the JSON). batch per member: env steps per iteration "
+        "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
+    ]
+    if any(r["preset"].startswith("brax-ppo") for r in rows):
+        lines.append(
+            "brax ppo: Brax's PPO trainer (`brax.training.agents.ppo.train`) on our PointMass (task one-hot in the observation, "
+            "auto-reset), one seed, num_envs = our episodes per iteration, unroll = episode length, one minibatch, "
+            "opt_epochs passes per batch, policy (32, 16), value net (32, 32); the last of three training epochs timed "
+            "(compile s: the two warm-up epochs less two timed ones). Not the same algorithm: no encoder, inference network or adversary."
+        )
+    return lines
+
+
+def _check_positive(p: OneLineParser, pairs) -> None:
+    for label, value in pairs:
+        if value < 1:
+            p.error(f"{label} must be >= 1, got {value}")
+
+
+def _names(text: str) -> list[str]:
+    return [n.strip() for n in text.split(",") if n.strip()]
+
+
+def main(argv=None) -> int:
+    p = OneLineParser(prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--suite", default="envs", choices=("envs", "train", "all"), help="what to measure: env steps, end-to-end training, or both")
+    p.add_argument("--envs", default="push", help="envs suite: comma-separated env names")
+    p.add_argument("--batch-sizes", default="256,2048,8192", help="envs suite: comma-separated numbers of envs")
+    p.add_argument("--steps", type=int, default=100, help="envs suite: steps per timed run")
+    p.add_argument("--native-steps", type=int, default=2000, help="envs suite: native steps per process (0: skip native)")
+    p.add_argument("--jobs", type=int, default=1, help="envs suite: benchmarks compiled at once, each in its own process (timed runs never overlap)")
+    p.add_argument("--train-envs", default=",".join(TRAIN_ENVS), help="train suite: envs whose paper presets are trained (default %(default)s)")
+    p.add_argument("--train-algos", default="te-ppo,ate-ppo", help="train suite: algorithms per env (default %(default)s)")
+    p.add_argument("--train-presets", default="", help="train suite: further comma-separated preset names (any name ate_jax.config.preset accepts)")
+    p.add_argument("--seeds", type=int, default=5, help="train suite: seeds vmapped per preset (default 5)")
+    p.add_argument("--train-iterations", type=int, default=10, help="train suite: iterations per timed chunk (default 10)")
+    p.add_argument("--train-repeats", type=int, default=1, help="train suite: timed calls of the chunk after the warm-up; the median is reported (default 1)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE", help="train suite: override a config field of every preset (repeatable)")
+    p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
+    p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
+    p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
+    p.add_argument("--worker", help=argparse.SUPPRESS)  # NAME:N_ENVS, one benchmark in this process
+    p.add_argument("--lock", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.worker:
+        name, n = args.worker.rsplit(":", 1)
+        print(json.dumps(env_throughput(name, int(n), args.steps, lock=args.lock)), flush=True)
+        return 0
+    do_envs, do_train = args.suite in ("envs", "all"), args.suite in ("train", "all")
+
+    # every check before anything compiles
+    names, sizes = [], []
+    if do_envs:
+        names = _names(args.envs)
+        try:
+            for n in names:
+                registry.check_env_name(n)
+            sizes = [int(b) for b in args.batch_sizes.split(",")]
+        except ValueError as e:
+            p.error(str(e) if names else "--envs: give at least one env")
+        _check_positive(p, (("--steps", args.steps), ("--jobs", args.jobs), *(("--batch-sizes", b) for b in sizes)))
+        if args.native_steps < 0:
+            p.error(f"--native-steps must be >= 0, got {args.native_steps}")
+    targets, peer_config = [], None
+    if do_train:
+        _check_positive(p, (("--seeds", args.seeds), ("--train-iterations", args.train_iterations), ("--train-repeats", args.train_repeats)))
+        train_envs, algos, presets = _names(args.train_envs), _names(args.train_algos), _names(args.train_presets)
+        if not train_envs and not presets:
+            p.error("--train-envs / --train-presets: give at least one env or preset")
+        if train_envs and not algos:
+            p.error(f"--train-algos: give at least one of {', '.join(cfg.ALGOS)}")
+        try:
+            overrides = parse_overrides(args.sets)
+            targets = plan_train(train_envs, algos, presets, args.seeds, overrides)
+            if PEER_ENV in train_envs and not args.no_peer:
+                peer_config = cfg.preset(f"{PEER_ENV}/ate-ppo").replace(**overrides)
+                from ate_jax import brax_peer
+
+                brax_peer.peer_settings(peer_config)
+        except ValueError as e:  # ConfigError included
+            p.error(str(e))
+    out = Path(args.out or f"BENCHMARKS-{args.suite}.md")
+    if out.is_dir():
+        p.error(f"--out {out}: is a folder")
+
+    if args.jobs > 1 and do_envs:  # several processes share the device: none may grab most of its memory
+        os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
+    info = machine()
+    command = "python -m experiments.bench " + " ".join(sys.argv[1:] if argv is None else argv)
+    result: dict = {"machine": info, "command": command}
+    sections: list[list[str]] = []
+    if do_envs:
+        grid = [(name, n) for name in names for n in sizes]
+        if args.jobs > 1:
+            rows = env_throughputs_parallel(grid, args.steps, args.jobs)
+        else:
+            rows = []
+            for name, n in grid:
+                rows.append(env_throughput(name, n, args.steps))
+                print(json.dumps(rows[-1]), flush=True)
+        native_names = [n for n in names if n in catalog.TASKS]
+        native = native_throughputs(native_names, args.native_steps, os.cpu_count() or 1) if args.native_steps and native_names else {}
+        result.update(envs=rows, native=native)
+        sections.append(envs_section(info, command, rows, native))
+    if do_train:
+        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats)
+        result["train"] = rows
+        sections.append(train_section(info, command, rows))
+    text = "\n\n".join("\n".join(s) for s in sections) + "\n"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=1))
+    print(text, end="")
     return 0
 
 

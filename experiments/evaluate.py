@@ -136,6 +136,34 @@ def table(results: dict[str, dict], names) -> str:
     return "\n".join(lines)
 
 
+def evaluate_run(run: Path, trainer, params, seed: int, backend: str, episodes: int, workers: int = 1, stochastic: bool = False) -> dict:
+    """One backend's evaluation of a run's `params`, written to run/eval-<backend>.json and returned.
+    Native raises ResetMismatch when the native envs differ from the run's."""
+    from ate_jax.checkpoint import latest_step
+    from ate_jax.runner import eval_key, seed_keys
+
+    deterministic = not stochastic
+    key = eval_key(seed_keys(seed)[1], deterministic)
+    header = {
+        "run": str(run),
+        "env": trainer.config.env,
+        "algo": trainer.config.algo,
+        "seed": seed,
+        "checkpoint_step": latest_step(run / "checkpoints"),
+        "mode": "deterministic" if deterministic else "stochastic",
+        "episodes": episodes,
+        "success_definition": SUCCESS_DEFINITION,
+    }
+    t0 = time.perf_counter()
+    if backend == "native":
+        body = {"workers": workers, **run_native(trainer, params, episodes, workers, key, stochastic)}
+    else:
+        body = run_mjx(trainer, params, episodes, key, deterministic)
+    result = {"backend": backend, **header, "wall_s": time.perf_counter() - t0, **body}
+    (run / f"eval-{backend}.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     run = Path(args.run)
@@ -146,35 +174,15 @@ def main(argv=None) -> int:
         trainer, params, seed = load_run(run)
     except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
-    from ate_jax.checkpoint import latest_step
-    from ate_jax.runner import eval_key, seed_keys
     from envs.metaworld.native import ResetMismatch
 
-    deterministic = not args.stochastic
-    key = eval_key(seed_keys(seed)[1], deterministic)
-    header = {
-        "run": str(run),
-        "env": trainer.config.env,
-        "algo": trainer.config.algo,
-        "seed": seed,
-        "checkpoint_step": latest_step(run / "checkpoints"),
-        "mode": "deterministic" if deterministic else "stochastic",
-        "episodes": args.episodes,
-        "success_definition": SUCCESS_DEFINITION,
-    }
     results = {}
     for backend in backends(args.backend):
-        t0 = time.perf_counter()
-        if backend == "native":
-            try:
-                body = {"workers": args.workers, **run_native(trainer, params, args.episodes, args.workers, key, args.stochastic)}
-            except ResetMismatch as e:
-                print(f"error: {e}", file=sys.stderr)
-                return EXIT_FAILED
-        else:
-            body = run_mjx(trainer, params, args.episodes, key, deterministic)
-        results[backend] = {"backend": backend, **header, "wall_s": time.perf_counter() - t0, **body}
-        (run / f"eval-{backend}.json").write_text(json.dumps(results[backend], indent=1))
+        try:
+            results[backend] = evaluate_run(run, trainer, params, seed, backend, args.episodes, args.workers, args.stochastic)
+        except ResetMismatch as e:
+            print(f"error: {e}", file=sys.stderr)
+            return EXIT_FAILED
     print(table(results, trainer.base_env.tasks.names))
     return EXIT_OK
 

@@ -1,10 +1,10 @@
 """The paper's experiments in one command: seeds x algorithms (x hyperparameter values), vmapped.
 
     python -m experiments.sweep --env pointmass [--algos te-ppo,ate-ppo] [--seeds 5]
-        [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched]
+        [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched|gpu]
         [--reference-mode] [--env-option key=value] [--out results/<name>] [--overwrite] [--no-analysis]
-        [--max-minutes M]
-    python -m experiments.sweep --resume results/<name> [--max-minutes M]
+        [--max-minutes M] [--native-eval [--native-episodes 50] [--workers N]]
+    python -m experiments.sweep --resume results/<name> [--max-minutes M] [--until-now] [--native-eval ...]
 
 All seeds (and all values of traced fields such as learning rates and
 coefficients) of one algorithm run as one jax.jit(jax.vmap(train)) call;
@@ -16,6 +16,12 @@ experiments.train writes, plus analysis.json, ace.png, perturbation.png).
 The command is kept in sweep.json, so `--resume` continues each member from
 its last checkpoint. Exit codes as experiments.train (3: --max-minutes
 reached; 130 / 143: stopped by a signal; both resumable).
+
+--until-now (with --resume) ends a sweep where its checkpoints stand: no more
+training, then evaluation, analysis and the table, whose iterations column
+says "N of M". --native-eval (Meta-World) also runs every member through the
+native metaworld bridge (eval-native.json in its folder) and adds the native
+success per task, and MJX minus native, to table.md.
 """
 from __future__ import annotations
 
@@ -25,6 +31,7 @@ set_mjx_cpu_flags()
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -34,9 +41,10 @@ import numpy as np  # noqa: E402
 
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
+from ate_jax.sweep import PROTOCOLS  # noqa: E402
 from envs import registry  # noqa: E402
 
-SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard")  # what may change when a sweep is resumed
+SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard", "until_now", "native_eval", "native_episodes", "workers")  # what may change when a sweep is resumed
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -46,7 +54,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
     p.add_argument("--total-steps", type=int, default=None, help="env steps per run (default: the preset's n_epochs)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=V1,V2,...", help="a config field's value or values (a list sweeps it; hidden sizes: separate values by ';')")
-    p.add_argument("--protocol", default="paper", choices=("paper", "matched"), help="paper: each algorithm's preset; matched: ATE-PPO's hyperparameters for both")
+    p.add_argument("--protocol", default="paper", choices=PROTOCOLS, help="paper: each algorithm's preset; matched: ATE-PPO's hyperparameters for both; gpu: the <env>/<algo>/gpu presets (README 'GPU presets')")
     p.add_argument("--reference-mode", action="store_true", help="the authors' code variants")
     p.add_argument("--env-option", dest="env_options", action="append", default=[], metavar="KEY=VALUE", help="an option of the env itself (repeatable)")
     p.add_argument("--out", default=None, help="results folder (default results/<env>-<protocol>[-reference])")
@@ -57,8 +65,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with checkpoints (exit code 3)")
     p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache")
     p.add_argument("--no-shard", action="store_true", help="keep all members on the first device (default: spread over all local devices where the member count divides evenly)")
+    p.add_argument("--until-now", action="store_true", help="with --resume: train no further; evaluate, analyse and tabulate the members where their checkpoints stand (the table says how many iterations)")
+    p.add_argument("--native-eval", action="store_true", help="Meta-World: also evaluate every member in native metaworld through the bridge; fills the table's native success columns")
+    p.add_argument("--native-episodes", type=number(int), default=50, help="--native-eval: episodes per task id (default 50)")
+    p.add_argument("--workers", type=number(int), default=None, help="--native-eval: host processes running native episodes (default: all cores)")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
     args = p.parse_args(argv)
+    if args.until_now and args.resume is None:
+        p.error("--until-now goes with --resume OUT (it evaluates a sweep's checkpoints)")
     if args.resume is None:
         return args
     given = [a for a in (argv if argv is not None else sys.argv[1:]) if a.startswith("--") and a.split("=")[0][2:].replace("-", "_") not in SESSION_FLAGS]
@@ -85,6 +99,10 @@ def build_plan(args):
     from experiments.train import build_env
 
     registry.check_env_name(args.env)
+    if args.native_eval:
+        from envs.metaworld.native import check_native
+
+        check_native(args.env)
     algos = [a for a in args.algos.split(",") if a]
     if not algos:
         raise UsageError("--algos: give at least one of te-ppo, ate-ppo")
@@ -101,9 +119,9 @@ def build_plan(args):
     groups = sweep.plan(args.env, algos, range(args.seeds), sets, args.protocol, changes)
     if args.total_steps is not None:
         for g in groups:
-            if args.total_steps < g.config.batch_size:
-                raise UsageError(f"--total-steps {args.total_steps}: must be at least batch_size={g.config.batch_size}")
-        groups = [type(g)(g.algo, g.config.replace(n_epochs=args.total_steps // g.config.batch_size), g.static, g.members) for g in groups]
+            if args.total_steps < g.config.env_steps_per_iteration:
+                raise UsageError(f"--total-steps {args.total_steps}: must be at least one iteration's {g.config.env_steps_per_iteration} env steps")
+        groups = [type(g)(g.algo, g.config.replace(n_epochs=args.total_steps // g.config.env_steps_per_iteration), g.static, g.members) for g in groups]
     env = build_env(groups[0].config)
     trainers = sweep.check(groups, env)
     name = f"{args.env}-{args.protocol}" + ("-reference" if args.reference_mode else "")
@@ -190,6 +208,18 @@ def analyze_all(out: Path, trainers, groups, summaries: list[dict], title: str) 
     return columns, "\n".join(lines) + "\n"
 
 
+def native_eval(summaries: list[dict], groups, trainers, episodes: int, workers: int) -> None:
+    """Each healthy member through the native bridge (writes its eval-native.json); s["native"] holds the result."""
+    from experiments.evaluate import evaluate_run
+
+    trainer_of = {g.label: t for g, t in zip(groups, trainers)}
+    for s in summaries:
+        if s["eval"] is None:
+            continue
+        print(f"native evaluation: {s['group'].label} {s['member'].label}", flush=True)
+        s["native"] = evaluate_run(Path(s["run_dir"]), trainer_of[s["group"].label], s["params"], s["seed"], "native", episodes, workers)
+
+
 def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: StopControl) -> int:
     from ate_jax import sweep
 
@@ -205,7 +235,9 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
     summaries = []
     for i, (g, t) in enumerate(zip(groups, trainers)):
         prefix = f"[{i + 1}/{len(groups)} {g.label} x{len(g.members)}] "
-        group_summaries, stopped = sweep.run_group(g, t, out, prefix, args.checkpoint_every, resume=args.resume is not None, stop=stop, shard=not args.no_shard)
+        group_summaries, stopped = sweep.run_group(
+            g, t, out, prefix, args.checkpoint_every, resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now
+        )
         if stopped is not None:
             print(f"stopped ({stopped}) in group {g.label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
             return stop.exit_code()
@@ -216,7 +248,12 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
     if not args.no_analysis:
         columns, section = analyze_all(out, trainers, groups, summaries, title)
         sections.append(section)
+    if args.native_eval:
+        native_eval(summaries, groups, trainers, args.native_episodes, args.workers or os.cpu_count() or 1)
+        columns["native_success"] = sweep.native_columns(summaries, env.tasks.names)
     table = sweep.table(args.env, args.protocol, summaries, env.tasks.names, columns)
+    if args.native_eval:
+        sections.insert(0, sweep.native_markdown(table))
     table["wall_s"] = time.perf_counter() - t0
     sweep.write_table(out, table, command, sections)
     print((out / "table.md").read_text())
@@ -234,7 +271,10 @@ def main(argv=None) -> int:
     if not args.no_compile_cache:
         enable_compile_cache(out.absolute().parent)
     stop = StopControl(args.max_minutes)
-    return run_interruptible(lambda: run_sweep(args, env, groups, trainers, out, argv, stop), stop)
+    try:
+        return run_interruptible(lambda: run_sweep(args, env, groups, trainers, out, argv, stop), stop)
+    except ValueError as e:  # found while running: a member without a checkpoint (--until-now), native envs unlike the run's
+        return report(e, args.debug)
 
 
 if __name__ == "__main__":

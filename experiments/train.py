@@ -33,7 +33,7 @@ from envs import registry
 EPILOG_FIELDS = "\n".join(f"  {name:24s} {cfg.field_doc(name)} (default {cfg.FIELDS[name].default})" for name in cfg.FIELDS if name not in ("env", "algo"))
 
 
-RUN_FLAGS = ("env", "algo", "seed", "total_steps", "out", "overwrite", "overrides", "env_options", "reference_mode")  # fixed by a resumed run
+RUN_FLAGS = ("env", "algo", "seed", "total_steps", "out", "overwrite", "overrides", "env_options", "reference_mode", "gpu")  # fixed by a resumed run
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -46,7 +46,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--env", default=None, help=f"environment: {', '.join(registry.env_names())} (default pointmass)")
     p.add_argument("--algo", default=None, help="te-ppo or ate-ppo (default ate-ppo)")
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--total-steps", type=int, default=None, help="env steps to train; sets n_epochs = total_steps // batch_size (default: the preset's n_epochs)")
+    p.add_argument("--total-steps", type=int, default=None, help="env steps to train; sets n_epochs = total_steps // (batch_size x rollouts_per_iteration) (default: the preset's n_epochs)")
+    p.add_argument("--gpu", action="store_true", help="the <env>/<algo>/gpu preset: rollouts_per_iteration paper batches per rollout, n_epochs / rollouts_per_iteration (same total env steps, same per-update batch; README 'GPU presets')")
     p.add_argument("--out", default=None, help="run folder (default runs/<env>-<algo>-s<seed>-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out folder")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE", help="override a config field (repeatable); see the list below")
@@ -74,7 +75,7 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
     registry.check_env_name(args.env)
     if args.algo not in cfg.ALGOS:
         raise UsageError(f"unknown algo {args.algo!r}: expected one of {', '.join(cfg.ALGOS)}")
-    config = cfg.preset(f"{args.env}/{args.algo}") if cfg.has_preset(args.env) else cfg.Config(env=args.env, algo=args.algo)
+    config = cfg.preset(f"{args.env}/{args.algo}" + ("/gpu" if args.gpu else "")) if cfg.has_preset(args.env) else cfg.Config(env=args.env, algo=args.algo)
     changes = {}
     for item in args.overrides:
         name, sep, text = item.partition("=")
@@ -90,9 +91,9 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
         changes["env_options"] = ",".join(filter(None, [changes.get("env_options", config.env_options), *args.env_options]))
     config = config.replace(**changes)
     if args.total_steps is not None:
-        if args.total_steps < config.batch_size:
-            raise UsageError(f"--total-steps {args.total_steps}: must be at least batch_size={config.batch_size}")
-        config = config.replace(n_epochs=args.total_steps // config.batch_size)
+        if args.total_steps < config.env_steps_per_iteration:
+            raise UsageError(f"--total-steps {args.total_steps}: must be at least one iteration's {config.env_steps_per_iteration} env steps")
+        config = config.replace(n_epochs=args.total_steps // config.env_steps_per_iteration)
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
     if args.checkpoint_every is not None and args.checkpoint_every <= 0:

@@ -29,7 +29,7 @@ BAD_INPUTS = [
     (["--set", "pol_hidden_sizes=32,0"], "pol_hidden_sizes=(32, 0): expected comma-separated positive integers"),
     (["--set", "pr_lr"], "--set 'pr_lr': expected FIELD=VALUE"),
     (["--set", "env=navigation"], "--set env: use --env instead"),
-    (["--total-steps", "10"], "--total-steps 10: must be at least batch_size=4000"),
+    (["--total-steps", "10"], "--total-steps 10: must be at least one iteration's 4000 env steps"),
     (["--seed", "-1"], "--seed -1: must be >= 0"),
     (["--set", "embedding_init_std=0.5"], "embedding_init_std=0.5: must lie in [embedding_min_std, embedding_max_std]"),
     (["--env-option", "n_variations=50"], "env 'pointmass' has no option 'n_variations': expected one of"),

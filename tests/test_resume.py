@@ -226,3 +226,26 @@ def test_sweep_resumes_per_member_to_the_uninterrupted_result(tmp_path, capsys):
     for seed in ("s0", "s1"):
         assert bitwise_equal(final_params(tmp_path / "whole" / "ate-ppo" / seed), final_params(tmp_path / "cut" / "ate-ppo" / seed))
     assert json.loads((tmp_path / "cut" / "table.json").read_text()).keys() == json.loads((tmp_path / "whole" / "table.json").read_text()).keys()
+
+
+def test_until_now_tabulates_a_cut_sweep_where_its_checkpoints_stand(tmp_path, capsys):
+    from experiments import sweep as sweep_cli
+
+    out = tmp_path / "cut"
+    args = ["--env", "pointmass", "--algos", "te-ppo", "--seeds", "2", "--no-analysis", "--checkpoint-every", "1",
+            "--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
+    with pytest.raises(SystemExit) as usage:  # only with --resume
+        sweep_cli.main(["--until-now"] + args + ["--out", str(out)])
+    assert usage.value.code == 2
+    assert "--until-now goes with --resume" in capsys.readouterr().err
+    assert sweep_cli.main(args + ["--out", str(out), "--max-minutes", "0.0001"]) == 3  # one iteration, then the limit
+    saved = final_params(out / "te-ppo" / "s0")
+    assert sweep_cli.main(["--resume", str(out), "--until-now"]) == 0
+    table = json.loads((out / "table.json").read_text())
+    cell = table["cells"]["te-ppo"]
+    assert (cell["iterations"], cell["planned_iterations"]) == (1, 4)
+    assert cell["eval"]["deterministic"]["return"]["n"] == 2
+    assert "| 1 of 4 |" in (out / "table.md").read_text()
+    assert bitwise_equal(final_params(out / "te-ppo" / "s0"), saved)  # trained no further
+    summary = json.loads((out / "te-ppo" / "s0" / "summary.json").read_text())
+    assert summary["iterations"] == 1 and summary["status"] == "done"

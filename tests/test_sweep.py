@@ -95,6 +95,7 @@ def test_shape_fields_make_separate_groups_and_bad_sets_fail_early(capsys, tmp_p
         (["--seeds", "0"], "--seeds 0: must be >= 1"),
         (["--env", "mars"], "unknown env 'mars'"),
         (["--set", "latent_length=2,0"], "latent_length=0: must be > 0"),
+        (["--native-eval"], "pointmass"),  # no native backend outside Meta-World
     ]:
         assert sweep_cli.main(argv + ["--out", str(tmp_path / "x")]) == 2
         err = capsys.readouterr().err.strip()
@@ -135,3 +136,24 @@ def test_embedding_efficiency_matches_numpy():
     eff = analysis.embedding_efficiency(tall)
     assert abs(eff.det_gram) < 1e-10
     assert eff.log_volume == pytest.approx(np.sum(np.log(np.linalg.svd(tall, compute_uv=False)[:4])))
+
+
+def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
+    group = sweep.plan("push", ["te-ppo"], [0, 1], {})[0]
+
+    def member(seed, mjx, native):
+        per_task = lambda v: {"push": {"success": v, "return_mean": 0.0}}
+        evaluation = {mode: {"return_mean": 0.0, "success_mean": mjx, "per_task": per_task(mjx)} for mode in ("deterministic", "stochastic")}
+        row = {"train_return/mean": 0.0, "train_success/mean": 0.0, "train_return/push": 0.0, "train_success/push": 0.0}
+        return {"group": group, "member": group.members[seed], "seed": seed, "eval": evaluation, "rows": [row], "wall_s": 1.0, "iterations": 1,
+                "native": {"episodes": 4, "success_mean": native, "return_mean": 1.0, "per_task": per_task(native)}}
+
+    summaries = [member(0, 0.5, 0.25), member(1, 1.0, 0.75)]
+    columns = {"native_success": sweep.native_columns(summaries, ["push"])}
+    cell = columns["native_success"]["te-ppo"]
+    assert cell["success"]["mean"] == pytest.approx(0.5) and cell["success"]["std"] == pytest.approx(0.25)
+    assert cell["per_task"]["push"]["success"]["n"] == 2
+    t = sweep.table("push", "paper", summaries, ["push"], columns)
+    text = sweep.native_markdown(t)
+    assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 |" in text, text  # MJX 0.75 - native 0.50
+    assert "| 1 of " in sweep.table_markdown(t, "cmd")

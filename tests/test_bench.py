@@ -1,0 +1,106 @@
+"""experiments.bench: the envs and train suites on tiny settings, bad input, and the Brax peer (CPU; MT5 never compiled)."""
+import json
+import math
+
+import pytest
+
+from ate_jax import brax_peer
+from ate_jax import config as cfg
+from experiments import bench
+
+# a PointMass batch of one episode per task, one epoch of one minibatch per update
+TINY = ["batch_size=400", "opt_epochs=1", "pr_batch_size=4", "ad_batch_size=4", "inf_batch_size=4"]
+
+
+def _sets(items=TINY):
+    return [a for s in items for a in ("--set", s)]
+
+
+def _positive(x) -> bool:
+    return isinstance(x, float) and math.isfinite(x) and x > 0
+
+
+def test_all_suites_write_one_table_and_json(tmp_path):
+    out = tmp_path / "B.md"
+    argv = ["--suite", "all", "--envs", "pointmass", "--batch-sizes", "8", "--steps", "5", "--native-steps", "0",
+            "--train-envs", "pointmass", "--train-algos", "te-ppo", "--seeds", "1", "--train-iterations", "2", "--train-repeats", "2", "--no-peer", *_sets(), "--out", str(out)]
+    assert bench.main(argv) == 0
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert data["command"] == "python -m experiments.bench " + " ".join(argv)
+    assert {"backend", "device", "cpu_cores", "jax"} <= set(data["machine"])
+    (row,) = data["train"]
+    assert (row["preset"], row["algo"], row["members"], row["batch_size"], row["iterations"]) == ("pointmass/te-ppo", "te-ppo", 1, 400, 2)
+    for key in ("steps_per_s", "compile_s", "wall_s", "wall_s_per_iteration"):
+        assert _positive(row[key]), (key, row[key])
+    assert row["steps_per_s"] == pytest.approx(1 * 400 * 2 / row["wall_s"])
+    assert len(row["wall_s_all"]) == 2 and row["wall_s"] == pytest.approx(sum(row["wall_s_all"]) / 2)  # the median of two
+    assert row["all_finite"]
+    (env_row,) = data["envs"]
+    assert env_row["env"] == "pointmass" and _positive(env_row["steps_per_s"])
+    text = out.read_text()
+    assert "## Env throughput (suite envs)" in text and "## Training throughput (suite train)" in text
+    assert text.count("Machine: ") == 2 and text.count(f"Command: `{data['command']}`") == 2
+    assert "| pointmass/te-ppo | te-ppo | 1 | 400 | 2 |" in text
+    assert "brax" not in text  # --no-peer
+
+
+def test_envs_suite_keeps_its_table_and_json(tmp_path):
+    out = tmp_path / "E.md"
+    assert bench.main(["--envs", "pointmass", "--batch-sizes", "8", "--steps", "5", "--native-steps", "0", "--out", str(out)]) == 0
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert set(data) == {"machine", "command", "envs", "native"}
+    lines = out.read_text().splitlines()
+    assert lines[2].startswith("Machine: ") and lines[3].startswith("Command: `python -m experiments.bench --envs pointmass")
+    assert lines[5] == "| env | envs | env-steps/s | compile s | native 1 core | native all cores | x 1 core | x all cores |"
+    assert lines[7].startswith("| pointmass | 8 | ")
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--train-presets", "pointmass/nope"], "unknown preset 'pointmass/nope'"),
+        (["--train-presets", "mt5/te-ppo/bogus"], "unknown preset 'mt5/te-ppo/bogus'"),
+        (["--train-iterations", "0"], "--train-iterations must be >= 1, got 0"),
+        (["--seeds", "-1"], "--seeds must be >= 1, got -1"),
+        (["--train-repeats", "0"], "--train-repeats must be >= 1, got 0"),
+        (["--train-envs", "nowhere"], "unknown env 'nowhere'"),
+        (["--train-algos", "sac"], "unknown algo 'sac'"),
+        (["--set", "batch_size=450"], "batch_size=450: must be a multiple of the episode length 100"),
+        (["--set", "pr_lr=1e-3,1e-4"], "--set pr_lr: the bench takes one value per field"),
+        (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
+        (["--suite", "speed"], "invalid choice: 'speed'"),
+    ],
+)
+def test_bad_input_fails_with_one_line_before_compiling(tmp_path, capsys, argv, message):
+    out = tmp_path / "B.md"
+    base = ["--suite", "train", "--train-envs", "pointmass", "--out", str(out)]
+    with pytest.raises(SystemExit) as e:
+        bench.main(base + argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and message in err, err
+    assert not out.exists()
+
+
+def test_peer_row_says_brax_not_installed(monkeypatch):
+    monkeypatch.setattr(brax_peer, "available", lambda: False)
+    row = bench.peer_row(cfg.preset("pointmass/ate-ppo"), 3)
+    assert row["error"].startswith("brax not installed") and row["iterations"] == 3
+    lines = bench.train_section(bench.machine(), "cmd", [row])
+    assert any(line.startswith("| brax-ppo/pointmass | brax ppo | 1 | - | 3 | brax not installed") for line in lines)
+
+
+def test_peer_settings_match_our_batch():
+    s = brax_peer.peer_settings(cfg.preset("pointmass/ate-ppo"))
+    assert s["num_envs"] == 40 and s["unroll_length"] == s["episode_length"] == 100
+    assert s["batch_size"] * s["num_minibatches"] * s["unroll_length"] == 4000
+    assert s["policy_hidden_layer_sizes"] == (32, 16) and s["num_updates_per_batch"] == 10
+
+
+def test_brax_peer_trains_and_reports_steps_per_second():
+    pytest.importorskip("brax.training.agents.ppo.train")
+    config = cfg.preset("pointmass/ate-ppo").replace(batch_size=400, opt_epochs=1)
+    row = brax_peer.ppo_throughput(config, iterations=1)
+    assert row["batch_size"] == 400 and row["iterations"] == 1 and row["settings"]["num_envs"] == 4
+    assert _positive(row["steps_per_s"]) and _positive(row["wall_s"])
+    assert row["steps_per_s"] == pytest.approx(400 / row["wall_s"])
