@@ -28,6 +28,11 @@ class CheckpointError(ValueError):
 
 def _manager(directory: str | os.PathLike, max_to_keep: int | None = 2) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+    if jax.process_count() > 1:  # host arrays only: each process reads (and process 0 writes) on its own, no barriers
+        me = jax.process_index()
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=max_to_keep, create=True, multiprocessing_options=ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+        )
     return ocp.CheckpointManager(Path(directory).absolute(), options=options)
 
 
@@ -40,8 +45,13 @@ def save(directory: str | os.PathLike, step: int, state: Any, meta: dict, rows: 
     """Saves `state` (and the metric `rows` of iterations 1..step) as step `step`; blocks until written.
 
     Arrays are saved from the host, without their device placement, so a checkpoint written on a GPU
-    or by a sharded sweep restores on any machine."""
-    state = jax.device_get(state)
+    or by a sharded sweep restores on any machine. With several processes every process calls this
+    (arrays spread over hosts are gathered: a collective) and process 0 writes."""
+    from ate_jax.distributed import is_writer, to_host
+
+    state = to_host(state)
+    if not is_writer():
+        return
     manager = _manager(directory)
     columns, values = _rows_array(rows or [])
     meta = {**meta, "schema_version": SCHEMA_VERSION, "step": int(step), "metric_columns": columns}

@@ -41,16 +41,22 @@ def flatten_metrics(metrics: Any, task_names: Iterable[str]) -> list[dict[str, f
     return [{k: float(v[i]) for k, v in columns.items()} for i in range(n)]
 
 
+def _writer_process() -> bool:
+    return jax.process_index() == 0  # several processes (jax.distributed): only process 0 writes files
+
+
 class CsvSink:
-    """metrics.csv, one row per iteration; flushed after each chunk (nothing lost on a crash)."""
+    """metrics.csv, one row per iteration; flushed after each chunk (nothing lost on a crash).
+    A no-op on processes other than 0."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self._writer = None
         self._file = None
+        self._active = _writer_process()
 
     def write(self, rows: list[dict[str, float]]) -> None:
-        if not rows:
+        if not rows or not self._active:
             return
         if self._writer is None:
             new = not self.path.exists() or self.path.stat().st_size == 0
@@ -67,9 +73,13 @@ class CsvSink:
 
 
 class TensorBoardSink:
-    """TensorBoard scalar events, written with tensorboard's own writer (no TensorFlow)."""
+    """TensorBoard scalar events, written with tensorboard's own writer (no TensorFlow). A no-op
+    on processes other than 0."""
 
     def __init__(self, logdir: Path):
+        self._writer = None
+        if not _writer_process():
+            return
         from tensorboard.compat.proto import event_pb2, summary_pb2
         from tensorboard.summary.writer.event_file_writer import EventFileWriter
 
@@ -77,13 +87,16 @@ class TensorBoardSink:
         self._writer = EventFileWriter(str(logdir))
 
     def write(self, rows: list[dict[str, float]], step_key: str = "env_steps") -> None:
+        if self._writer is None:
+            return
         for row in rows:
             values = [self._summary.Value(tag=k, simple_value=v) for k, v in row.items() if k != step_key and math.isfinite(v)]
             self._writer.add_event(self._event(wall_time=time.time(), step=int(row[step_key]), summary=self._summary(value=values)))
         self._writer.flush()
 
     def close(self) -> None:
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
 
 
 def _duration(seconds: float) -> str:

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from ate_jax.distributed import constrain
 from ate_jax.networks import Networks, Params
 from envs.wrappers import BatchedEnv
 
@@ -54,16 +55,19 @@ def rollout(
     sample_latent: bool | jax.Array = True,
     sample_action: bool | jax.Array = True,
     latent_override: jax.Array | None = None,
+    sharding=None,
 ) -> Batch:
     """Runs one episode in each of env.n_envs slots.
 
     Training samples both; deterministic evaluation uses the encoder mean and
     the policy mean. The two flags may be traced (one compile serves both
     evaluation modes): not sampling is sampling with zero noise.
-    `latent_override` [E, D] replaces the latent (analysis).
+    `latent_override` [E, D] replaces the latent (analysis). `sharding` (a NamedSharding of the
+    episode axis, `ate_jax.distributed.env_sharding`): the env state and the Batch are spread over
+    its devices; None leaves the program as on one device.
     """
     k_reset, k_latent, k_steps = jax.random.split(key, 3)
-    state = env.reset(k_reset)
+    state = constrain(env.reset(k_reset), sharding)
     embedding = networks.embed(params.encoder, env.task_ids)
     noise = jax.random.normal(k_latent, embedding.mean.shape) * jnp.asarray(sample_latent, embedding.mean.dtype)
     latent = embedding.mean + embedding.std * noise
@@ -73,7 +77,7 @@ def rollout(
     def step(state, step_key):
         dist = networks.act(params.policy, state.obs, latent)
         action = dist.mean + dist.std * jax.random.normal(step_key, dist.mean.shape) * jnp.asarray(sample_action, dist.mean.dtype)
-        next_state = env.step(state, action)
+        next_state = constrain(env.step(state, action), sharding)
         out = _StepOut(state.obs, action, next_state.reward, next_state.terminated, next_state.truncated, next_state.success)
         return next_state, out
 
@@ -81,7 +85,7 @@ def rollout(
     _, traj = jax.lax.scan(step, state, keys)
     traj = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), traj)  # [T, E, ..] -> [E, T, ..]
     valid = valid_mask(traj.terminated | traj.truncated)
-    return Batch(
+    batch = Batch(
         obs=traj.obs,
         actions=traj.action,
         rewards=traj.reward * valid,
@@ -93,6 +97,7 @@ def rollout(
         latent=latent,
         latent_noise=noise,
     )
+    return constrain(batch, sharding)
 
 
 def observation_windows(obs: jax.Array, valid: jax.Array, window: int) -> jax.Array:

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ate_jax import checkpoint, plots
+from ate_jax import checkpoint, distributed, plots
 from ate_jax.config import Config, from_dict, to_dict
 from ate_jax.evaluate import EvalResult, make_evaluate
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink, flatten_metrics
@@ -76,12 +76,13 @@ def train_in_chunks(run_chunk, state, start: int, n_epochs: int, log_every: int,
     while done < n_epochs:
         n = min(log_every, n_epochs - done)
         new_state, metrics = run_chunk(state, n)
-        if on_chunk(jax.device_get(metrics), done):
+        if on_chunk(distributed.to_host(metrics), done):
             if done > last_saved:
                 save(state, done)
             return LoopEnd(state, done, "non-finite")
         state, done = new_state, done + n
         reason = stop.reason() if stop is not None and done < n_epochs else None  # a finished run is not interrupted
+        reason = distributed.agree(reason)  # several processes: process 0's, so all leave at the same chunk
         if done - last_saved >= every or done == n_epochs or reason:
             save(state, done)
             last_saved = done
@@ -115,19 +116,28 @@ def resume_rows(out: Path, like: TrainState, expect: dict, step: int | None = No
     """The checkpoint of run folder `out` at `step` (default the latest) and its metric rows; metrics.csv rewritten to match."""
     state, meta = checkpoint.restore(out / "checkpoints", like, expect, step)
     rows = checkpoint.restore_rows(out / "checkpoints", meta)
-    (out / "metrics.csv").unlink(missing_ok=True)
-    sink = CsvSink(out / "metrics.csv")
-    sink.write(rows)
-    sink.close()
+    if distributed.is_writer():
+        (out / "metrics.csv").unlink(missing_ok=True)
+        sink = CsvSink(out / "metrics.csv")
+        sink.write(rows)
+        sink.close()
     return state, rows
 
 
 def run_training(
-    trainer: Trainer, seed: int, out: Path, checkpoint_every: int | None = None, initial: tuple[TrainState, list[dict]] | None = None, stop: StopControl | None = None
+    trainer: Trainer,
+    seed: int,
+    out: Path,
+    checkpoint_every: int | None = None,
+    initial: tuple[TrainState, list[dict]] | None = None,
+    stop: StopControl | None = None,
+    shard: bool = False,
 ) -> dict:
     """Trains `trainer.config.n_epochs` iterations from `seed`, writing the run folder `out`; or,
     given `initial` = (state, metric rows) from `resume_rows`, continues that run. Stops early when
-    `stop` asks. Returns the summary (also summary.json)."""
+    `stop` asks. With `shard` (and several devices where the rollout's episodes divide evenly), the
+    episodes are spread over all devices (`distributed.env_sharding`), the state replicated. Only
+    process 0 writes files. Returns the summary (also summary.json)."""
     c = trainer.config
     out = Path(out)
     names = trainer.base_env.tasks.names
@@ -139,6 +149,10 @@ def run_training(
         write_run_config(out, trainer, meta)
     else:
         state, rows = initial[0], list(initial[1])
+    if shard and trainer.env_sharding is None:
+        trainer = dataclasses.replace(trainer, env_sharding=distributed.env_sharding(trainer.env.n_envs))
+    if trainer.env_sharding is not None:
+        state = distributed.place(state, distributed.replicated(trainer.env_sharding))
     run = jax.jit(trainer.run, static_argnums=1)
     csv_sink, tb_sink = CsvSink(out / "metrics.csv"), TensorBoardSink(out / "tb")
     progress = Progress(c.n_epochs, c.env_steps_per_iteration)
@@ -157,7 +171,7 @@ def run_training(
         return bool(bad)
 
     def save(state, done: int) -> None:
-        checkpoint.save(out / "checkpoints", done, state, meta, rows[:done])
+        checkpoint.save(out / "checkpoints", done, state, meta, rows[:done])  # process 0 writes
 
     t_start = time.perf_counter()
     try:
@@ -167,8 +181,10 @@ def run_training(
         tb_sink.close()
     wall_s = time.perf_counter() - t_start
     stopped = failure[0] if end.stopped == "non-finite" else end.stopped
-    plots.learning_curve(rows, names, out / "learning_curve.png", f"{c.env} {c.algo} seed {seed}")
-    evaluation = evaluate_policy(trainer, end.state.params, k_eval) if end.stopped is None else None
+    if distributed.is_writer():
+        plots.learning_curve(rows, names, out / "learning_curve.png", f"{c.env} {c.algo} seed {seed}")
+    params = distributed.to_host(end.state.params) if jax.process_count() > 1 else end.state.params  # each host evaluates on its own devices
+    evaluation = evaluate_policy(trainer, params, k_eval) if end.stopped is None else None
     return write_summary(out, c, seed, rows, wall_s, stopped, evaluation, {"status": run_status(end.stopped)})
 
 
@@ -202,6 +218,10 @@ def seed_keys(seed: int) -> tuple[jax.Array, jax.Array]:
 def write_run_config(out: Path, trainer: Trainer, meta: dict, extra: dict | None = None) -> None:
     names = trainer.base_env.tasks.names
     info = {**meta, "derived": dataclasses.asdict(trainer.derived), "tasks": list(names), "jax": jax.__version__, "backend": jax.default_backend()}
+    if jax.process_count() > 1:
+        info["processes"] = jax.process_count()
+    if not distributed.is_writer():
+        return
     (out / "config.json").write_text(json.dumps({**info, **(extra or {})}, indent=1))
 
 
@@ -233,5 +253,6 @@ def write_summary(out: Path, c, seed: int, rows: list[dict], wall_s: float, stop
         "eval": evaluation,
         **(extra or {}),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    if distributed.is_writer():
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ate_jax import checkpoint, plots
+from ate_jax import checkpoint, distributed, plots
 from ate_jax import config as cfg
 from ate_jax.evaluate import make_evaluate
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink
@@ -158,14 +158,13 @@ def check(groups: list[Group], env) -> list[Trainer]:
 
 
 def place_members(tree, n_members: int):
-    """Spreads the members axis (leading) over all local devices with a 1-d Mesh, where it divides
-    evenly; XLA then runs each device's members and keeps the outputs sharded. On one device
-    (or when the count does not divide) the tree is left as it is."""
-    devices = jax.devices()
-    if len(devices) < 2 or n_members % len(devices):
+    """Spreads the members axis (leading) over all devices (every host's, after jax.distributed.initialize)
+    with a 1-d Mesh, where it divides evenly; XLA then runs each device's members and keeps the outputs
+    sharded. On one device (or when the count does not divide) the tree is left as it is."""
+    n = jax.device_count()
+    if n < 2 or n_members % n:
         return tree
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("members",))
-    return jax.device_put(tree, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("members")))
+    return distributed.place(tree, jax.sharding.NamedSharding(distributed.mesh("members"), jax.sharding.PartitionSpec("members")))
 
 
 def _stack(trees):
@@ -236,7 +235,8 @@ def run_group(
         state, rows, failures = _resume_group(dirs, state, metas)
     else:
         for d, m, meta in zip(dirs, members, metas):
-            d.mkdir(parents=True, exist_ok=True)
+            if distributed.is_writer():
+                d.mkdir(parents=True, exist_ok=True)
             write_run_config(d, trainer, meta, {"sweep_group": group.label, "sweep_point": m.point})
     start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
     if until_now and start == 0:
@@ -258,7 +258,8 @@ def run_group(
             if bad:  # this member stops here; the others go on
                 chunk = [r for r in chunk if r["iteration"] <= bad[0]]
                 failures[i] = bad[1]
-                (d / FAILED_FILE).write_text(bad[1] + "\n")
+                if distributed.is_writer():
+                    (d / FAILED_FILE).write_text(bad[1] + "\n")
             rows[i] += chunk
             csv_sink.write(chunk)
             tb_sink.write(chunk)
@@ -268,6 +269,8 @@ def run_group(
         return all(f is not None for f in failures)
 
     def save(state, done: int) -> None:
+        if jax.process_count() > 1:  # one gather of the members spread over hosts (a collective), then host slices
+            state = distributed.to_host(state)
         for i, d in enumerate(dirs):
             if failures[i] is None:  # a member that went non-finite keeps its last good checkpoint
                 checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i], rows[i][:done])
@@ -279,7 +282,7 @@ def run_group(
             csv_sink.close()
             tb_sink.close()
     wall_s = time.perf_counter() - t_start
-    state = end.state
+    state = end.state if jax.process_count() == 1 else distributed.to_host(end.state)  # hosts: each evaluates on its own devices
     if end.stopped not in (None, "non-finite"):
         return None, end.stopped
 
@@ -297,13 +300,14 @@ def run_group(
     summaries = []
     for i, (d, m) in enumerate(zip(dirs, members)):
         stopped = failures[i]
-        np.savez_compressed(
-            d / "trajectories.npz",
-            obs=trajectories.obs[i],
-            valid=trajectories.valid[i],
-            task_id=trajectories.task_id[i],
-        )
-        plots.learning_curve(rows[i], names, d / "learning_curve.png", f"{c.env} {c.algo} {m.label}")
+        if distributed.is_writer():
+            np.savez_compressed(
+                d / "trajectories.npz",
+                obs=trajectories.obs[i],
+                valid=trajectories.valid[i],
+                task_id=trajectories.task_id[i],
+            )
+            plots.learning_curve(rows[i], names, d / "learning_curve.png", f"{c.env} {c.algo} {m.label}")
         extra = {
             "sweep_group": group.label,
             "sweep_point": m.point,

@@ -231,6 +231,10 @@ class Trainer:
     networks: Networks
     env: BatchedEnv  # one iteration's rollout: n_tasks x (episodes_per_task x rollouts_per_iteration), wrapped
     base_env: Env  # the single, unwrapped env (evaluation composes its own batch)
+    # NamedSharding of the rollout's episode axis over several devices (ate_jax.distributed.env_sharding;
+    # params stay replicated, XLA all-reduces the gradients); None: one device, no constraint. A sweep's
+    # trainers keep None: its vmapped members are sharded instead.
+    env_sharding: Any = None
 
     # ---------------------------------------------------------------- pieces
     @property
@@ -395,7 +399,7 @@ class Trainer:
         key, k_roll = keys[0], keys[1]
         update_keys = keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
 
-        batch = rollout(self.networks, state.params, self.env, k_roll)
+        batch = rollout(self.networks, state.params, self.env, k_roll, sharding=self.env_sharding)
         if n_slices == 1:  # no scan: the paper's iteration exactly
             new_state, metrics = self.update_on_batch(state, batch, update_keys[0])
         else:

@@ -40,11 +40,12 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
+from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args, is_writer  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from ate_jax.sweep import PROTOCOLS  # noqa: E402
 from envs import registry  # noqa: E402
 
-SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard", "until_now", "native_eval", "native_episodes", "workers")  # what may change when a sweep is resumed
+SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard", "until_now", "native_eval", "native_episodes", "workers", "coordinator", "num_processes", "process_id")  # what may change when a sweep is resumed
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -70,7 +71,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--native-episodes", type=number(int), default=50, help="--native-eval: episodes per task id (default 50)")
     p.add_argument("--workers", type=number(int), default=None, help="--native-eval: host processes running native episodes (default: all cores)")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
+    add_distributed_args(p)
     args = p.parse_args(argv)
+    check_distributed_args(p, args)
     if args.until_now and args.resume is None:
         p.error("--until-now goes with --resume OUT (it evaluates a sweep's checkpoints)")
     if args.resume is None:
@@ -128,7 +131,7 @@ def build_plan(args):
     out = Path(args.out) if args.out else Path("results") / name
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not args.overwrite and args.resume is None:
+    if out.is_dir() and any(out.iterdir()) and not args.overwrite and args.resume is None and is_writer():  # other hosts: process 0 may have started writing
         raise UsageError(f"--out {out}: exists and is not empty (pass --overwrite to replace it)")
     return env, groups, trainers, out
 
@@ -223,7 +226,7 @@ def native_eval(summaries: list[dict], groups, trainers, episodes: int, workers:
 def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: StopControl) -> int:
     from ate_jax import sweep
 
-    if args.resume is None:
+    if args.resume is None and is_writer():  # several hosts: process 0 writes the files
         if out.is_dir():
             shutil.rmtree(out)
         out.mkdir(parents=True)
@@ -242,6 +245,8 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
             print(f"stopped ({stopped}) in group {g.label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
             return stop.exit_code()
         summaries += group_summaries
+    if not is_writer():  # the other hosts helped train; process 0 writes figures, analysis and the table
+        return EXIT_OK
     title = f"{args.env} ({args.protocol} protocol)"
     figures(out, env, summaries, title)
     columns, sections = {}, []
@@ -263,6 +268,7 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    initialize_from_args(args)  # several hosts: jax.distributed before any jax computation
     try:
         env, groups, trainers, out = build_plan(args)
     except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from ate_jax import config as cfg
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report
+from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
 
@@ -57,8 +58,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in folder DIR from its last checkpoint, with its own config")
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
     p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache (jax's persistent compilation cache)")
+    p.add_argument("--no-shard", action="store_true", help="keep the run on the first device (default: the rollout's episodes spread over all devices where they divide evenly, params replicated)")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    add_distributed_args(p)
     args = p.parse_args(argv)
+    check_distributed_args(p, args)
     if args.resume is not None:
         given = [f"--{name.replace('_', '-')}" for name in RUN_FLAGS if getattr(args, name) is not None and getattr(args, name) is not False and getattr(args, name) != []]
         if given:
@@ -117,6 +121,10 @@ def prepare_run_dir(args: argparse.Namespace) -> Path:
         out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
+    import jax
+
+    if jax.process_index() != 0:  # several hosts: process 0 prepares (and writes) the run folder
+        return out
     if out.is_dir() and any(out.iterdir()):
         if not args.overwrite:
             raise UsageError(f"--out {out}: exists and is not empty (pass --overwrite to replace it)")
@@ -142,6 +150,7 @@ def load_resume(run: Path):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    initialize_from_args(args)  # several hosts: jax.distributed before any jax computation
     try:
         if args.checkpoint_every is not None and args.checkpoint_every <= 0:
             raise UsageError(f"--checkpoint-every {args.checkpoint_every}: must be > 0")
@@ -162,7 +171,7 @@ def main(argv=None) -> int:
     if not args.no_compile_cache:
         enable_compile_cache(out.absolute().parent)
     stop = StopControl(args.max_minutes)
-    summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop), stop)
+    summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop, shard=not args.no_shard), stop)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "iterations", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))
     if summary["status"] == "failed":
         print(f"error: training stopped, {summary['stopped']}; the last good checkpoint is kept in {out / 'checkpoints'}", file=sys.stderr)

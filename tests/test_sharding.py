@@ -1,4 +1,5 @@
 """A sweep's members spread over several devices (4 CPU devices forced) give the unsharded numbers."""
+import json
 import os
 import subprocess
 import sys
@@ -32,10 +33,57 @@ print(json.dumps({"max_param_gap": gap}))
 """
 
 
-def test_sharded_sweep_matches_the_unsharded_one(tmp_path):
+def max_param_gap_on_4_devices(script: str, tmp_path) -> float:
+    """Runs `script` on 4 forced CPU devices; the max parameter gap it prints last."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
-    done = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    gap = float(done.stdout.strip().splitlines()[-1].split(":")[1].rstrip("}"))
+    return json.loads(done.stdout.strip().splitlines()[-1])["max_param_gap"]
+
+
+def test_sharded_sweep_matches_the_unsharded_one(tmp_path):
+    gap = max_param_gap_on_4_devices(SCRIPT, tmp_path)
     assert gap < 1e-5, gap  # measured 6e-8: XLA fuses the per-device programs differently, not bitwise
+
+
+SINGLE_RUN_SCRIPT = r"""
+import json, sys, dataclasses
+from pathlib import Path
+import jax, numpy as np
+from ate_jax import config as cfg, distributed
+from ate_jax.rollout import rollout
+from ate_jax.train import make_trainer
+from experiments import train
+from experiments.analyze import load_run
+from envs import registry
+
+assert jax.device_count() == 4, jax.devices()
+assert distributed.env_sharding(6) is None  # 6 episodes do not divide over 4 devices: one device, as before
+c = cfg.preset("pointmass/ate-ppo").replace(batch_size=800, n_epochs=2, opt_epochs=1)
+trainer = make_trainer(c, registry.make("pointmass"))
+assert trainer.env_sharding is None  # off unless asked (a sweep's trainers keep it off: members are sharded)
+sharding = distributed.env_sharding(trainer.env.n_envs)
+sharded = dataclasses.replace(trainer, env_sharding=sharding)
+state = distributed.place(jax.jit(sharded.init)(jax.random.PRNGKey(0)), distributed.replicated(sharding))
+batch = jax.jit(lambda p, k: rollout(sharded.networks, p, sharded.env, k, sharding=sharded.env_sharding))(state.params, jax.random.PRNGKey(1))
+spread = {k: len(v.sharding.device_set) for k, v in vars(batch).items() if not v.sharding.is_fully_replicated}
+assert spread == {k: 4 for k in vars(batch)}, spread  # every Batch field split over the 4 devices along episodes
+new_state, _ = jax.jit(sharded.run, static_argnums=1)(state, 1)
+assert all(x.sharding.is_fully_replicated for x in jax.tree.leaves(new_state.params))  # params replicated
+
+out = Path(sys.argv[1])
+args = ["--env", "pointmass", "--algo", "ate-ppo", "--no-compile-cache",
+        "--set", "batch_size=800", "--set", "n_epochs=2", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
+assert train.main(args + ["--out", str(out / "sharded")]) == 0
+assert train.main(args + ["--out", str(out / "single"), "--no-shard"]) == 0
+a, b = jax.tree.leaves(load_run(out / "sharded")[1]), jax.tree.leaves(load_run(out / "single")[1])
+print(json.dumps({"max_param_gap": max(float(np.abs(np.asarray(x) - np.asarray(y)).max()) for x, y in zip(a, b))}))
+"""
+
+
+def test_sharded_single_run_matches_the_unsharded_one(tmp_path):
+    """experiments.train spreads the rollout's episodes over 4 devices (params replicated): same numbers."""
+    gap = max_param_gap_on_4_devices(SINGLE_RUN_SCRIPT, tmp_path)
+    print(f"max |sharded - unsharded| parameter difference: {gap:.3g}")
+    assert gap < 1e-5, gap
