@@ -129,7 +129,7 @@ class Progress:
         line = self.prefix + (
             f"iter {iteration:>5d}/{self.total}  env_steps {int(row['env_steps']):>10,d}  "
             f"return {row['train_return/mean']:9.2f}  success {row['train_success/mean']:.2f}  "
-            f"{rate:10,.0f} steps/s  elapsed {_duration(now - self._start)}  "
+            f"{f'{rate:,.0f}' if rate == rate else '-':>10} steps/s  elapsed {_duration(now - self._start)}  "
             f"ETA {_duration(eta) if eta == eta else '?'}"
         )
         print(line, file=self.stream or sys.stdout, flush=True)  # sys.stdout as it is now (tests swap it)

@@ -458,10 +458,11 @@ def native_markdown(t: dict) -> str:
         "## Native metaworld evaluation",
         "",
         "Deterministic policy through the bridge (`experiments.evaluate --backend native`); success as "
-        "metaworld.evaluation counts it; mean +- std over seeds. Gap: MJX success minus native success.",
+        "metaworld.evaluation counts it; mean +- std over seeds. Gap: MJX success minus native success. "
+        "Returns are whole-episode means (native over the native episodes, MJX over the sweep's eval_episodes).",
         "",
-        "| run | episodes / task | " + " | ".join(t["tasks"]) + " | mean | gap (MJX - native) |",
-        "|---|---|" + "---|" * (len(t["tasks"]) + 2),
+        "| run | episodes / task | " + " | ".join(t["tasks"]) + " | mean | gap (MJX - native) | native return | MJX return |",
+        "|---|---|" + "---|" * (len(t["tasks"]) + 4),
     ]
     for label, e in t["cells"].items():
         nat = e.get("native_success")
@@ -469,5 +470,8 @@ def native_markdown(t: dict) -> str:
             continue
         mjx = e["eval"]["deterministic"]["success"]["mean"]
         gap = f"{mjx - nat['success']['mean']:+.2f}" if mjx is not None else "-"
-        lines.append(f"| {label} | {nat['episodes']} | " + " | ".join(_fmt(nat["per_task"][k]["success"]) for k in t["tasks"]) + f" | {_fmt(nat['success'])} | {gap} |")
+        lines.append(
+            f"| {label} | {nat['episodes']} | " + " | ".join(_fmt(nat["per_task"][k]["success"]) for k in t["tasks"])
+            + f" | {_fmt(nat['success'])} | {gap} | {_fmt(nat['return'])} | {_fmt(e['eval']['deterministic']['return'])} |"
+        )
     return "\n".join(lines) + "\n"

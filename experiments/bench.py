@@ -409,6 +409,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
+    p.add_argument("--check", action="store_true", help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)")
     p.add_argument("--worker", help=argparse.SUPPRESS)  # NAME:N_ENVS, one benchmark in this process
     p.add_argument("--lock", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -452,6 +453,10 @@ def main(argv=None) -> int:
     out = Path(args.out or f"BENCHMARKS-{args.suite}.md")
     if out.is_dir():
         p.error(f"--out {out}: is a folder")
+    if args.check:
+        plan = {"envs": [f"{n}:{b}" for n in names for b in sizes], "train": [t.preset for t in targets], "peer": peer_config is not None, "out": str(out)}
+        print(json.dumps(plan))
+        return 0
 
     if args.jobs > 1 and do_envs:  # several processes share the device: none may grab most of its memory
         os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"

@@ -155,5 +155,5 @@ def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
     assert cell["per_task"]["push"]["success"]["n"] == 2
     t = sweep.table("push", "paper", summaries, ["push"], columns)
     text = sweep.native_markdown(t)
-    assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 |" in text, text  # MJX 0.75 - native 0.50
+    assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 | 1.00 +- 0.00 | 0.00 +- 0.00 |" in text, text  # MJX 0.75 - native 0.50
     assert "| 1 of " in sweep.table_markdown(t, "cmd")

@@ -1,0 +1,58 @@
+"""The device-call scripts in tools/ name only flags and presets our entry points accept: checked on
+the CPU, before any device time is spent on them (nothing compiles)."""
+import re
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300"}
+
+
+def commands(script: Path) -> list[tuple[str, list[str]]]:
+    """(module, argv) of each `python3 -m experiments.X ...` line of `script`, shell variables filled in."""
+    text = script.read_text().replace("\\\n", " ")
+    found = []
+    for line in text.splitlines():
+        match = re.search(r"python3 -m (experiments\.\w+)(.*)", line)
+        if not match:
+            continue
+        rest = re.sub(r"\$\{(\w+):-([^}]*)\}", lambda m: m.group(2), match.group(2))  # ${2:-all} -> all
+        rest = re.sub(r"\$(\w+)", lambda m: VALUES[m.group(1)], rest)
+        argv = shlex.split(rest.split(">")[0])
+        found.append((match.group(1), argv))
+    return found
+
+
+def test_the_scripts_parse_and_call_the_entry_points():
+    scripts = sorted((ROOT / "tools").glob("*.sh"))
+    assert scripts
+    for script in scripts:
+        assert subprocess.run(["bash", "-n", str(script)]).returncode == 0, script
+        assert commands(script), f"{script.name}: no experiments command found"
+
+
+def test_the_bench_call_is_accepted(capsys):
+    from experiments import bench
+
+    (module, argv), = commands(ROOT / "tools" / "gpu_bench.sh")
+    assert module == "experiments.bench"
+    assert bench.main(argv + ["--check"]) == 0
+    assert '"peer": true' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("algo", ["te-ppo", "ate-ppo"])
+def test_the_mt5_training_call_is_accepted(algo, tmp_path):
+    from experiments import sweep
+
+    (module, argv), = commands(ROOT / "tools" / "gpu_mt5.sh")
+    assert module == "experiments.sweep"
+    argv = [algo if a == "ate-ppo" else a for a in argv]
+    argv[argv.index("--out") + 1] = str(tmp_path / "out")
+    args = sweep.parse_args(argv)
+    _, groups, _, _ = sweep.build_plan(args)
+    (group,) = groups
+    assert group.algo == algo and group.config.rollouts_per_iteration > 1 and len(group.members) == 3
+    assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
