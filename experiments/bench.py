@@ -119,7 +119,9 @@ def env_throughputs_parallel(jobs_list: list[tuple[str, int]], steps: int, jobs:
         cmd = [sys.executable, "-m", "experiments.bench", "--worker", f"{name}:{n}", "--steps", str(steps), "--lock", lock]
         done = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
         if done.returncode != 0:
-            row = {"env": name, "n_envs": n, "steps": steps, "error": done.stderr.strip().splitlines()[-1:] or ["exit %d" % done.returncode]}
+            last = [line for line in done.stderr.strip().splitlines() if line.strip("* ")][-1:]
+            why = [f"killed by signal {-done.returncode}"] if done.returncode < 0 else last or [f"exit {done.returncode}"]
+            row = {"env": name, "n_envs": n, "steps": steps, "error": why}
         else:
             row = json.loads(done.stdout.strip().splitlines()[-1])
         print(json.dumps(row), flush=True)
@@ -332,16 +334,11 @@ def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> li
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        if "error" in r:
-            lines.append(f"| {r['env']} | {r['n_envs']} | failed: {r['error'][0]} | - | - | - | - | - |")
-            continue
-        nat = native.get(r["env"])
-        extra = (
-            f"{nat['one_core']:,.0f} | {nat['all_cores']:,.0f} | {r['steps_per_s'] / nat['one_core']:,.1f} | {r['steps_per_s'] / nat['all_cores']:,.1f}"
-            if nat
-            else "- | - | - | -"
-        )
-        lines.append(f"| {r['env']} | {r['n_envs']} | {r['steps_per_s']:,.0f} | {r['compile_s']:.0f} | {extra} |")
+        nat, ok = native.get(r["env"]), "error" not in r
+        native_cells = f"{nat['one_core']:,.0f} | {nat['all_cores']:,.0f}" if nat else "- | -"
+        ratios = f"{r['steps_per_s'] / nat['one_core']:,.1f} | {r['steps_per_s'] / nat['all_cores']:,.1f}" if nat and ok else "- | -"
+        ours = f"{r['steps_per_s']:,.0f} | {r['compile_s']:.0f}" if ok else f"failed: {r['error'][0]} | -"
+        lines.append(f"| {r['env']} | {r['n_envs']} | {ours} | {native_cells} | {ratios} |")
     return lines
 
 
