@@ -1,5 +1,6 @@
 """The device-call scripts in tools/ name only flags and presets our entry points accept: checked on
 the CPU, before any device time is spent on them (nothing compiles)."""
+import json
 import re
 import shlex
 import subprocess
@@ -47,8 +48,8 @@ def test_the_bench_call_is_accepted(capsys):
 def test_the_mt5_training_call_is_accepted(algo, tmp_path):
     from experiments import sweep
 
-    (module, argv), = commands(ROOT / "tools" / "gpu_mt5.sh")
-    assert module == "experiments.sweep"
+    (resume, resume_argv), (module, argv) = commands(ROOT / "tools" / "gpu_mt5.sh")
+    assert resume == module == "experiments.sweep" and resume_argv[0] == "--resume"
     argv = [algo if a == "ate-ppo" else a for a in argv]
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     args = sweep.parse_args(argv)
@@ -56,3 +57,9 @@ def test_the_mt5_training_call_is_accepted(algo, tmp_path):
     (group,) = groups
     assert group.algo == algo and group.config.rollouts_per_iteration > 1 and len(group.members) == 3
     assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
+    # the second call's resume line: the sweep's own settings come back from sweep.json
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "sweep.json").write_text(json.dumps({"argv": argv}))
+    resume_argv[resume_argv.index("--resume") + 1] = str(tmp_path / "out")
+    resumed = sweep.parse_args(resume_argv)
+    assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes) == ("mt5", "gpu", algo, 3, 5.0)

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One device call: MT5 TE-PPO and ATE-PPO, GPU presets (sweep --protocol gpu), SEEDS seeds each, two
 # processes sharing the GPU, for MINUTES; checkpoints every 2 iterations; the sweep folders come back
-# in $OUT/runs.tgz (resumable with `python -m experiments.sweep --resume runs/mt5-gpu-<algo>`).
+# in $OUT/runs.tgz. Where runs/mt5-gpu-<algo> already holds a sweep (a warm machine, or runs/ unpacked here and
+# carried), it resumes that sweep instead.
 #   usage (on the GPU machine, .whl carried): tools/gpu_mt5.sh MINUTES [SEEDS]
 set -u
 minutes=${1:-6}
@@ -11,8 +12,12 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=0.45
 hard=$(python3 -c "print(int($minutes * 60 + 40))")
 for a in te-ppo ate-ppo; do
-  timeout -s TERM $hard python3 -m experiments.sweep --env mt5 --protocol gpu --algos $a --seeds $seeds --no-analysis \
-    --set log_every=2 --checkpoint-every 2 --max-minutes $minutes --out runs/mt5-gpu-$a > $OUT/train-$a.log 2>&1 &
+  if [ -f runs/mt5-gpu-$a/sweep.json ]; then  # a warm machine, or runs/ carried back: continue
+    timeout -s TERM $hard python3 -m experiments.sweep --resume runs/mt5-gpu-$a --max-minutes $minutes > $OUT/train-$a.log 2>&1 &
+  else
+    timeout -s TERM $hard python3 -m experiments.sweep --env mt5 --protocol gpu --algos $a --seeds $seeds --no-analysis \
+      --set log_every=2 --checkpoint-every 2 --max-minutes $minutes --out runs/mt5-gpu-$a > $OUT/train-$a.log 2>&1 &
+  fi
 done
 wait
 tar czf $OUT/runs.tgz --exclude=.jax-cache runs
