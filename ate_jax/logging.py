@@ -11,6 +11,8 @@ from typing import Any, Iterable
 import jax
 import numpy as np
 
+from ate_jax.distributed import is_writer
+
 
 def _key_name(entry) -> str:
     for attr in ("name", "key", "idx"):
@@ -41,10 +43,6 @@ def flatten_metrics(metrics: Any, task_names: Iterable[str]) -> list[dict[str, f
     return [{k: float(v[i]) for k, v in columns.items()} for i in range(n)]
 
 
-def _writer_process() -> bool:
-    return jax.process_index() == 0  # several processes (jax.distributed): only process 0 writes files
-
-
 class CsvSink:
     """metrics.csv, one row per iteration; flushed after each chunk (nothing lost on a crash).
     A no-op on processes other than 0."""
@@ -53,7 +51,7 @@ class CsvSink:
         self.path = Path(path)
         self._writer = None
         self._file = None
-        self._active = _writer_process()
+        self._active = is_writer()
 
     def write(self, rows: list[dict[str, float]]) -> None:
         if not rows or not self._active:
@@ -78,7 +76,7 @@ class TensorBoardSink:
 
     def __init__(self, logdir: Path):
         self._writer = None
-        if not _writer_process():
+        if not is_writer():
             return
         from tensorboard.compat.proto import event_pb2, summary_pb2
         from tensorboard.summary.writer.event_file_writer import EventFileWriter

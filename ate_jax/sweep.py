@@ -171,6 +171,13 @@ def _stack(trees):
     return jax.tree.map(lambda *x: jnp.stack(x), *trees)
 
 
+def init_members(group: "Group", trainer: Trainer) -> TrainState:
+    """The group's fresh member states stacked on the members axis (each member's seed and traced values)."""
+    k_train = jnp.stack([seed_keys(m.seed)[0] for m in group.members])
+    hypers = _stack([hyper_from_config(cfg.resolve(group.member_config(m))) for m in group.members])
+    return jax.jit(jax.vmap(trainer.init))(k_train, hypers)
+
+
 def _member(tree, i: int):
     return jax.tree.map(lambda x: x[i], tree)
 
@@ -220,9 +227,8 @@ def run_group(
     names = trainer.base_env.tasks.names
     members = group.members
     configs = [cfg.resolve(group.member_config(m)) for m in members]
-    keys = [seed_keys(m.seed) for m in members]
-    k_train, k_eval = jnp.stack([k[0] for k in keys]), jnp.stack([k[1] for k in keys])
-    state = jax.jit(jax.vmap(trainer.init))(k_train, _stack([hyper_from_config(mc) for mc in configs]))
+    k_eval = jnp.stack([seed_keys(m.seed)[1] for m in members])
+    state = init_members(group, trainer)
     if prepare is not None:
         state = _stack([prepare(_member(state, i)) for i in range(len(members))])
     run = jax.jit(lambda s, n: jax.vmap(lambda x: trainer.run(x, n))(s), static_argnums=1)

@@ -406,11 +406,8 @@ class Trainer:
             slices = split_rollout(batch, self.derived.n_tasks, n_slices)
             # every slice's PPO ratio is taken against the rollout's policy (state.params), which acted
             new_state, metrics = jax.lax.scan(lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params), state, (slices, update_keys))
-            per_task = lambda x: x.reshape(self.derived.n_tasks, -1).mean(axis=1)
-            metrics = combine_slice_metrics(metrics).replace(  # over all the rollout's episodes
-                train_return=per_task(batch.rewards.sum(axis=1)),
-                train_success=per_task(batch.success.any(axis=1).astype(jnp.float32)),
-            )
+            train_return, train_success = self.task_returns_and_success(batch)  # over all the rollout's episodes
+            metrics = combine_slice_metrics(metrics).replace(train_return=train_return, train_success=train_success)
         return new_state.replace(key=key, iteration=state.iteration + 1), metrics
 
     def update_on_batch(self, state: TrainState, batch: Batch, keys: jax.Array, behaviour: Params | None = None) -> tuple[TrainState, Metrics]:
@@ -482,9 +479,13 @@ class Trainer:
         )
         return new_state, metrics
 
+    def task_returns_and_success(self, batch: Batch) -> tuple[jax.Array, jax.Array]:
+        """Per task [n_tasks]: mean episode return and success rate of a task-major batch."""
+        per_task = lambda x: x.reshape(self.derived.n_tasks, -1).mean(axis=1)
+        return per_task(batch.rewards.sum(axis=1)), per_task(batch.success.any(axis=1).astype(jnp.float32))
+
     def _metrics(self, state, params, batch, reward, values, returns, data, pro, adv, inf_loss, inf_loglik) -> Metrics:
-        k = self.derived.n_tasks
-        per_task = lambda x: x.reshape(k, -1).mean(axis=1)
+        train_return, train_success = self.task_returns_and_success(batch)
         old_mu = self.networks.embed(state.params.encoder, batch.task_id).mean[:, None]
         new_mu = self.networks.embed(params.encoder, batch.task_id).mean[:, None]
         t = batch.obs.shape[1]
@@ -497,8 +498,8 @@ class Trainer:
         emb = self.all_task_embeddings(params.encoder)
         m = Metrics(
             env_steps=state.env_steps + batch.valid.size,
-            train_return=per_task(batch.rewards.sum(axis=1)),
-            train_success=per_task(batch.success.any(axis=1).astype(jnp.float32)),
+            train_return=train_return,
+            train_success=train_success,
             augmented_return=reward.sum(axis=1).mean(),
             episode_length=batch.valid.sum(axis=1).mean(),
             protagonist=pro,

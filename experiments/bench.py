@@ -57,7 +57,6 @@ from concurrent.futures import ThreadPoolExecutor  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
@@ -218,16 +217,12 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
     warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
     the median call's seconds; every call's in `wall_s_all`). Mirrors `sweep.run_group`'s setup."""
-    from ate_jax.runner import seed_keys
-    from ate_jax.sweep import _stack, place_members
-    from ate_jax.train import hyper_from_config
+    from ate_jax.sweep import init_members, place_members
 
     group, trainer = target.group, target.trainer
     members = group.members
-    configs = [cfg.resolve(group.member_config(m)) for m in members]
-    k_train = jnp.stack([seed_keys(m.seed)[0] for m in members])
     t0 = time.perf_counter()
-    state = jax.block_until_ready(jax.jit(jax.vmap(trainer.init))(k_train, _stack([hyper_from_config(mc) for mc in configs])))
+    state = jax.block_until_ready(init_members(group, trainer))
     init_s = time.perf_counter() - t0
     if shard:
         state = place_members(state, len(members))
@@ -245,10 +240,9 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         state, metrics = jax.block_until_ready(chunk(state))
         times.append(time.perf_counter() - t0)
     wall_s = float(np.median(times))
-    # env steps per iteration per member: batch_size, times rollouts_per_iteration where a preset
-    # collects several batches per rollout (the GPU presets); checked against the trainer's own count
-    rollouts = getattr(trainer.config, "rollouts_per_iteration", 1)
-    batch = trainer.config.batch_size * rollouts
+    # env steps per iteration per member (rollouts_per_iteration batches for the GPU presets),
+    # checked against the trainer's own count
+    batch = trainer.config.env_steps_per_iteration
     counted = np.asarray(state.env_steps) - before
     if not np.all(counted == batch * iterations * repeats):
         raise RuntimeError(f"{target.preset}: the timed chunks simulated {counted.tolist()} env steps per member, expected {batch * iterations * repeats}")
@@ -260,7 +254,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "members": len(members),
         "seeds": [m.seed for m in members],
         "batch_size": batch,
-        "rollouts_per_iteration": rollouts,
+        "rollouts_per_iteration": trainer.config.rollouts_per_iteration,
         "iterations": iterations,
         "init_s": init_s,
         "compile_s": compile_s,
@@ -272,7 +266,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "steps_per_s": steps / wall_s,
         "steps_per_s_per_member": steps / wall_s / len(members),
         "all_finite": bool(np.all(np.asarray(metrics.all_finite))),
-        "devices": len(jax.devices()) if shard and len(jax.devices()) > 1 and len(members) % len(jax.devices()) == 0 else 1,
+        "devices": len(jax.tree.leaves(state)[0].sharding.device_set),  # where place_members put the members
     }
 
 
@@ -303,7 +297,7 @@ def run_train_suite(targets: list[TrainTarget], iterations: int, peer_config: cf
         except Exception as e:  # e.g. out of device memory: that row fails, the others run
             c = t.trainer.config
             rows.append({"preset": t.preset, "env": c.env, "algo": c.algo, "members": len(t.group.members),
-                         "batch_size": c.batch_size * getattr(c, "rollouts_per_iteration", 1), "iterations": iterations, "error": _one_line(e)})
+                         "batch_size": c.env_steps_per_iteration, "iterations": iterations, "error": _one_line(e)})
         print(json.dumps(rows[-1]), flush=True)
     if peer_config is not None:
         rows.append(peer_row(peer_config, iterations))
