@@ -455,6 +455,12 @@ def main(argv=None) -> int:
     command = "python -m experiments.bench " + " ".join(sys.argv[1:] if argv is None else argv)
     result: dict = {"machine": info, "command": command}
     sections: list[list[str]] = []
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def write() -> None:  # after each suite, so a run cut by its time limit keeps the suites it finished
+        out.write_text("\n\n".join("\n".join(s) for s in sections) + "\n")
+        out.with_suffix(".json").write_text(json.dumps(result, indent=1))
+
     if do_envs:
         grid = [(name, n) for name in names for n in sizes]
         if args.jobs > 1:
@@ -468,15 +474,13 @@ def main(argv=None) -> int:
         native = native_throughputs(native_names, args.native_steps, os.cpu_count() or 1) if args.native_steps and native_names else {}
         result.update(envs=rows, native=native)
         sections.append(envs_section(info, command, rows, native))
+        write()
     if do_train:
         rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats)
         result["train"] = rows
         sections.append(train_section(info, command, rows))
-    text = "\n\n".join("\n".join(s) for s in sections) + "\n"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
-    out.with_suffix(".json").write_text(json.dumps(result, indent=1))
-    print(text, end="")
+        write()
+    print(out.read_text(), end="")
     return 0
 
 
