@@ -80,10 +80,11 @@ def device_lock(path: str | None):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str | None = None) -> dict:
+def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str | None = None, profile: bool = False) -> dict:
     """Random-action env-steps/s of `name` with n_envs instances (per task), after compile.
 
-    Compilation runs outside `lock`; the warm-up and the timed run inside it."""
+    Compilation runs outside `lock`; the warm-up and the timed run inside it. With `profile`, a
+    Meta-World scene's row also holds `envs.metaworld.profile.stage_times` at the same batch."""
     env = registry.make(name)
     batch = compose(env, max(1, n_envs // env.tasks.n_tasks))
 
@@ -105,17 +106,22 @@ def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str 
         t0 = time.perf_counter()
         jax.block_until_ready(fn(jax.random.PRNGKey(seed + 1)))
         run_s = time.perf_counter() - t0
-    return {"env": name, "n_envs": batch.n_envs, "steps": steps, "compile_s": compile_s, "steps_per_s": batch.n_envs * steps / run_s}
+    row = {"env": name, "n_envs": batch.n_envs, "steps": steps, "compile_s": compile_s, "steps_per_s": batch.n_envs * steps / run_s}
+    if profile and name in catalog.TASKS:
+        from envs.metaworld import profile as stage_profile
+
+        row["profile"] = stage_profile.stage_times(env, batch.n_envs, lock=device_lock(lock))
+    return row
 
 
-def env_throughputs_parallel(jobs_list: list[tuple[str, int]], steps: int, jobs: int) -> list[dict]:
-    """env_throughput of each (name, n_envs) in its own process, `jobs` compiling at once."""
+def env_throughputs_parallel(jobs_list: list[tuple[str, int, bool]], steps: int, jobs: int) -> list[dict]:
+    """env_throughput of each (name, n_envs, profile) in its own process, `jobs` compiling at once."""
     lock = os.path.join(tempfile.mkdtemp(prefix="bench-"), "device.lock")
     child_env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
 
     def one(job):
-        name, n = job
-        cmd = [sys.executable, "-m", "experiments.bench", "--worker", f"{name}:{n}", "--steps", str(steps), "--lock", lock]
+        name, n, profile = job
+        cmd = [sys.executable, "-m", "experiments.bench", "--worker", f"{name}:{n}", "--steps", str(steps), "--lock", lock] + ["--profile"] * profile
         done = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
         if done.returncode != 0:
             last = [line for line in done.stderr.strip().splitlines() if line.strip("* ")][-1:]
@@ -333,6 +339,31 @@ def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> li
         ratios = f"{r['steps_per_s'] / nat['one_core']:,.1f} | {r['steps_per_s'] / nat['all_cores']:,.1f}" if nat and ok else "- | -"
         ours = f"{r['steps_per_s']:,.0f} | {r['compile_s']:.0f}" if ok else f"failed: {r['error'][0]} | -"
         lines.append(f"| {r['env']} | {r['n_envs']} | {ours} | {native_cells} | {ratios} |")
+    return lines + profile_table([r for r in rows if "profile" in r])
+
+
+def profile_table(rows: list[dict]) -> list[str]:
+    """Where one mjx.step's time goes per scene (`envs.metaworld.profile`); nothing without profiled rows."""
+    if not rows:
+        return []
+    from envs.metaworld.profile import STAGES
+
+    lines = [
+        "",
+        "Where a physics step's time goes (`--profile`: each stage of `mjx.step` jitted and vmapped alone, median ms per call;",
+        "an env step is 5 mjx.steps and one kinematics pass; stages add up to more than the fused step):",
+        "",
+        "| env | envs | contact slots | contacts found | MJX constraint rows | " + " | ".join(f"{s} ms" for s in STAGES) + " | mjx.step ms | largest |",
+        "|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|",
+    ]
+    for r in rows:
+        f = r["profile"]
+        top = max(STAGES, key=lambda s: f["shares"][s])
+        stages = " | ".join(f"{f[f'{s}_ms']:.2f}" for s in STAGES)
+        lines.append(
+            f"| {r['env']} | {f['n_envs']} | {f['contact_slots']} | {f['active_contacts']:.1f} | {f['constraint_rows']} | {stages} | "
+            f"{f['step_ms']:.2f} | {top} {f['shares'][top]:.0%} |"
+        )
     return lines
 
 
@@ -397,6 +428,7 @@ def main(argv=None) -> int:
     p.add_argument("--train-iterations", type=int, default=10, help="train suite: iterations per timed chunk (default 10)")
     p.add_argument("--train-repeats", type=int, default=1, help="train suite: timed calls of the chunk after the warm-up; the median is reported (default 1)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE", help="train suite: override a config field of every preset (repeatable)")
+    p.add_argument("--profile", action="store_true", help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size")
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
@@ -406,7 +438,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.worker:
         name, n = args.worker.rsplit(":", 1)
-        print(json.dumps(env_throughput(name, int(n), args.steps, lock=args.lock)), flush=True)
+        print(json.dumps(env_throughput(name, int(n), args.steps, lock=args.lock, profile=args.profile)), flush=True)
         return 0
     do_envs, do_train = args.suite in ("envs", "all"), args.suite in ("train", "all")
 
@@ -462,13 +494,13 @@ def main(argv=None) -> int:
         out.with_suffix(".json").write_text(json.dumps(result, indent=1))
 
     if do_envs:
-        grid = [(name, n) for name in names for n in sizes]
+        grid = [(name, n, args.profile and n == max(sizes)) for name in names for n in sizes]
         if args.jobs > 1:
             rows = env_throughputs_parallel(grid, args.steps, args.jobs)
         else:
             rows = []
-            for name, n in grid:
-                rows.append(env_throughput(name, n, args.steps))
+            for name, n, profile in grid:
+                rows.append(env_throughput(name, n, args.steps, profile=profile))
                 print(json.dumps(rows[-1]), flush=True)
         native_names = [n for n in names if n in catalog.TASKS]
         native = native_throughputs(native_names, args.native_steps, os.cpu_count() or 1) if args.native_steps and native_names else {}

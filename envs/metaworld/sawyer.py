@@ -131,6 +131,20 @@ def hand_reset_state(model: mujoco.MjModel, hand_init_pos: np.ndarray) -> tuple[
     return data.qpos.copy(), data.qvel.copy()
 
 
+def post_step_positions(model, data):
+    """Positions at the post-step state, as metaworld's trailing `mj_forward` leaves them.
+
+    The readout and every task's reward read only kinematic fields (xpos, xquat, site_xpos,
+    geom_xpos / geom_xmat) plus qpos and time, and the next `mjx.step` recomputes everything else
+    from qpos / qvel before using it; neither `forward` writes `qacc_warmstart` (only the
+    integrator does). So kinematics alone gives the same observations, rewards and future as a full
+    `mjx.forward`, without a sixth collision + constraint solve per env step
+    (tests/test_profile.py checks the equivalence)."""
+    from mujoco import mjx
+
+    return mjx.kinematics(model, data)
+
+
 def mat_to_quat_wxyz(mat: jax.Array) -> jax.Array:
     """Rotation matrix [3, 3] -> unit quaternion (w, x, y, z) with w >= 0, branch-free."""
     m = mat
@@ -284,7 +298,7 @@ class SawyerEnv:
         model = self.mjx_model.replace(body_pos=sim.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
             data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(model, d), data)
-            data = mjx.forward(model, data)
+            data = post_step_positions(model, data)
         r = self._readout(data, sim.prev_obs, sim.target_pos)
         sim = sim.replace(data=data, prev_obs=r.frame)
         reward, success, metrics = self.task.reward(action, r, sim)

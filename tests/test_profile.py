@@ -1,0 +1,67 @@
+"""envs.metaworld.profile: the stage chain is mjx.step, and the bench's profile table reads its rows (CPU)."""
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs.metaworld import profile
+from experiments import bench
+
+# a box dropped onto a plane and a hinged arm: contacts, a constraint solve and a joint chain
+XML = """
+<mujoco>
+  <option timestep="0.0025" iterations="5" ls_iterations="10"/>
+  <worldbody>
+    <geom type="plane" size="1 1 0.1"/>
+    <body pos="0 0 0.05"><freejoint/><geom type="box" size="0.05 0.05 0.05" mass="0.1"/></body>
+    <body pos="0.3 0 0.3"><joint type="hinge" axis="0 1 0" damping="0.1"/><geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/></body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _model_and_data(n: int):
+    model = mjx.put_model(mujoco.MjModel.from_xml_string(XML), impl="jax")
+    data = mjx.make_data(model, impl="jax")
+    qpos = jnp.broadcast_to(data.qpos, (n, data.qpos.shape[0])).at[:, 2].add(jnp.linspace(-0.01, 0.01, n))  # some boxes sink in
+    return model, jax.vmap(lambda q: data.replace(qpos=q))(qpos)
+
+
+def test_the_stages_in_order_are_mjx_step():
+    model, data = _model_and_data(3)
+    with jax.numpy_rank_promotion("allow"):
+        d = data
+        for fn in profile._stage_fns(model).values():
+            d = jax.vmap(fn)(d)
+        want = jax.vmap(lambda x: mjx.step(model, x))(data)
+    assert list(profile._stage_fns(model)) == list(profile.STAGES)
+    for field in ("qpos", "qvel", "qacc"):
+        np.testing.assert_allclose(getattr(d, field), getattr(want, field), atol=1e-6)
+    assert float(jnp.abs(want.qvel[:, 2]).max()) > 0  # the step moved something: the check is not vacuous
+
+
+def test_profile_table_lists_each_profiled_scene_and_its_largest_stage():
+    stages = {f"{s}_ms": 1.0 for s in profile.STAGES} | {"solver_ms": 6.0}
+    shares = {s: v / 11.0 for s, v in zip(profile.STAGES, (1, 1, 1, 1, 6, 1))}
+    row = {"env": "drawer-open", "n_envs": 8, "profile": {"n_envs": 8, **stages, "step_ms": 9.0, "contact_slots": 24, "active_contacts": 0.5, "constraint_rows": 7, "shares": shares}}
+    lines = bench.profile_table([row, {"env": "pointmass", "n_envs": 8}][:1])
+    assert lines[-1].startswith("| drawer-open | 8 | 24 | 0.5 | 7 |") and lines[-1].endswith("| 9.00 | solver 55% |")
+    assert bench.profile_table([]) == []
+
+
+def test_kinematics_after_the_substeps_gives_what_a_full_forward_would():
+    """sawyer.post_step_positions: the kinematic fields the env reads, and the next step, are those of mjx.forward."""
+    from envs.metaworld.sawyer import post_step_positions
+
+    model, data = _model_and_data(3)
+    with jax.numpy_rank_promotion("allow"):
+        stepped = jax.vmap(lambda x: mjx.step(model, x))(data)
+        full = jax.vmap(lambda x: mjx.forward(model, x))(stepped)
+        light = jax.vmap(lambda x: post_step_positions(model, x))(stepped)
+        after_full, after_light = (jax.vmap(lambda x: mjx.step(model, x))(d) for d in (full, light))
+    for field in ("xpos", "xquat", "geom_xpos", "geom_xmat", "qpos", "time", "qacc_warmstart"):
+        np.testing.assert_allclose(getattr(light, field), getattr(full, field), atol=1e-6)
+    for field in ("qpos", "qvel", "qacc_warmstart"):
+        np.testing.assert_allclose(getattr(after_light, field), getattr(after_full, field), atol=1e-6)
+    assert not np.allclose(full.qacc, light.qacc)  # the forward did run a solve that kinematics skipped
