@@ -1,6 +1,6 @@
 """window-open-v3 / window-close-v3 in MJX against native metaworld: reset, random-action replay, the scripted expert.
 
-MJX compiles slowly on CPU (about 1.5 minutes for this scene: the gripper-base mesh pair): one env per task,
+MJX compiles slowly on CPU (about a minute for this scene): one env per task,
 compiled once per module.
 """
 import numpy as np
@@ -79,3 +79,22 @@ def test_scripted_expert_succeeds_in_mjx(mjx_window):
             first = t + 1
             break
     assert first is not None, f"expert did not succeed within {NATIVE_FIRST_SUCCESS[name] + SLACK} steps"
+
+
+def test_the_gripper_base_hull_is_capped_and_only_where_the_plan_asks():
+    """scene.make_mjx_ready step 6: window's plan caps the colliding mesh's hull at 64 vertices (of 883)."""
+    import dataclasses
+
+    import mujoco
+
+    from envs.metaworld import scene
+    from envs.metaworld.tasks.window import _GRIPPER_BASE, PLAN
+
+    def hull_vertices(plan):
+        m = scene.make_mjx_ready(plan)
+        mesh = m.geom_dataid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, _GRIPPER_BASE)]
+        return int(m.mesh_graph[m.mesh_graphadr[mesh]])
+
+    assert PLAN.hull_vertices == 64
+    assert hull_vertices(PLAN) <= 64
+    assert hull_vertices(dataclasses.replace(PLAN, hull_vertices=None)) > 800

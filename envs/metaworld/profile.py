@@ -105,8 +105,8 @@ def stage_times(env, n_envs: int, repeats: int = 5, warm_steps: int = 5, lock: C
             d = fn(d)
         row["step_ms"] = _median_ms(whole, data, repeats)
     # what the step worked on: contacts MJX found (dist < 0 of its slots) and constraint rows
-    row["contact_slots"] = int(data.contact.dist.shape[-1])
-    row["active_contacts"] = float(jnp.mean(jnp.sum(data.contact.dist < 0, axis=-1)))
+    row["contact_slots"] = int(data._impl.contact.dist.shape[-1])
+    row["active_contacts"] = float(jnp.mean(jnp.sum(data._impl.contact.dist < 0, axis=-1)))
     row["constraint_rows"] = int(data._impl.efc_J.shape[-2])
     total = sum(row[f"{s}_ms"] for s in STAGES)
     row["shares"] = {s: row[f"{s}_ms"] / total for s in STAGES}

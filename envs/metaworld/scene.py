@@ -26,6 +26,9 @@ candidate pairs through high-vertex meshes. The surgery:
    Folding makes both engines agree on when the pad touches (faucet-open: MJX's
    first success moves from 0-6 steps late to the native step); the price is
    the box's corners reaching up to 0.7 mm beyond the rounded margin natively.
+6. Optionally (`hull_vertices`), a colliding mesh's convex hull is capped at that
+   many vertices (MuJoCo's `maxhullvert`; MJX collides against MuJoCo's hull, and
+   its capsule- / box-vs-convex cost grows with the hull's faces and edges).
 """
 from __future__ import annotations
 
@@ -47,6 +50,7 @@ class CollisionPlan:
     iterations: int = 5
     ls_iterations: int = 10
     fold_finger_margin: bool = False  # step 5 above
+    hull_vertices: int | None = None  # step 6: cap on colliding meshes' hull vertices (None: MuJoCo's full hull)
 
 
 def xml_path(relative: str) -> str:
@@ -138,6 +142,8 @@ def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
     if plan.fold_finger_margin:
         gripper = [_folded_collider(f) for f in gripper]
     for g in {g.name: g for g in touched + [x for pair in support for x in pair]}.values():
+        if g.type == mujoco.mjtGeom.mjGEOM_MESH and plan.hull_vertices:
+            spec.mesh(g.meshname).maxhullvert = plan.hull_vertices
         if g.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
             r, h = g.size[0], g.size[1]
             g.type = mujoco.mjtGeom.mjGEOM_BOX

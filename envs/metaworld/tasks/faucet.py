@@ -109,6 +109,7 @@ PLAN = CollisionPlan(
     iterations=ITERATIONS,
     ls_iterations=LS_ITERATIONS,
     fold_finger_margin=True,  # MJX drops the in-margin pad contact that turns the handle natively (scene.py, step 5)
+    hull_vertices=64,  # the gripper-base mesh's hull (scene.py, step 6): collision 35 -> 15 ms per CPU mjx.step, parity unchanged
 )
 
 

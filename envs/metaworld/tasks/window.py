@@ -44,8 +44,13 @@ both tasks. In MJX the expert first succeeds at the native step (+-1) on
 variations 0-4; afterwards it keeps pushing the stopped pane with the mocap
 weld stretched 0.1-0.25 m, and there MJX's capsule-vs-hull contact (one
 contact where MuJoCo makes two) lets the gripper base slip past the handle
-after a few steps (obs gap 0.002-0.09 by step 100). The mesh pairs
-roughly halve MJX's CPU step rate (hull of 883 vertices / 1048 faces).
+after a few steps. The mesh pairs roughly halved MJX's CPU step rate with the
+mesh's full hull (883 vertices / 1762 faces); the plan caps the hull at 64
+vertices (scene.py, step 6), which cut the collision stage 4.3x on the CPU
+(183.7 -> 42.8 ms per mjx.step at 64 envs; env-steps/s 58 -> 110) with the
+expert's first successes unchanged and the max obs gap over the first 100
+expert steps down from 0.09 / 0.08 (open / close) to 0.004 / 0.012
+(`python -m envs.metaworld.parity --tasks window-open,window-close`).
 
 Reset (reset_model, run twice by metaworld; what counts is the second run):
 the window body goes to rand_vec; `window_handle_pos_init` is read from the
@@ -91,6 +96,7 @@ PLAN = CollisionPlan(
     support=tuple((_GRIPPER_BASE, h) for h in _HANDLE) + _STOPS,
     iterations=5,
     ls_iterations=10,
+    hull_vertices=64,
 )
 
 
