@@ -502,10 +502,13 @@ def main(argv=None) -> int:
             for name, n, profile in grid:
                 rows.append(env_throughput(name, n, args.steps, profile=profile))
                 print(json.dumps(rows[-1]), flush=True)
+        result.update(envs=rows, native={})
+        sections.append(envs_section(info, command, rows, {}))
+        write()  # the MJX rows are kept if the native runs are cut short
         native_names = [n for n in names if n in catalog.TASKS]
         native = native_throughputs(native_names, args.native_steps, os.cpu_count() or 1) if args.native_steps and native_names else {}
-        result.update(envs=rows, native=native)
-        sections.append(envs_section(info, command, rows, native))
+        result.update(native=native)
+        sections[-1] = envs_section(info, command, rows, native)
         write()
     if do_train:
         rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats)
