@@ -27,12 +27,11 @@ class CheckpointError(ValueError):
 
 
 def _manager(directory: str | os.PathLike, max_to_keep: int | None = 2) -> ocp.CheckpointManager:
-    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+    extra = {}
     if jax.process_count() > 1:  # host arrays only: each process reads (and process 0 writes) on its own, no barriers
         me = jax.process_index()
-        options = ocp.CheckpointManagerOptions(
-            max_to_keep=max_to_keep, create=True, multiprocessing_options=ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
-        )
+        extra["multiprocessing_options"] = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True, **extra)
     return ocp.CheckpointManager(Path(directory).absolute(), options=options)
 
 

@@ -63,6 +63,7 @@ from ate_jax import config as cfg  # noqa: E402
 from ate_jax.cli import OneLineParser  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
+from envs.metaworld import profile as stage_profile  # noqa: E402
 from envs.wrappers import compose  # noqa: E402
 
 
@@ -108,8 +109,6 @@ def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str 
         run_s = time.perf_counter() - t0
     row = {"env": name, "n_envs": batch.n_envs, "steps": steps, "compile_s": compile_s, "steps_per_s": batch.n_envs * steps / run_s}
     if profile and name in catalog.TASKS:
-        from envs.metaworld import profile as stage_profile
-
         row["profile"] = stage_profile.stage_times(env, batch.n_envs, lock=device_lock(lock))
     return row
 
@@ -346,20 +345,18 @@ def profile_table(rows: list[dict]) -> list[str]:
     """Where one mjx.step's time goes per scene (`envs.metaworld.profile`); nothing without profiled rows."""
     if not rows:
         return []
-    from envs.metaworld.profile import STAGES
-
     lines = [
         "",
         "Where a physics step's time goes (`--profile`: each stage of `mjx.step` jitted and vmapped alone, median ms per call;",
         "an env step is 5 mjx.steps and one kinematics pass; stages add up to more than the fused step):",
         "",
-        "| env | envs | contact slots | contacts found | MJX constraint rows | " + " | ".join(f"{s} ms" for s in STAGES) + " | mjx.step ms | largest |",
-        "|---|---|---|---|---|" + "---|" * len(STAGES) + "---|---|",
+        "| env | envs | contact slots | contacts found | MJX constraint rows | " + " | ".join(f"{s} ms" for s in stage_profile.STAGES) + " | mjx.step ms | largest |",
+        "|---|---|---|---|---|" + "---|" * len(stage_profile.STAGES) + "---|---|",
     ]
     for r in rows:
         f = r["profile"]
-        top = max(STAGES, key=lambda s: f["shares"][s])
-        stages = " | ".join(f"{f[f'{s}_ms']:.2f}" for s in STAGES)
+        top = max(stage_profile.STAGES, key=lambda s: f["shares"][s])
+        stages = " | ".join(f"{f[f'{s}_ms']:.2f}" for s in stage_profile.STAGES)
         lines.append(
             f"| {r['env']} | {f['n_envs']} | {f['contact_slots']} | {f['active_contacts']:.1f} | {f['constraint_rows']} | {stages} | "
             f"{f['step_ms']:.2f} | {top} {f['shares'][top]:.0%} |"

@@ -45,7 +45,7 @@ def test_profile_table_lists_each_profiled_scene_and_its_largest_stage():
     stages = {f"{s}_ms": 1.0 for s in profile.STAGES} | {"solver_ms": 6.0}
     shares = {s: v / 11.0 for s, v in zip(profile.STAGES, (1, 1, 1, 1, 6, 1))}
     row = {"env": "drawer-open", "n_envs": 8, "profile": {"n_envs": 8, **stages, "step_ms": 9.0, "contact_slots": 24, "active_contacts": 0.5, "constraint_rows": 7, "shares": shares}}
-    lines = bench.profile_table([row, {"env": "pointmass", "n_envs": 8}][:1])
+    lines = bench.profile_table([row])
     assert lines[-1].startswith("| drawer-open | 8 | 24 | 0.5 | 7 |") and lines[-1].endswith("| 9.00 | solver 55% |")
     assert bench.profile_table([]) == []
 
