@@ -50,7 +50,7 @@ obs gap <= 1.2e-3 until then.
 
 With the mesh's hull capped at 64 vertices (scene.py, step 6) the mesh plan is cheaper than the full hull
 but still dearer than the stand-in: CPU, 64 envs, collision 41.9 against 20.1 ms per mjx.step, the
-whole step 1.16x slower (envs.metaworld.profile); the stand-in stays.
+whole step 1.16x slower (`python tools/diet_checks.py coffee-pusher 64`); the stand-in stays.
 
 Solver: Newton 5 iterations / 10 line-search steps. Natively the cut at 5 / 10 and at 50 / 50 give the
 same expert trajectories (200 steps, variations 0-4, obs gap < 1e-6); 3 / 6 drifts up to 1.4e-3.
