@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300"}
+VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "flag": "--no-compile-cache"}
 
 
 def commands(script: Path) -> list[tuple[str, list[str]]]:
@@ -32,7 +32,8 @@ def test_the_scripts_parse_and_call_the_entry_points():
     assert scripts
     for script in scripts:
         assert subprocess.run(["bash", "-n", str(script)]).returncode == 0, script
-        assert commands(script), f"{script.name}: no experiments command found"
+        if script.read_text().startswith("#!"):  # a device script, not one it sources
+            assert commands(script), f"{script.name}: no experiments command found"
 
 
 def test_the_bench_call_is_accepted(capsys):
@@ -63,3 +64,16 @@ def test_the_mt5_training_call_is_accepted(algo, tmp_path):
     resume_argv[resume_argv.index("--resume") + 1] = str(tmp_path / "out")
     resumed = sweep.parse_args(resume_argv)
     assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes) == ("mt5", "gpu", algo, 3, 5.0)
+
+
+def test_the_mt5_bench_call_is_accepted(capsys, tmp_path):
+    from experiments import bench, train
+
+    (trainer, train_argv), (module, argv) = commands(ROOT / "tools" / "gpu_mt5_bench.sh")
+    assert (trainer, module) == ("experiments.train", "experiments.bench")
+    train_argv[train_argv.index("--out") + 1] = str(tmp_path / "r1")
+    args = train.parse_args(train_argv)
+    assert (args.env, args.gpu, args.no_compile_cache) == ("mt5", True, True)
+    assert bench.main(argv + ["--check"]) == 0
+    plan = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert plan["train"] == ["mt5/te-ppo", "mt5/ate-ppo", "mt5/te-ppo/gpu", "mt5/ate-ppo/gpu"] and not plan["peer"]
