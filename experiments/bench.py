@@ -60,7 +60,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
-from ate_jax.cli import OneLineParser  # noqa: E402
+from ate_jax.cli import OneLineParser, enable_compile_cache  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
 from envs.metaworld import profile as stage_profile  # noqa: E402
@@ -428,6 +428,7 @@ def main(argv=None) -> int:
     p.add_argument("--profile", action="store_true", help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size")
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
+    p.add_argument("--compile-cache", default=None, metavar="DIR", help="train suite: keep compiled programs in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)")
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
     p.add_argument("--check", action="store_true", help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)")
     p.add_argument("--worker", help=argparse.SUPPRESS)  # NAME:N_ENVS, one benchmark in this process
@@ -478,6 +479,8 @@ def main(argv=None) -> int:
         print(json.dumps(plan))
         return 0
 
+    if args.compile_cache:
+        enable_compile_cache(Path(args.compile_cache))
     if args.jobs > 1 and do_envs:  # several processes share the device: none may grab most of its memory
         os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
     info = machine()

@@ -104,3 +104,19 @@ def test_brax_peer_trains_and_reports_steps_per_second():
     assert row["batch_size"] == 400 and row["iterations"] == 1 and row["settings"]["num_envs"] == 4
     assert _positive(row["steps_per_s"]) and _positive(row["wall_s"])
     assert row["steps_per_s"] == pytest.approx(400 / row["wall_s"])
+
+
+def test_compile_cache_flag_fills_the_cache_folder(tmp_path):
+    """--compile-cache DIR: the train suite's programs land in DIR/.jax-cache (a fresh process, as from the shell:
+    jax decides on its cache at the first compile)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    argv = ["--suite", "train", "--train-envs", "pointmass", "--train-algos", "te-ppo", "--seeds", "1", "--train-iterations", "1",
+            "--no-peer", *_sets(), "--compile-cache", str(tmp_path), "--out", str(tmp_path / "B.md")]
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-m", "experiments.bench", *argv], cwd=root, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert any((tmp_path / ".jax-cache").iterdir())
+    assert json.loads((tmp_path / "B.json").read_text())["train"][0]["all_finite"]

@@ -157,3 +157,19 @@ def test_scripted_expert_succeeds_in_mjx(mjx_env):
     assert max(obs_err) < 0.03
     # where the expert left the drawer (open: pulled past the joint range; close: shut against the wall)
     np.testing.assert_allclose(float(state.sim.data.qpos[9]), native.data.qpos[9], atol=1e-3)
+
+
+def test_pairs_are_capped_at_condim_3_and_mjx_solves_fewer_rows():
+    """scene.make_mjx_ready step 7: no torsional friction on any pair; drawer-close's MJX rows 200 -> 160
+    (its 40 finger contact slots lose a row each)."""
+    import dataclasses
+
+    from envs.metaworld import scene
+
+    plan = DrawerClose().plan
+    capped, mixed = (scene.make_mjx_ready(p) for p in (plan, dataclasses.replace(plan, max_condim=None)))
+    assert plan.max_condim == 3 and capped.pair_dim.max() == 3
+    assert (mixed.pair_dim == 4).sum() == 16  # the finger pairs: the pads are condim 4 in metaworld's XML
+    rows = {name: scene.census(m) for name, m in (("capped", capped), ("mixed", mixed))}
+    assert rows["capped"].mjx_contact_slots == rows["mixed"].mjx_contact_slots == 48
+    assert (rows["mixed"].mjx_constraint_rows, rows["capped"].mjx_constraint_rows) == (200, 160)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "flag": "--no-compile-cache"}
+VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "limit": "330"}
 
 
 def commands(script: Path) -> list[tuple[str, list[str]]]:
@@ -66,14 +66,11 @@ def test_the_mt5_training_call_is_accepted(algo, tmp_path):
     assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes) == ("mt5", "gpu", algo, 3, 5.0)
 
 
-def test_the_mt5_bench_call_is_accepted(capsys, tmp_path):
-    from experiments import bench, train
+def test_the_mt5_bench_call_is_accepted(capsys):
+    from experiments import bench
 
-    (trainer, train_argv), (module, argv) = commands(ROOT / "tools" / "gpu_mt5_bench.sh")
-    assert (trainer, module) == ("experiments.train", "experiments.bench")
-    train_argv[train_argv.index("--out") + 1] = str(tmp_path / "r1")
-    args = train.parse_args(train_argv)
-    assert (args.env, args.gpu, args.no_compile_cache) == ("mt5", True, True)
+    (module, argv), = commands(ROOT / "tools" / "gpu_mt5_bench.sh")
+    assert module == "experiments.bench" and "--compile-cache" in argv
     assert bench.main(argv + ["--check"]) == 0
     plan = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert plan["train"] == ["mt5/te-ppo", "mt5/ate-ppo", "mt5/te-ppo/gpu", "mt5/ate-ppo/gpu"] and not plan["peer"]
+    assert plan["train"] == ["mt5/ate-ppo/gpu"] and not plan["peer"]

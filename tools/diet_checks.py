@@ -2,6 +2,8 @@
 
     python tools/diet_checks.py post-step push 64 30     # trailing mjx.forward vs kinematics: obs / reward diff, time ratio
     python tools/diet_checks.py coffee-pusher 64          # coffee-button: stand-in pusher vs the 64-vertex-hull mesh, stage times
+    python tools/diet_checks.py condim drawer-close 64 5  # the task's pairs at condim <= 3: constraint rows, stage times, parity
+                                                          # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 (the figures quoted were made so; full-optimisation MJX compiles take 15+ minutes per scene there).
@@ -9,6 +11,7 @@ On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disa
 import dataclasses
 import json
 import os
+import statistics
 import sys
 import time
 
@@ -70,11 +73,67 @@ def coffee_pusher(n: int) -> list[dict]:
     return rows
 
 
+def capped_condim(name: str, n: int, variations: int, rounds: int = 7) -> list[dict]:
+    """The task's plan with MuJoCo's mixed condim and with every pair at condim <= 3 (scene step 7).
+
+    Per plan: MJX constraint rows, ms per mjx.step and per solver stage (both compiled first, then timed in
+    alternating rounds so machine noise hits both alike; medians), and, for `variations` > 0, parity."""
+    from mujoco import mjx
+
+    from envs.metaworld import catalog, parity, profile
+    from envs.metaworld.sawyer import SawyerEnv
+
+    stock = catalog.task
+
+    def task_with(cap):
+        def task(task_name):
+            t = stock(task_name)
+            return dataclasses.replace(t, plan=dataclasses.replace(t.plan, max_condim=cap)) if task_name == name else t
+
+        return task
+
+    variants = {"mixed condim": None, "condim <= 3": 3}
+    timed = {}
+    with jax.numpy_rank_promotion("allow"):
+        for label, cap in variants.items():
+            env = SawyerEnv(task_with(cap)(name))
+            model, data = env.mjx_model, profile.live_data(env, n)
+            stages = profile._stage_fns(model)
+            before_solver = data
+            for stage in profile.STAGES[: profile.STAGES.index("solver")]:
+                before_solver = jax.jit(jax.vmap(stages[stage]))(before_solver)
+            step = jax.jit(jax.vmap(lambda x, model=model: mjx.step(model, x))).lower(data).compile()
+            solver = jax.jit(jax.vmap(stages["solver"])).lower(before_solver).compile()
+            timed[label] = {"rows": int(data._impl.efc_J.shape[-2]), "step": (step, data), "solver": (solver, before_solver), "step_ms": [], "solver_ms": []}
+        for _ in range(rounds):
+            for t in timed.values():
+                for what in ("step", "solver"):
+                    t[f"{what}_ms"].append(profile._median_ms(*t[what], repeats=3))
+    rows = []
+    for label, cap in variants.items():
+        t = timed[label]
+        rows.append({"plan": label, "n_envs": n, "constraint_rows": t["rows"], "step_ms": round(statistics.median(t["step_ms"]), 2), "solver_ms": round(statistics.median(t["solver_ms"]), 2)})
+        if variations:
+            catalog.task = task_with(cap)  # parity builds its env through catalog
+            try:
+                fit = parity.measure(name, variations=variations)
+            finally:
+                catalog.task = stock
+            rows[-1].update(
+                native_first_success=fit.native_first_success, mjx_first_success=fit.mjx_first_success,
+                random_obs_err=fit.random_obs_err, expert_obs_err=fit.expert_obs_err,
+            )
+    rows[1]["step_speedup"] = round(rows[0]["step_ms"] / rows[1]["step_ms"], 3)
+    return rows
+
+
 if __name__ == "__main__":
     what, *rest = sys.argv[1:]
     if what == "post-step":
         print(json.dumps(post_step(rest[0], int(rest[1]), int(rest[2]))))
     elif what == "coffee-pusher":
         print(json.dumps(coffee_pusher(int(rest[0]))))
+    elif what == "condim":
+        print(json.dumps(capped_condim(rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step or coffee-pusher")
+        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher or condim")

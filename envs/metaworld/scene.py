@@ -29,6 +29,13 @@ candidate pairs through high-vertex meshes. The surgery:
 6. Optionally (`hull_vertices`), a colliding mesh's convex hull is capped at that
    many vertices (MuJoCo's `maxhullvert`; MJX collides against MuJoCo's hull, and
    its capsule- / box-vs-convex cost grows with the hull's faces and edges).
+7. Every pair's condim is capped at `max_condim` (3 by default: no torsional
+   friction; the finger pads are condim 4). Under elliptic cones a condim-4
+   contact is 4 constraint rows and a condim-3 one 3, and MJX solves every
+   slot's rows whether or not it touches: drawer-close 200 -> 160 rows. On all
+   nine scenes the scripted expert's first successes stay within a step of
+   where they were (`python tools/diet_checks.py condim TASK 64 5`; the
+   figures are in BENCHMARKS.md).
 """
 from __future__ import annotations
 
@@ -51,6 +58,7 @@ class CollisionPlan:
     ls_iterations: int = 10
     fold_finger_margin: bool = False  # step 5 above
     hull_vertices: int | None = None  # step 6: cap on colliding meshes' hull vertices (None: MuJoCo's full hull)
+    max_condim: int | None = 3  # step 7: cap on the pairs' condim (None: MuJoCo's mixed condim)
 
 
 def xml_path(relative: str) -> str:
@@ -112,13 +120,13 @@ def _folded_collider(geom):
     )
 
 
-def _add_pair(spec: mujoco.MjSpec, a, b) -> None:
+def _add_pair(spec: mujoco.MjSpec, a, b, max_condim: int | None = None) -> None:
     fa, fb = np.asarray(a.friction), np.asarray(b.friction)
     f = np.maximum(fa, fb)
     spec.add_pair(
         geomname1=a.name,
         geomname2=b.name,
-        condim=max(a.condim, b.condim),
+        condim=min(max(a.condim, b.condim), max_condim or 6),
         friction=[f[0], f[0], f[1], f[2], f[2]],
         solref=list((np.asarray(a.solref) + np.asarray(b.solref)) / 2),
         solimp=list((np.asarray(a.solimp) + np.asarray(b.solimp)) / 2),
@@ -150,9 +158,9 @@ def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
             g.size = [r, r, h]
     for f in gripper:
         for t in touched:
-            _add_pair(spec, f, t)
+            _add_pair(spec, f, t, plan.max_condim)
     for a, b in support:
-        _add_pair(spec, a, b)
+        _add_pair(spec, a, b, plan.max_condim)
     spec.option.iterations = plan.iterations
     spec.option.ls_iterations = plan.ls_iterations
     return spec.compile()
@@ -163,6 +171,7 @@ class Census:
     contacts: int  # contacts found at the reset state
     constraint_rows: int  # efc rows at the reset state
     mjx_contact_slots: int  # contacts MJX allocates for every step (0 if put_model fails)
+    mjx_constraint_rows: int  # constraint rows MJX solves every step, touching or not (0 if put_model fails)
     mjx_error: str  # why put_model failed, if it did
 
 
@@ -173,8 +182,8 @@ def census(model: mujoco.MjModel) -> Census:
     try:
         from mujoco import mjx
 
-        slots = int(mjx.make_data(mjx.put_model(model, impl="jax"), impl="jax").contact.dist.shape[0])
-        error = ""
+        mjx_data = mjx.make_data(mjx.put_model(model, impl="jax"), impl="jax")
+        slots, rows, error = int(mjx_data.contact.dist.shape[0]), int(mjx_data._impl.efc_J.shape[0]), ""
     except Exception as e:  # NotImplementedError for unsupported pairs
-        slots, error = 0, f"{type(e).__name__}: {e}"
-    return Census(int(data.ncon), int(data.nefc), slots, error)
+        slots, rows, error = 0, 0, f"{type(e).__name__}: {e}"
+    return Census(int(data.ncon), int(data.nefc), slots, rows, error)
