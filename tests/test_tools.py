@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "limit": "330"}
+VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "limit": "330", "i": "0"}
 
 
 def commands(script: Path) -> list[tuple[str, list[str]]]:
@@ -74,3 +74,12 @@ def test_the_mt5_bench_call_is_accepted(capsys):
     assert bench.main(argv + ["--check"]) == 0
     plan = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert plan["train"] == ["mt5/ate-ppo/gpu"] and not plan["peer"]
+
+
+def test_the_compile_flags_call_is_accepted(capsys):
+    from experiments import bench
+
+    (module, argv), = commands(ROOT / "tools" / "gpu_compile_flags.sh")
+    assert module == "experiments.bench"
+    assert bench.main(argv + ["--check"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"] == ["drawer-close:8192"]
