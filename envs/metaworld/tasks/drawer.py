@@ -27,13 +27,18 @@ tests/test_metaworld_drawer.py):
     against the wall (WALL_PAIRS, drawer-close only: drawer-open pulls away
     from it).
 
-Known MJX gap: MJX's box-box collision (jax impl) emits no contact for boxes
-that are apart but within the pair's margin (0.001, from the finger geoms);
-C MuJoCo does. At drawer-close's reset the open claws sit 7e-5 above the
-pulled-out front panel: natively they touch it from the first substep, in MJX
-only once they penetrate, so the drawer's first nudge differs and the
-handle drifts apart by up to ~6e-3 over 30 random steps (~7e-3 on the expert
-run, which still succeeds one step earlier than natively).
+Known MJX gap, and its fix: MJX's box-box collision (jax impl) emits no contact
+for boxes that are apart but within the pair's margin (0.001, from the finger
+geoms); C MuJoCo does. At drawer-close's reset the open claws sit 7e-5 above
+the pulled-out front panel: natively they touch it from the first substep, in
+MJX only once they penetrate. With the stock fingers the drawer's first nudge
+differed and the handle drifted apart by up to 1.5e-2 over 30 random steps
+(5 variations), the expert succeeding one step early on all five. drawer-close
+therefore folds the finger margin into the finger boxes (scene step 5, as
+faucet-open does): random-step obs error 1.5e-2 -> 1.9e-3, reward error
+0.18 -> 0.037, expert first successes on the native step on three variations
+and within one on the other two (`python -m envs.metaworld.parity --tasks
+drawer-close`).
 """
 from __future__ import annotations
 
@@ -173,7 +178,8 @@ class DrawerClose(_Drawer):
     name: str = "drawer-close"
     metaworld_name: str = "drawer-close-v3"
     plan: CollisionPlan = CollisionPlan(
-        XML, touched=HANDLE_GEOMS + (FRONT_GEOM,), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS
+        XML, touched=HANDLE_GEOMS + (FRONT_GEOM,), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS,
+        fold_finger_margin=True,  # the claws rest within the margin of the front panel at reset: see the module docstring
     )
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
