@@ -2,7 +2,7 @@
 
     python tools/diet_checks.py post-step push 64 30     # trailing mjx.forward vs kinematics: obs / reward diff, time ratio
     python tools/diet_checks.py coffee-pusher 64          # coffee-button: stand-in pusher vs the 64-vertex-hull mesh, stage times
-    python tools/diet_checks.py condim drawer-close 64 5  # the task's pairs at condim <= 3: constraint rows, stage times, parity
+    python tools/diet_checks.py condim drawer-close 64 5  # mixed condim vs pairs at condim <= 3: rows, mjx.step / solver ms, parity
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"

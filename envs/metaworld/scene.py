@@ -123,10 +123,11 @@ def _folded_collider(geom):
 def _add_pair(spec: mujoco.MjSpec, a, b, max_condim: int | None = None) -> None:
     fa, fb = np.asarray(a.friction), np.asarray(b.friction)
     f = np.maximum(fa, fb)
+    condim = max(a.condim, b.condim)
     spec.add_pair(
         geomname1=a.name,
         geomname2=b.name,
-        condim=min(max(a.condim, b.condim), max_condim or 6),
+        condim=condim if max_condim is None else min(condim, max_condim),
         friction=[f[0], f[0], f[1], f[2], f[2]],
         solref=list((np.asarray(a.solref) + np.asarray(b.solref)) / 2),
         solimp=list((np.asarray(a.solimp) + np.asarray(b.solimp)) / 2),
