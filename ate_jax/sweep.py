@@ -173,9 +173,54 @@ def _stack(trees):
 
 def init_members(group: "Group", trainer: Trainer) -> TrainState:
     """The group's fresh member states stacked on the members axis (each member's seed and traced values)."""
-    k_train = jnp.stack([seed_keys(m.seed)[0] for m in group.members])
-    hypers = _stack([hyper_from_config(cfg.resolve(group.member_config(m))) for m in group.members])
-    return jax.jit(jax.vmap(trainer.init))(k_train, hypers)
+    return _init_states([m.seed for m in group.members], [cfg.resolve(group.member_config(m)) for m in group.members], trainer)
+
+
+def _init_states(seeds: Sequence[int], configs: Sequence[cfg.Config], trainer: Trainer) -> TrainState:
+    k_train = jnp.stack([seed_keys(s)[0] for s in seeds])
+    return jax.jit(jax.vmap(trainer.init))(k_train, _stack([hyper_from_config(c) for c in configs]))
+
+
+# Fields only the adversary step reads: a TE-PPO group may differ from an ATE-PPO group in these
+# (and in traced fields) and still share its compiled program.
+ADVERSARY_ONLY_FIELDS = ("adversary_steps", "ad_batch_size", "mi_stop_gradient", "protagonist_old_policy", "adversary_trust_region")
+
+
+def _program_key(config: cfg.Config) -> cfg.Config:
+    """What must agree for groups to share one compiled program: the resolved config less its
+    algorithm, traced fields and adversary-only fields."""
+    default = cfg.Config()
+    drop = ("algo",) + TRACED_FIELDS + ADVERSARY_ONLY_FIELDS
+    return cfg.resolve(config).replace(**{n: getattr(default, n) for n in drop})
+
+
+def fuse_groups(groups: Sequence[Group], trainers: Sequence[Trainer]) -> list[tuple[list[Group], list[Trainer], Trainer]]:
+    """Batches of groups that run as one vmapped program: each TE-PPO group joins the ATE-PPO group
+    of the same static point (same `_program_key`), whose program it runs with its adversary step's
+    results discarded (`Trainer.update_on_batch`'s `adversary_on`). Returns (groups, their trainers,
+    the program's trainer) per batch, in the order of `groups`; unmatched groups run alone.
+
+    Worth it where a step is latency-bound (MJX on a GPU with a few thousand envs): one program of
+    2M members costs about what one of M does, so the two algorithms train in about the time of
+    one. Elsewhere (CPU) the TE-PPO members pay for an adversary step they drop."""
+    batches: list[tuple[list[Group], list[Trainer], Trainer]] = []
+    open_ate: dict[cfg.Config, int] = {}  # program key -> batch index of an ATE-PPO group not yet joined
+    waiting_te: dict[cfg.Config, int] = {}
+    for g, t in zip(groups, trainers):
+        key = _program_key(g.config)
+        if t.use_adversary and key in waiting_te:
+            i = waiting_te.pop(key)
+            batches[i] = (batches[i][0] + [g], batches[i][1] + [t], t)
+        elif not t.use_adversary and g.algo == "te-ppo" and key in open_ate:
+            i = open_ate.pop(key)
+            batches[i] = (batches[i][0] + [g], batches[i][1] + [t], batches[i][2])
+        else:
+            batches.append(([g], [t], t))
+            if t.use_adversary:
+                open_ate[key] = len(batches) - 1
+            elif g.algo == "te-ppo":
+                waiting_te[key] = len(batches) - 1
+    return batches
 
 
 def _member(tree, i: int):
@@ -202,9 +247,15 @@ def _resume_group(dirs: list[Path], state, metas: list[dict]):
     return _stack(members), rows, failures
 
 
-def run_group(
-    group: Group,
-    trainer: Trainer,
+def run_group(group: Group, trainer: Trainer, root: Path, *args, **kwargs) -> tuple[list[dict] | None, str | None]:
+    """`run_groups` of one group: its members as one vmapped call."""
+    return run_groups([group], [trainer], trainer, root, *args, **kwargs)
+
+
+def run_groups(
+    groups: Sequence[Group],
+    trainers: Sequence[Trainer],
+    program: Trainer,
     root: Path,
     prefix: str = "",
     checkpoint_every: int | None = None,
@@ -214,7 +265,9 @@ def run_group(
     shard: bool = True,
     until_now: bool = False,
 ) -> tuple[list[dict] | None, str | None]:
-    """Trains all members of `group` as one vmapped call in chunks; writes each member's run folder.
+    """Trains all members of `groups` as one vmapped call of `program` in chunks (one group, or a
+    `fuse_groups` batch, `program` the trainer whose program they share; `trainers` each group's own,
+    for its run folders); writes each member's run folder.
 
     `prepare` edits each member's fresh state before training (the transfer experiment copies a
     source run's weights in). With `resume`, continues from the members' checkpoints. With
@@ -223,30 +276,39 @@ def run_group(
     `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
     group) and the stop reason (None when the group finished).
     """
-    c = trainer.config
-    names = trainer.base_env.tasks.names
-    members = group.members
-    configs = [cfg.resolve(group.member_config(m)) for m in members]
+    c = program.config  # what the members share: sizes, iterations, chunking, evaluation
+    names = program.base_env.tasks.names
+    owners = [(g, t) for g, t in zip(groups, trainers) for _ in g.members]
+    members = [m for g in groups for m in g.members]
+    configs = [cfg.resolve(g.member_config(m)) for (g, _), m in zip(owners, members)]
     k_eval = jnp.stack([seed_keys(m.seed)[1] for m in members])
-    state = init_members(group, trainer)
+    state = _init_states([m.seed for m in members], configs, program)
     if prepare is not None:
         state = _stack([prepare(_member(state, i)) for i in range(len(members))])
-    run = jax.jit(lambda s, n: jax.vmap(lambda x: trainer.run(x, n))(s), static_argnums=1)
+    adversary_on = [mc.algo == "ate-ppo" and mc.adversary_steps > 0 for mc in configs]
+    if any(adversary_on) and not program.use_adversary:
+        raise ValueError("run_groups: an ATE-PPO member needs a program with the adversary step")
+    if program.use_adversary and not all(adversary_on):  # a fused batch: TE-PPO members drop the adversary's results
+        flags = jnp.asarray(adversary_on)
+        run = jax.jit(lambda s, n: jax.vmap(lambda x, on: program.run(x, n, on))(s, flags), static_argnums=1)
+    else:
+        run = jax.jit(lambda s, n: jax.vmap(lambda x: program.run(x, n))(s), static_argnums=1)
 
-    dirs = [root / group.label / m.label for m in members]
-    metas = [{"env": c.env, "algo": c.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)]
+    dirs = [root / g.label / m.label for (g, _), m in zip(owners, members)]
+    metas = [{"env": c.env, "algo": mc.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)]
     rows: list[list[dict]] = [[] for _ in members]
     failures: list[str | None] = [None] * len(members)
     if resume and all((d / "config.json").is_file() for d in dirs):
         state, rows, failures = _resume_group(dirs, state, metas)
     else:
-        for d, m, meta in zip(dirs, members, metas):
+        for d, (g, t), m, meta in zip(dirs, owners, members, metas):
             if distributed.is_writer():
                 d.mkdir(parents=True, exist_ok=True)
-            write_run_config(d, trainer, meta, {"sweep_group": group.label, "sweep_point": m.point})
+            write_run_config(d, t, meta, {"sweep_group": g.label, "sweep_point": m.point})
     start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
     if until_now and start == 0:
-        raise ValueError(f"--until-now: group {group.label} has no checkpoint to evaluate (in {root / group.label})")
+        labels = ", ".join(g.label for g in groups)
+        raise ValueError(f"--until-now: group {labels} has no checkpoint to evaluate (in {root})")
     end_epoch = start if until_now else c.n_epochs
     if shard:
         state = place_members(state, len(members))
@@ -292,7 +354,7 @@ def run_group(
     if end.stopped not in (None, "non-finite"):
         return None, end.stopped
 
-    evaluate = jax.jit(jax.vmap(make_evaluate(trainer.networks, trainer.base_env, c.eval_episodes), in_axes=(0, 0, None)))
+    evaluate = jax.jit(jax.vmap(make_evaluate(program.networks, program.base_env, c.eval_episodes), in_axes=(0, 0, None)))
     reports, trajectories = [{} for _ in members], None
     for mode, deterministic in EVAL_MODES:
         eval_keys = jax.vmap(lambda k: eval_key(k, deterministic))(k_eval)
@@ -301,10 +363,10 @@ def run_group(
             reports[i][mode] = eval_report(_member(result, i), names)
         if not deterministic:  # the paper's trajectory plots show sampled rollouts
             trajectories = batch
-    embeddings = jax.device_get(jax.vmap(trainer.all_task_embeddings)(state.params.encoder))
+    embeddings = jax.device_get(jax.vmap(program.all_task_embeddings)(state.params.encoder))
 
     summaries = []
-    for i, (d, m) in enumerate(zip(dirs, members)):
+    for i, (d, (group, _), m, mc) in enumerate(zip(dirs, owners, members, configs)):
         stopped = failures[i]
         if distributed.is_writer():
             np.savez_compressed(
@@ -313,14 +375,14 @@ def run_group(
                 valid=trajectories.valid[i],
                 task_id=trajectories.task_id[i],
             )
-            plots.learning_curve(rows[i], names, d / "learning_curve.png", f"{c.env} {c.algo} {m.label}")
+            plots.learning_curve(rows[i], names, d / "learning_curve.png", f"{c.env} {mc.algo} {m.label}")
         extra = {
             "sweep_group": group.label,
             "sweep_point": m.point,
             "encoder_means": np.asarray(embeddings.mean[i]).tolist(),
             "encoder_stds": np.asarray(embeddings.std[i]).tolist(),
         }
-        summary = write_summary(d, c, m.seed, rows[i], wall_s, stopped, reports[i] if not stopped else None, {**extra, "status": "failed" if stopped else "done"})
+        summary = write_summary(d, mc, m.seed, rows[i], wall_s, stopped, reports[i] if not stopped else None, {**extra, "status": "failed" if stopped else "done"})
         summaries.append({**summary, "rows": rows[i], "params": _member(state.params, i), "member": m, "group": group})
     return summaries, None
 

@@ -387,11 +387,11 @@ class Trainer:
         return jax.tree.map(jnp.zeros_like, m)
 
     # ---------------------------------------------------------------- one iteration
-    def iteration(self, state: TrainState) -> tuple[TrainState, Metrics]:
+    def iteration(self, state: TrainState, adversary_on: jax.Array | None = None) -> tuple[TrainState, Metrics]:
         """Rollout of rollouts_per_iteration * batch_size env steps, then `update_on_batch` per slice.
 
         Keys: split(state.key, 2 + 6k) = next key, rollout key, six per slice (k=1: the split of 8
-        of the single-rollout trainer, so k=1 reproduces it bit for bit).
+        of the single-rollout trainer, so k=1 reproduces it bit for bit). `adversary_on`: as `update_on_batch`.
         """
         TRACE_COUNT["iteration"] += 1
         n_slices = self.config.rollouts_per_iteration
@@ -401,16 +401,18 @@ class Trainer:
 
         batch = rollout(self.networks, state.params, self.env, k_roll, sharding=self.env_sharding)
         if n_slices == 1:  # no scan: the paper's iteration exactly
-            new_state, metrics = self.update_on_batch(state, batch, update_keys[0])
+            new_state, metrics = self.update_on_batch(state, batch, update_keys[0], adversary_on=adversary_on)
         else:
             slices = split_rollout(batch, self.derived.n_tasks, n_slices)
             # every slice's PPO ratio is taken against the rollout's policy (state.params), which acted
-            new_state, metrics = jax.lax.scan(lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params), state, (slices, update_keys))
+            new_state, metrics = jax.lax.scan(lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params, adversary_on=adversary_on), state, (slices, update_keys))
             train_return, train_success = self.task_returns_and_success(batch)  # over all the rollout's episodes
             metrics = combine_slice_metrics(metrics).replace(train_return=train_return, train_success=train_success)
         return new_state.replace(key=key, iteration=state.iteration + 1), metrics
 
-    def update_on_batch(self, state: TrainState, batch: Batch, keys: jax.Array, behaviour: Params | None = None) -> tuple[TrainState, Metrics]:
+    def update_on_batch(
+        self, state: TrainState, batch: Batch, keys: jax.Array, behaviour: Params | None = None, adversary_on: jax.Array | None = None
+    ) -> tuple[TrainState, Metrics]:
         """The paper's update on one batch (batch_size env steps, task-major): augmented reward,
         baseline prediction, GAE, centring, [adversary], protagonist, inference, baseline refit.
 
@@ -419,6 +421,9 @@ class Trainer:
         adversary's, and the protagonist's unless protagonist_old_policy=post-adversary recomputes
         them after this update's adversary step). Updates params, optimizer states and baseline,
         adds the batch's env steps; `state.key` and `state.iteration` are neither read nor changed.
+        `adversary_on` ([] bool, traced; only where `use_adversary`): False trains this member as TE-PPO
+        (the adversary step runs, its results are discarded), so TE-PPO and ATE-PPO members can share
+        one compiled program (`ate_jax.sweep.fuse_groups`).
         """
         TRACE_COUNT["update_on_batch"] += 1
         c, h = self.config, state.hyper
@@ -437,9 +442,16 @@ class Trainer:
 
         ad_opt = state.ad_opt
         if self.use_adversary:
+            before = (params, ad_opt, data)
             params, ad_opt, (adversary_metrics, adversary_grads_finite) = self.adversary_update(h, params, ad_opt, data, k_adv)
             if c.protagonist_old_policy == "post-adversary":
                 data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise))
+            if adversary_on is not None:  # a fused sweep's TE-PPO member: what the adversary step changed is dropped
+                params_0, ad_opt_0, data_0 = before
+                ran = (params, ad_opt, data.old_logp, adversary_metrics, adversary_grads_finite)
+                skipped = (params_0, ad_opt_0, data_0.old_logp, self._zero_adversary_metrics(h, data_0, params_0), jnp.ones((), bool))
+                params, ad_opt, old_logp, adversary_metrics, adversary_grads_finite = jax.tree.map(lambda a, b: jnp.where(adversary_on, a, b), ran, skipped)
+                data = data.replace(old_logp=old_logp)
         else:
             adversary_metrics, adversary_grads_finite = self._zero_adversary_metrics(h, data, params), jnp.ones((), bool)
         params, pr_opt, (protagonist_metrics, protagonist_grads_finite) = self.protagonist_update(h, params, state.pr_opt, data, k_pro)
@@ -516,9 +528,9 @@ class Trainer:
         )
         return m.replace(all_finite=_all_finite(m))  # the parameters' flags join in `iteration` (Metrics.finite)
 
-    def run(self, state: TrainState, n_iterations: int) -> tuple[TrainState, Metrics]:
-        """`n_iterations` iterations in one lax.scan; metrics stacked [n]."""
-        return jax.lax.scan(lambda s, _: self.iteration(s), state, None, length=n_iterations)
+    def run(self, state: TrainState, n_iterations: int, adversary_on: jax.Array | None = None) -> tuple[TrainState, Metrics]:
+        """`n_iterations` iterations in one lax.scan; metrics stacked [n]. `adversary_on`: as `update_on_batch`."""
+        return jax.lax.scan(lambda s, _: self.iteration(s, adversary_on), state, None, length=n_iterations)
 
 
 def make_trainer(config: Config, env: Env) -> Trainer:

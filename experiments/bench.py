@@ -18,7 +18,7 @@ one sweep group (`ate_jax.sweep.plan` / the pieces of `sweep.run_group`; no run
 folders are written), and each preset named in `--train-presets` (any name
 `ate_jax.config.preset` accepts) with as many seeds. One chunk of
 `--train-iterations` iterations is compiled (compile time reported apart), called
-once to warm up and then timed (`--train-repeats` calls, median; default one):
+once to warm up and then timed (`--train-repeats` calls, median; default one; 0: compile only):
 env-steps/s = members x batch_size x iterations / seconds, every update
 included (batch_size x rollouts_per_iteration for presets that collect several
 batches per rollout). `--set` overrides config fields
@@ -235,6 +235,21 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     t0 = time.perf_counter()
     chunk = run.lower(state).compile()
     compile_s = time.perf_counter() - t0
+    row = {
+        "preset": target.preset,
+        "env": trainer.config.env,
+        "algo": trainer.config.algo,
+        "members": len(members),
+        "seeds": [m.seed for m in members],
+        "batch_size": trainer.config.env_steps_per_iteration,
+        "rollouts_per_iteration": trainer.config.rollouts_per_iteration,
+        "iterations": iterations,
+        "init_s": init_s,
+        "compile_s": compile_s,
+        "repeats": repeats,
+    }
+    if repeats == 0:  # compile only (the compile cache's effect, where an MT5 iteration takes minutes)
+        return row
     t0 = time.perf_counter()
     state, _ = jax.block_until_ready(chunk(state))
     warmup_s = time.perf_counter() - t0
@@ -253,18 +268,8 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         raise RuntimeError(f"{target.preset}: the timed chunks simulated {counted.tolist()} env steps per member, expected {batch * iterations * repeats}")
     steps = len(members) * batch * iterations
     return {
-        "preset": target.preset,
-        "env": trainer.config.env,
-        "algo": trainer.config.algo,
-        "members": len(members),
-        "seeds": [m.seed for m in members],
-        "batch_size": batch,
-        "rollouts_per_iteration": trainer.config.rollouts_per_iteration,
-        "iterations": iterations,
-        "init_s": init_s,
-        "compile_s": compile_s,
+        **row,
         "warmup_s": warmup_s,
-        "repeats": repeats,
         "wall_s": wall_s,
         "wall_s_all": times,
         "wall_s_per_iteration": wall_s / iterations,
@@ -379,6 +384,9 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         if "error" in r:
             lines.append(f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |")
             continue
+        if r.get("repeats") == 0:
+            lines.append(f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | - (compile only) | {r['compile_s']:.1f} | - | - | - |")
+            continue
         lines.append(
             f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | {r['iterations']} | {r['compile_s']:.1f} "
             f"| {r['wall_s_per_iteration']:.3g} | {r['steps_per_s']:,.0f} | {r['steps_per_s'] / r['members']:,.0f} |"
@@ -423,7 +431,7 @@ def main(argv=None) -> int:
     p.add_argument("--train-presets", default="", help="train suite: further comma-separated preset names (any name ate_jax.config.preset accepts)")
     p.add_argument("--seeds", type=int, default=5, help="train suite: seeds vmapped per preset (default 5)")
     p.add_argument("--train-iterations", type=int, default=10, help="train suite: iterations per timed chunk (default 10)")
-    p.add_argument("--train-repeats", type=int, default=1, help="train suite: timed calls of the chunk after the warm-up; the median is reported (default 1)")
+    p.add_argument("--train-repeats", type=int, default=1, help="train suite: timed calls of the chunk after the warm-up; the median is reported (default 1; 0: compile only, no warm-up or timing)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE", help="train suite: override a config field of every preset (repeatable)")
     p.add_argument("--profile", action="store_true", help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size")
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
@@ -455,7 +463,9 @@ def main(argv=None) -> int:
             p.error(f"--native-steps must be >= 0, got {args.native_steps}")
     targets, peer_config = [], None
     if do_train:
-        _check_positive(p, (("--seeds", args.seeds), ("--train-iterations", args.train_iterations), ("--train-repeats", args.train_repeats)))
+        _check_positive(p, (("--seeds", args.seeds), ("--train-iterations", args.train_iterations)))
+        if args.train_repeats < 0:
+            p.error(f"--train-repeats must be >= 0, got {args.train_repeats}")
         train_envs, algos, presets = _names(args.train_envs), _names(args.train_algos), _names(args.train_presets)
         if not train_envs and not presets:
             p.error("--train-envs / --train-presets: give at least one env or preset")

@@ -3,13 +3,15 @@
     python -m experiments.sweep --env pointmass [--algos te-ppo,ate-ppo] [--seeds 5]
         [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched|gpu]
         [--reference-mode] [--env-option key=value] [--out results/<name>] [--overwrite] [--no-analysis]
-        [--max-minutes M] [--native-eval [--native-episodes 50] [--workers N]]
-    python -m experiments.sweep --resume results/<name> [--max-minutes M] [--until-now] [--native-eval ...]
+        [--max-minutes M] [--fuse-algos] [--native-eval [--native-episodes 50] [--workers N]]
+    python -m experiments.sweep --resume results/<name> [--max-minutes M] [--fuse-algos] [--until-now] [--native-eval ...]
 
 All seeds (and all values of traced fields such as learning rates and
 coefficients) of one algorithm run as one jax.jit(jax.vmap(train)) call;
 values of shape fields (latent_length, hidden sizes, ...) are separate
-compiles. Writes results/<name>/: table.md, table.json, learning_curves.png,
+compiles. --fuse-algos runs each TE-PPO group inside the matching ATE-PPO
+group's program (one compile; the TE-PPO members drop their adversary step's
+results), which pays where steps are latency-bound (MJX on a GPU). Writes results/<name>/: table.md, table.json, learning_curves.png,
 trajectories.png (PointMass / navigation), importance.png, and one run folder
 per member under <algo>[/<static point>]/[<traced point>/]s<seed>/ (as
 experiments.train writes, plus analysis.json, ace.png, perturbation.png).
@@ -45,7 +47,7 @@ from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E4
 from ate_jax.sweep import PROTOCOLS  # noqa: E402
 from envs import registry  # noqa: E402
 
-SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard", "until_now", "native_eval", "native_episodes", "workers", "coordinator", "num_processes", "process_id")  # what may change when a sweep is resumed
+SESSION_FLAGS = ("resume", "max_minutes", "debug", "no_compile_cache", "no_shard", "fuse_algos", "until_now", "native_eval", "native_episodes", "workers", "coordinator", "num_processes", "process_id")  # what may change when a sweep is resumed
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -66,6 +68,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with checkpoints (exit code 3)")
     p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache")
     p.add_argument("--no-shard", action="store_true", help="keep all members on the first device (default: spread over all local devices where the member count divides evenly)")
+    p.add_argument(
+        "--fuse-algos",
+        action="store_true",
+        help="train each TE-PPO group inside the matching ATE-PPO group's program (one compile, one vmapped call; TE-PPO members drop the adversary step's results): "
+        "about halves the wall time where steps are latency-bound (MJX on a GPU), costs the TE-PPO members an adversary step on a CPU; may change on --resume",
+    )
     p.add_argument("--until-now", action="store_true", help="with --resume: train no further; evaluate, analyse and tabulate the members where their checkpoints stand (the table says how many iterations)")
     p.add_argument("--native-eval", action="store_true", help="Meta-World: also evaluate every member in native metaworld through the bridge; fills the table's native success columns")
     p.add_argument("--native-episodes", type=number(int), default=50, help="--native-eval: episodes per task id (default 50)")
@@ -233,16 +241,19 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
         (out / "sweep.json").write_text(json.dumps({"argv": argv}, indent=1))
     command = "python -m experiments.sweep " + " ".join(argv)
     n_runs = sum(len(g.members) for g in groups)
-    print(f"sweep: {len(groups)} compiled group(s), {n_runs} runs -> {out}" + (" (resumed)" if args.resume else ""), flush=True)
+    batches = sweep.fuse_groups(groups, trainers) if args.fuse_algos else [([g], [t], t) for g, t in zip(groups, trainers)]
+    print(f"sweep: {len(batches)} compiled group(s), {n_runs} runs -> {out}" + (" (resumed)" if args.resume else ""), flush=True)
     t0 = time.perf_counter()
     summaries = []
-    for i, (g, t) in enumerate(zip(groups, trainers)):
-        prefix = f"[{i + 1}/{len(groups)} {g.label} x{len(g.members)}] "
-        group_summaries, stopped = sweep.run_group(
-            g, t, out, prefix, args.checkpoint_every, resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now
+    for i, (batch_groups, batch_trainers, program) in enumerate(batches):
+        label = "+".join(g.label for g in batch_groups)
+        prefix = f"[{i + 1}/{len(batches)} {label} x{sum(len(g.members) for g in batch_groups)}] "
+        group_summaries, stopped = sweep.run_groups(
+            batch_groups, batch_trainers, program, out, prefix, args.checkpoint_every,
+            resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now,
         )
         if stopped is not None:
-            print(f"stopped ({stopped}) in group {g.label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
+            print(f"stopped ({stopped}) in group {label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
             return stop.exit_code()
         summaries += group_summaries
     if not is_writer():  # the other hosts helped train; process 0 writes figures, analysis and the table

@@ -62,7 +62,7 @@ def test_envs_suite_keeps_its_table_and_json(tmp_path):
         (["--train-presets", "mt5/te-ppo/bogus"], "unknown preset 'mt5/te-ppo/bogus'"),
         (["--train-iterations", "0"], "--train-iterations must be >= 1, got 0"),
         (["--seeds", "-1"], "--seeds must be >= 1, got -1"),
-        (["--train-repeats", "0"], "--train-repeats must be >= 1, got 0"),
+        (["--train-repeats", "-1"], "--train-repeats must be >= 0, got -1"),
         (["--train-envs", "nowhere"], "unknown env 'nowhere'"),
         (["--train-algos", "sac"], "unknown algo 'sac'"),
         (["--set", "batch_size=450"], "batch_size=450: must be a multiple of the episode length 100"),
@@ -114,9 +114,11 @@ def test_compile_cache_flag_fills_the_cache_folder(tmp_path):
     from pathlib import Path
 
     argv = ["--suite", "train", "--train-envs", "pointmass", "--train-algos", "te-ppo", "--seeds", "1", "--train-iterations", "1",
-            "--no-peer", *_sets(), "--compile-cache", str(tmp_path), "--out", str(tmp_path / "B.md")]
+            "--train-repeats", "0", "--no-peer", *_sets(), "--compile-cache", str(tmp_path), "--out", str(tmp_path / "B.md")]
     root = Path(__file__).resolve().parents[1]
     done = subprocess.run([sys.executable, "-m", "experiments.bench", *argv], cwd=root, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert any((tmp_path / ".jax-cache").iterdir())
-    assert json.loads((tmp_path / "B.json").read_text())["train"][0]["all_finite"]
+    (row,) = json.loads((tmp_path / "B.json").read_text())["train"]
+    assert _positive(row["compile_s"]) and row["repeats"] == 0 and "wall_s" not in row  # --train-repeats 0: compile only
+    assert "| pointmass/te-ppo | te-ppo | 1 | 400 | - (compile only) |" in (tmp_path / "B.md").read_text()

@@ -33,6 +33,9 @@ def param_sum(tree) -> float:
 # Recorded BEFORE rollouts_per_iteration existed (commit 05e98d2, whose Trainer.iteration did the rollout and the
 # update in one function), by this file's `_run` under tests/conftest.py's XLA flags, on x86_64 CPU, jax 0.10.2:
 # sha256 of the final params, of the whole final TrainState, of the stacked Metrics; the params' float64 sum.
+# A TrainState digest may come as a tuple: the same commit 05e98d2 gives different TrainState bits on different
+# hosts (on 2026-12-16, 05e98d2 itself gave navigation/ate-ppo's second digest on this project's CPU machine,
+# with the same params and metrics digests as recorded).
 RECORDED_ON = ("0.10.2", "x86_64")
 RECORDED = {
     "pointmass/ate-ppo": (
@@ -49,7 +52,7 @@ RECORDED = {
     ),
     "navigation/ate-ppo": (  # MLP critic and the rollout old policy: the other branches of the update
         "cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
-        "b1e6b74cc9251f52e69c5e23f2ce4473b1bb2ac2533f9b66c324ec35eb40cea5",
+        ("b1e6b74cc9251f52e69c5e23f2ce4473b1bb2ac2533f9b66c324ec35eb40cea5", "488376419fe546777ec1bc8481c0596e42302a744c0496a922d06420c853ce32"),
         "c07a60ae76ab2109160339ad4fcd709f3ce826df4ebe51af39d6b219cec99e35",
         -10.497891097715183,
     ),
@@ -74,7 +77,7 @@ def test_one_rollout_per_iteration_reproduces_the_single_rollout_trainer_bit_for
     if (jax.__version__, platform.machine()) != RECORDED_ON:
         pytest.skip(f"bitwise digests recorded on jax {RECORDED_ON[0]} / {RECORDED_ON[1]}")
     assert digest(state.params) == params_hash
-    assert digest(state) == state_hash
+    assert digest(state) in ((state_hash,) if isinstance(state_hash, str) else state_hash)
     assert digest(metrics) == metrics_hash
 
 

@@ -157,3 +157,46 @@ def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
     text = sweep.native_markdown(t)
     assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 | 1.00 +- 0.00 | 0.00 +- 0.00 |" in text, text  # MJX 0.75 - native 0.50
     assert "| 1 of " in sweep.table_markdown(t, "cmd")
+
+
+def test_fused_algorithms_are_one_compile_and_equal_the_separate_groups(tmp_path):
+    # matched protocol: both algorithms at ATE-PPO's preset, so their programs differ only by the adversary step
+    base = ["--env", "pointmass", "--seeds", "2", "--protocol", "matched", "--no-analysis", *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"])]
+    traces = {}
+    for name, extra in (("separate", []), ("fused", ["--fuse-algos"])):
+        before = train_mod.TRACE_COUNT["iteration"]
+        assert sweep_cli.main(base + extra + ["--out", str(tmp_path / name)]) == 0
+        traces[name] = train_mod.TRACE_COUNT["iteration"] - before
+    assert traces == {"separate": 2, "fused": 1}  # te-ppo's 4 members ride ate-ppo's program
+    fused, separate = tmp_path / "fused", tmp_path / "separate"
+    for algo in ("te-ppo", "ate-ppo"):
+        for lr in ("0.001", "0.003"):
+            for seed in (0, 1):
+                run = f"{algo}/pr_lr={lr}/s{seed}"
+                meta = json.loads((fused / run / "config.json").read_text())
+                assert meta["algo"] == algo and meta["sweep_group"] == algo
+                config = cfg.from_dict(meta["config"])
+                a, b = _params(separate / run, config), _params(fused / run, config)
+                for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+                    np.testing.assert_allclose(x, y, rtol=2e-5, atol=2e-6)
+                ours, theirs = (json.loads((d / run / "summary.json").read_text()) for d in (fused, separate))
+                assert ours["algo"] == algo
+                assert ours["train_return_mean"] == pytest.approx(theirs["train_return_mean"], abs=1e-4)
+    rows = (fused / "te-ppo/pr_lr=0.001/s0/metrics.csv").read_text().splitlines()
+    assert float(rows[-1].split(",")[rows[0].split(",").index("adversary/loss")]) == 0.0  # TE-PPO's placeholder, as alone
+    rows = (fused / "ate-ppo/pr_lr=0.001/s0/metrics.csv").read_text().splitlines()
+    assert float(rows[-1].split(",")[rows[0].split(",").index("adversary/loss")]) != 0.0
+
+
+def test_fuse_groups_pairs_only_what_can_share_a_program():
+    env = make("pointmass")
+    groups = sweep.plan("pointmass", ["te-ppo", "ate-ppo"], [0], {"latent_length": (2, 3)}, "matched")
+    batches = sweep.fuse_groups(groups, sweep.check(groups, env))
+    assert [[g.label for g in b[0]] for b in batches] == [["te-ppo/latent_length=2", "ate-ppo/latent_length=2"], ["te-ppo/latent_length=3", "ate-ppo/latent_length=3"]]
+    assert all(b[2].use_adversary for b in batches)
+    alone = sweep.plan("pointmass", ["te-ppo"], [0], {}, "matched") + sweep.plan("pointmass", ["ate-ppo"], [0], {"batch_size": (8000,)}, "matched")
+    assert [len(b[0]) for b in sweep.fuse_groups(alone, sweep.check(alone, env))] == [1, 1]  # batch sizes differ: no shared program
+    paper = sweep.plan("pointmass", ["te-ppo", "ate-ppo"], [0], {})  # the paper's presets differ in latent_length and minibatches
+    assert [len(b[0]) for b in sweep.fuse_groups(paper, sweep.check(paper, env))] == [1, 1]
+    mt5 = [sweep.base_config("mt5", a, "gpu") for a in ("te-ppo", "ate-ppo")]  # MT5's rows differ only in traced fields: they fuse
+    assert sweep._program_key(mt5[0]) == sweep._program_key(mt5[1]) and mt5[0].pr_lr != mt5[1].pr_lr

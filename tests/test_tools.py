@@ -45,32 +45,51 @@ def test_the_bench_call_is_accepted(capsys):
     assert '"peer": true' in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("algo", ["te-ppo", "ate-ppo"])
-def test_the_mt5_training_call_is_accepted(algo, tmp_path):
+def test_the_mt5_training_call_is_accepted(tmp_path):
+    from ate_jax import sweep as sweep_lib
     from experiments import sweep
 
     (resume, resume_argv), (module, argv) = commands(ROOT / "tools" / "gpu_mt5.sh")
     assert resume == module == "experiments.sweep" and resume_argv[0] == "--resume"
-    argv = [algo if a == "ate-ppo" else a for a in argv]
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     args = sweep.parse_args(argv)
-    _, groups, _, _ = sweep.build_plan(args)
-    (group,) = groups
-    assert group.algo == algo and group.config.rollouts_per_iteration > 1 and len(group.members) == 3
-    assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
-    # the second call's resume line: the sweep's own settings come back from sweep.json
+    assert args.fuse_algos
+    _, groups, trainers, _ = sweep.build_plan(args)
+    assert [g.algo for g in groups] == ["te-ppo", "ate-ppo"]
+    for group in groups:
+        assert group.config.rollouts_per_iteration > 1 and len(group.members) == 3
+        assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
+    (batch,) = sweep_lib.fuse_groups(groups, trainers)  # one program for both algorithms
+    assert len(batch[0]) == 2 and batch[2].use_adversary
+    # the later calls' resume line: the sweep's own settings come back from sweep.json, --fuse-algos from the line
     (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "sweep.json").write_text(json.dumps({"argv": argv}))
+    (tmp_path / "out" / "sweep.json").write_text(json.dumps({"argv": [a for a in argv if a != "--fuse-algos"]}))
     resume_argv[resume_argv.index("--resume") + 1] = str(tmp_path / "out")
     resumed = sweep.parse_args(resume_argv)
-    assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes) == ("mt5", "gpu", algo, 3, 5.0)
+    assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes, resumed.fuse_algos) == ("mt5", "gpu", "te-ppo,ate-ppo", 3, 5.0, True)
+
+
+def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_path):
+    """results/gpu/mt5-gpu-runs.tgz (what the last device call brought back) unpacks into a sweep folder whose
+    command plans both algorithms and whose every member has a checkpoint at the same iteration."""
+    import tarfile
+
+    from ate_jax import checkpoint
+
+    with tarfile.open(ROOT / "results" / "gpu" / "mt5-gpu-runs.tgz") as tar:
+        tar.extractall(tmp_path, filter="data")
+    out = tmp_path / "runs" / "mt5-gpu"
+    argv = json.loads((out / "sweep.json").read_text())["argv"]
+    assert argv[argv.index("--algos") + 1] == "te-ppo,ate-ppo" and argv[argv.index("--out") + 1] == "runs/mt5-gpu"
+    steps = {checkpoint.latest_step(d / "checkpoints") for d in out.glob("*-ppo/s*")}
+    assert len(list(out.glob("*-ppo/s*"))) == 6 and len(steps) == 1 and None not in steps
 
 
 def test_the_mt5_bench_call_is_accepted(capsys):
     from experiments import bench
 
     (module, argv), = commands(ROOT / "tools" / "gpu_mt5_bench.sh")
-    assert module == "experiments.bench" and "--compile-cache" in argv
+    assert module == "experiments.bench" and "--compile-cache" in argv and argv[argv.index("--train-repeats") + 1] == "0"
     assert bench.main(argv + ["--check"]) == 0
     plan = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert plan["train"] == ["mt5/ate-ppo/gpu"] and not plan["peer"]

@@ -1,13 +1,21 @@
 #!/usr/bin/env bash
-# One device call: what XLA's GPU autotuners cost in MJX compile time, and whether skipping them costs throughput.
-# drawer-close (the slowest scene) at 8192 envs, compiled alone, under each XLA_FLAGS set below; the rows land in
-# $OUT/flags-<i>.md / .json and the summary in $OUT/flags.log. A flag this jaxlib doesn't know fails its row only.
-#   usage (on the GPU machine, .whl carried): tools/gpu_compile_flags.sh [ENV]
+# One device call: what XLA GPU flags do to an MJX scene's compile time and throughput. ENV (default drawer-close,
+# the slowest scene) is compiled alone at each of BATCHES (default 8192) under each XLA_FLAGS set below that SETS
+# picks (e.g. 0,4,5; all by default); rows in $OUT/flags-<i>.md / .json, the summary in $OUT/flags.log. A flag this
+# jaxlib doesn't know fails its row only.
+#   0 XLA's defaults; 1-3 the autotuners off (measured 2026-12-16: compile 50 -> 46 s, throughput -6.5 %);
+#   4 no command buffers (CUDA graphs); 5 command buffers that also capture while loops and conditionals, which
+#   is where a small batch's MJX step spends its launches (the solver's and frame skip's loops, the rollout's scan).
+#   usage (on the GPU machine, .whl carried): tools/gpu_compile_flags.sh [ENV] [SETS] [BATCHES]
 set -u
 source tools/gpu_setup.sh || exit 1
-sets=("" "--xla_gpu_autotune_level=0" "--xla_gpu_experimental_enable_fusion_autotuner=false" "--xla_gpu_autotune_level=0 --xla_gpu_experimental_enable_fusion_autotuner=false")
+sets=("" "--xla_gpu_autotune_level=0" "--xla_gpu_experimental_enable_fusion_autotuner=false"
+  "--xla_gpu_autotune_level=0 --xla_gpu_experimental_enable_fusion_autotuner=false"
+  "--xla_gpu_enable_command_buffer=" "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL")
 for i in "${!sets[@]}"; do
-  XLA_FLAGS="${sets[$i]}" timeout -k 5 150 python3 -m experiments.bench --suite envs --envs ${1:-drawer-close} --batch-sizes 8192 --steps 20 \
+  case ",${2:-0,1,2,3,4,5}," in *",$i,"*) ;; *) continue ;; esac
+  XLA_FLAGS="${sets[$i]}" timeout -k 5 200 python3 -m experiments.bench --suite envs --envs ${1:-drawer-close} --batch-sizes ${3:-8192} --steps 20 \
     --native-steps 0 --out $OUT/flags-$i.md > $OUT/flags-$i.log 2>&1
-  echo "XLA_FLAGS='${sets[$i]}' exit $? $(grep -h '^| ' $OUT/flags-$i.md 2>/dev/null | tail -1)" | tee -a $OUT/flags.log
+  echo "XLA_FLAGS='${sets[$i]}' exit $?" | tee -a $OUT/flags.log
+  grep -h '^| ' $OUT/flags-$i.md 2>/dev/null | tail -n +3 | tee -a $OUT/flags.log
 done
