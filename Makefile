@@ -13,6 +13,9 @@ SEED   ?= 0
 ARGS   ?=
 SEEDS  ?= 5
 PAPER_ENVS ?= pointmass,navigation
+# The tests are compile-bound and XLA compiles mostly on one core: one pytest worker per CI core
+# (CI has 2); --dist loadfile keeps a file's tests, and its module fixtures, on one worker.
+TEST_WORKERS ?= 2
 
 .PHONY: train test sweep paper transfer install clean
 
@@ -43,7 +46,7 @@ transfer: $(VENV)/.installed
 
 # CPU only, tiny batches (CI has no GPU and 2 cores).
 test: $(VENV)/.installed
-	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15
+	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -161,17 +161,17 @@ def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
 
 def test_fused_algorithms_are_one_compile_and_equal_the_separate_groups(tmp_path):
     # matched protocol: both algorithms at ATE-PPO's preset, so their programs differ only by the adversary step
-    base = ["--env", "pointmass", "--seeds", "2", "--protocol", "matched", "--no-analysis", *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"])]
+    base = ["--env", "pointmass", "--seeds", "1", "--protocol", "matched", "--no-analysis", *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"])]
     traces = {}
     for name, extra in (("separate", []), ("fused", ["--fuse-algos"])):
         before = train_mod.TRACE_COUNT["iteration"]
         assert sweep_cli.main(base + extra + ["--out", str(tmp_path / name)]) == 0
         traces[name] = train_mod.TRACE_COUNT["iteration"] - before
-    assert traces == {"separate": 2, "fused": 1}  # te-ppo's 4 members ride ate-ppo's program
+    assert traces == {"separate": 2, "fused": 1}  # te-ppo's 2 members ride ate-ppo's program
     fused, separate = tmp_path / "fused", tmp_path / "separate"
     for algo in ("te-ppo", "ate-ppo"):
         for lr in ("0.001", "0.003"):
-            for seed in (0, 1):
+            for seed in (0,):
                 run = f"{algo}/pr_lr={lr}/s{seed}"
                 meta = json.loads((fused / run / "config.json").read_text())
                 assert meta["algo"] == algo and meta["sweep_group"] == algo

@@ -5,15 +5,17 @@
 # jaxlib doesn't know fails its row only.
 #   0 XLA's defaults; 1-3 the autotuners off (measured 2026-12-16: compile 50 -> 46 s, throughput -6.5 %);
 #   4 no command buffers (CUDA graphs); 5 command buffers that also capture while loops and conditionals, which
-#   is where a small batch's MJX step spends its launches (the solver's and frame skip's loops, the rollout's scan).
+#   is where a small batch's MJX step spends its launches (the solver's and frame skip's loops, the rollout's scan);
+#   6 LLVM codegen split over 16 threads (the compile is serial by default).
 #   usage (on the GPU machine, .whl carried): tools/gpu_compile_flags.sh [ENV] [SETS] [BATCHES]
 set -u
 source tools/gpu_setup.sh || exit 1
 sets=("" "--xla_gpu_autotune_level=0" "--xla_gpu_experimental_enable_fusion_autotuner=false"
   "--xla_gpu_autotune_level=0 --xla_gpu_experimental_enable_fusion_autotuner=false"
-  "--xla_gpu_enable_command_buffer=" "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL")
+  "--xla_gpu_enable_command_buffer=" "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+  "--xla_gpu_enable_llvm_module_compilation_parallelism=true --xla_gpu_force_compilation_parallelism=16")
 for i in "${!sets[@]}"; do
-  case ",${2:-0,1,2,3,4,5}," in *",$i,"*) ;; *) continue ;; esac
+  case ",${2:-0,1,2,3,4,5,6}," in *",$i,"*) ;; *) continue ;; esac
   XLA_FLAGS="${sets[$i]}" timeout -k 5 200 python3 -m experiments.bench --suite envs --envs ${1:-drawer-close} --batch-sizes ${3:-8192} --steps 20 \
     --native-steps 0 --out $OUT/flags-$i.md > $OUT/flags-$i.log 2>&1
   echo "XLA_FLAGS='${sets[$i]}' exit $?" | tee -a $OUT/flags.log
