@@ -204,22 +204,20 @@ def fuse_groups(groups: Sequence[Group], trainers: Sequence[Trainer]) -> list[tu
     2M members costs about what one of M does, so the two algorithms train in about the time of
     one. Elsewhere (CPU) the TE-PPO members pay for an adversary step they drop."""
     batches: list[tuple[list[Group], list[Trainer], Trainer]] = []
-    open_ate: dict[cfg.Config, int] = {}  # program key -> batch index of an ATE-PPO group not yet joined
-    waiting_te: dict[cfg.Config, int] = {}
+    waiting: dict[tuple[cfg.Config, str], int] = {}  # (program key, the algorithm it waits for) -> batch index
+    partner = {"ate-ppo": "te-ppo", "te-ppo": "ate-ppo"}
     for g, t in zip(groups, trainers):
+        # an ATE-PPO group without adversary steps has no program to share, nor needs one
+        kind = "ate-ppo" if t.use_adversary else ("te-ppo" if g.algo == "te-ppo" else None)
         key = _program_key(g.config)
-        if t.use_adversary and key in waiting_te:
-            i = waiting_te.pop(key)
-            batches[i] = (batches[i][0] + [g], batches[i][1] + [t], t)
-        elif not t.use_adversary and g.algo == "te-ppo" and key in open_ate:
-            i = open_ate.pop(key)
-            batches[i] = (batches[i][0] + [g], batches[i][1] + [t], batches[i][2])
-        else:
+        i = waiting.pop((key, kind), None) if kind else None
+        if i is None:
             batches.append(([g], [t], t))
-            if t.use_adversary:
-                open_ate[key] = len(batches) - 1
-            elif g.algo == "te-ppo":
-                waiting_te[key] = len(batches) - 1
+            if kind:
+                waiting[(key, partner[kind])] = len(batches) - 1
+        else:
+            joined, their_trainers, program = batches[i]
+            batches[i] = (joined + [g], their_trainers + [t], t if t.use_adversary else program)
     return batches
 
 
@@ -285,7 +283,7 @@ def run_groups(
     state = _init_states([m.seed for m in members], configs, program)
     if prepare is not None:
         state = _stack([prepare(_member(state, i)) for i in range(len(members))])
-    adversary_on = [mc.algo == "ate-ppo" and mc.adversary_steps > 0 for mc in configs]
+    adversary_on = [t.use_adversary for _, t in owners]
     if any(adversary_on) and not program.use_adversary:
         raise ValueError("run_groups: an ATE-PPO member needs a program with the adversary step")
     if program.use_adversary and not all(adversary_on):  # a fused batch: TE-PPO members drop the adversary's results

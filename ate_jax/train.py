@@ -442,14 +442,13 @@ class Trainer:
 
         ad_opt = state.ad_opt
         if self.use_adversary:
-            before = (params, ad_opt, data)
+            params_0, ad_opt_0, old_logp_0 = params, ad_opt, data.old_logp  # what a TE-PPO member keeps
             params, ad_opt, (adversary_metrics, adversary_grads_finite) = self.adversary_update(h, params, ad_opt, data, k_adv)
             if c.protagonist_old_policy == "post-adversary":
                 data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise))
             if adversary_on is not None:  # a fused sweep's TE-PPO member: what the adversary step changed is dropped
-                params_0, ad_opt_0, data_0 = before
                 ran = (params, ad_opt, data.old_logp, adversary_metrics, adversary_grads_finite)
-                skipped = (params_0, ad_opt_0, data_0.old_logp, self._zero_adversary_metrics(h, data_0, params_0), jnp.ones((), bool))
+                skipped = (params_0, ad_opt_0, old_logp_0, self._zero_adversary_metrics(h, data, params_0), jnp.ones((), bool))
                 params, ad_opt, old_logp, adversary_metrics, adversary_grads_finite = jax.tree.map(lambda a, b: jnp.where(adversary_on, a, b), ran, skipped)
                 data = data.replace(old_logp=old_logp)
         else:
