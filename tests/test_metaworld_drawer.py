@@ -70,7 +70,7 @@ def test_scene_facts_the_port_relies_on():
     np.testing.assert_allclose(m.geom_pos[wall], [0.0, 0.39, 0.0])  # the back wall
     np.testing.assert_allclose(drawer._drawer_link_offset(m), [0.0, -0.01, 0.09], atol=1e-12)
     assert ids.joint_qpos("goal_slidey") == 9  # metaworld's _set_obj_xyz writes qpos[9]
-    assert m.npair == 4 * 4 + 2  # 4 fingers x (3 handle capsules + front panel), 2 wall pairs
+    assert m.npair == 4 * 2 + 2  # 4 fingers x (the handle bar + front panel), 2 wall pairs
 
 
 def test_reset_matches_native(mjx_env):
@@ -160,8 +160,8 @@ def test_scripted_expert_succeeds_in_mjx(mjx_env):
 
 
 def test_pairs_are_capped_at_condim_3_and_mjx_solves_fewer_rows():
-    """scene.make_mjx_ready step 7: no torsional friction on any pair; drawer-close's MJX rows 200 -> 160
-    (its 40 finger contact slots lose a row each)."""
+    """scene.make_mjx_ready step 7: no torsional friction on any pair; drawer-close's MJX rows 136 -> 112
+    (its 24 finger contact slots lose a row each)."""
     import dataclasses
 
     from envs.metaworld import scene
@@ -169,7 +169,7 @@ def test_pairs_are_capped_at_condim_3_and_mjx_solves_fewer_rows():
     plan = DrawerClose().plan
     capped, mixed = (scene.make_mjx_ready(p) for p in (plan, dataclasses.replace(plan, max_condim=None)))
     assert plan.max_condim == 3 and capped.pair_dim.max() == 3
-    assert (mixed.pair_dim == 4).sum() == 16  # the finger pairs: the pads are condim 4 in metaworld's XML
+    assert (mixed.pair_dim == 4).sum() == 8  # the finger pairs: the pads are condim 4 in metaworld's XML
     rows = {name: scene.census(m) for name, m in (("capped", capped), ("mixed", mixed))}
-    assert rows["capped"].mjx_contact_slots == rows["mixed"].mjx_contact_slots == 48
-    assert (rows["mixed"].mjx_constraint_rows, rows["capped"].mjx_constraint_rows) == (200, 160)
+    assert rows["capped"].mjx_contact_slots == rows["mixed"].mjx_contact_slots == 32
+    assert (rows["mixed"].mjx_constraint_rows, rows["capped"].mjx_constraint_rows) == (136, 112)

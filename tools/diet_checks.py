@@ -3,6 +3,7 @@
     python tools/diet_checks.py post-step push 64 30     # trailing mjx.forward vs kinematics: obs / reward diff, time ratio
     python tools/diet_checks.py coffee-pusher 64          # coffee-button: stand-in pusher vs the 64-vertex-hull mesh, stage times
     python tools/diet_checks.py condim drawer-close 64 5  # mixed condim vs pairs at condim <= 3: rows, mjx.step / solver ms, parity
+    python tools/diet_checks.py handle-arms drawer-close 64 0  # fingers x whole U handle vs the bar alone: slots, rows, ms
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -73,11 +74,12 @@ def coffee_pusher(n: int) -> list[dict]:
     return rows
 
 
-def capped_condim(name: str, n: int, variations: int, rounds: int = 7) -> list[dict]:
-    """The task's plan with MuJoCo's mixed condim and with every pair at condim <= 3 (scene step 7).
+def compare_plans(name: str, variants: dict, n: int, variations: int, rounds: int = 7) -> list[dict]:
+    """The task's collision plan under each of `variants` (label -> function of the task's plan to a plan).
 
-    Per plan: MJX constraint rows, ms per mjx.step and per solver stage (both compiled first, then timed in
-    alternating rounds so machine noise hits both alike; medians), and, for `variations` > 0, parity."""
+    Per plan: MJX constraint rows, ms per mjx.step and per solver stage (all compiled first, then timed in
+    alternating rounds so machine noise hits each alike; medians), and, for `variations` > 0, parity. The
+    second and later rows give their mjx.step speedup over the first."""
     from mujoco import mjx
 
     from envs.metaworld import catalog, parity, profile
@@ -85,18 +87,17 @@ def capped_condim(name: str, n: int, variations: int, rounds: int = 7) -> list[d
 
     stock = catalog.task
 
-    def task_with(cap):
+    def task_with(variant):
         def task(task_name):
             t = stock(task_name)
-            return dataclasses.replace(t, plan=dataclasses.replace(t.plan, max_condim=cap)) if task_name == name else t
+            return dataclasses.replace(t, plan=variant(t.plan)) if task_name == name else t
 
         return task
 
-    variants = {"mixed condim": None, "condim <= 3": 3}
     timed = {}
     with jax.numpy_rank_promotion("allow"):
-        for label, cap in variants.items():
-            env = SawyerEnv(task_with(cap)(name))
+        for label, variant in variants.items():
+            env = SawyerEnv(task_with(variant)(name))
             model, data = env.mjx_model, profile.live_data(env, n)
             stages = profile._stage_fns(model)
             before_solver = data
@@ -104,17 +105,23 @@ def capped_condim(name: str, n: int, variations: int, rounds: int = 7) -> list[d
                 before_solver = jax.jit(jax.vmap(stages[stage]))(before_solver)
             step = jax.jit(jax.vmap(lambda x, model=model: mjx.step(model, x))).lower(data).compile()
             solver = jax.jit(jax.vmap(stages["solver"])).lower(before_solver).compile()
-            timed[label] = {"rows": int(data._impl.efc_J.shape[-2]), "step": (step, data), "solver": (solver, before_solver), "step_ms": [], "solver_ms": []}
+            timed[label] = {
+                "slots": int(data.contact.dist.shape[-1]), "rows": int(data._impl.efc_J.shape[-2]),
+                "step": (step, data), "solver": (solver, before_solver), "step_ms": [], "solver_ms": [],
+            }
         for _ in range(rounds):
             for t in timed.values():
                 for what in ("step", "solver"):
                     t[f"{what}_ms"].append(profile._median_ms(*t[what], repeats=3))
     rows = []
-    for label, cap in variants.items():
+    for label, variant in variants.items():
         t = timed[label]
-        rows.append({"plan": label, "n_envs": n, "constraint_rows": t["rows"], "step_ms": round(statistics.median(t["step_ms"]), 2), "solver_ms": round(statistics.median(t["solver_ms"]), 2)})
+        rows.append({
+            "plan": label, "n_envs": n, "contact_slots": t["slots"], "constraint_rows": t["rows"],
+            "step_ms": round(statistics.median(t["step_ms"]), 2), "solver_ms": round(statistics.median(t["solver_ms"]), 2),
+        })
         if variations:
-            catalog.task = task_with(cap)  # parity builds its env through catalog
+            catalog.task = task_with(variant)  # parity builds its env through catalog
             try:
                 fit = parity.measure(name, variations=variations)
             finally:
@@ -123,8 +130,27 @@ def capped_condim(name: str, n: int, variations: int, rounds: int = 7) -> list[d
                 native_first_success=fit.native_first_success, mjx_first_success=fit.mjx_first_success,
                 random_obs_err=fit.random_obs_err, expert_obs_err=fit.expert_obs_err,
             )
-    rows[1]["step_speedup"] = round(rows[0]["step_ms"] / rows[1]["step_ms"], 3)
+    for row in rows[1:]:
+        row["step_speedup"] = round(rows[0]["step_ms"] / row["step_ms"], 3)
     return rows
+
+
+def capped_condim(name: str, n: int, variations: int) -> list[dict]:
+    """The task's plan with MuJoCo's mixed condim and with every pair at condim <= 3 (scene step 7)."""
+    return compare_plans(name, {
+        "mixed condim": lambda plan: dataclasses.replace(plan, max_condim=None),
+        "condim <= 3": lambda plan: dataclasses.replace(plan, max_condim=3),
+    }, n, variations)
+
+
+def handle_arms(name: str, n: int, variations: int) -> list[dict]:
+    """A drawer task's fingers colliding with the whole U handle (as before) against the bar alone (now)."""
+    from envs.metaworld.tasks import drawer
+
+    def whole_handle(plan):
+        return dataclasses.replace(plan, touched=drawer.HANDLE_GEOMS + tuple(g for g in plan.touched if g not in drawer.HANDLE_GEOMS))
+
+    return compare_plans(name, {"arms + bar": whole_handle, "bar only": lambda plan: plan}, n, variations)
 
 
 if __name__ == "__main__":
@@ -135,5 +161,7 @@ if __name__ == "__main__":
         print(json.dumps(coffee_pusher(int(rest[0]))))
     elif what == "condim":
         print(json.dumps(capped_condim(rest[0], int(rest[1]), int(rest[2]))))
+    elif what == "handle-arms":
+        print(json.dumps(handle_arms(rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher or condim")
+        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher, condim or handle-arms")

@@ -27,6 +27,14 @@ tests/test_metaworld_drawer.py):
     against the wall (WALL_PAIRS, drawer-close only: drawer-open pulls away
     from it).
 
+The plans therefore collide the fingers with the bar alone, not the handle's
+two arms: drawer-open's MJX contact slots / rows 24 / 88 -> 8 / 40,
+drawer-close's 48 / 160 -> 32 / 112, parity figures unchanged to the printed
+digit (`python -m envs.metaworld.parity --tasks drawer-open,drawer-close`). A
+policy that pushed on an arm natively passes through it here; the native
+bridge (`experiments.evaluate --backend both`) shows whether trained policies
+lean on that.
+
 Known MJX gap, and its fix: MJX's box-box collision (jax impl) emits no contact
 for boxes that are apart but within the pair's margin (0.001, from the finger
 geoms); C MuJoCo does. At drawer-close's reset the open claws sit 7e-5 above
@@ -57,6 +65,7 @@ from envs.metaworld.tasks.common import MetaworldTask
 
 XML = "sawyer_xyz/sawyer_drawer.xml"
 HANDLE_GEOMS = ("geom49", "geom50", "geom51")  # the U handle: arm, bar, arm (capsules on drawer_link)
+HANDLE_BAR = "geom50"  # the only part of the handle the gripper touches natively: the plans collide with it alone
 FRONT_GEOM = "geom44"  # the drawer's front panel (box on drawer_link)
 # drawer-close drives the drawer shut every episode, where natively its back and
 # bottom panels (geom45, geom48) hit the table's back RetainingWall (geom5) and
@@ -138,7 +147,7 @@ class _Drawer(MetaworldTask):
 class DrawerOpen(_Drawer):
     name: str = "drawer-open"
     metaworld_name: str = "drawer-open-v3"
-    plan: CollisionPlan = CollisionPlan(XML, touched=HANDLE_GEOMS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS)
+    plan: CollisionPlan = CollisionPlan(XML, touched=(HANDLE_BAR,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS)
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
         """reset_model: drawer body to rand_vec (drawer closed, slide at its hand-reset value ~0).
@@ -178,7 +187,7 @@ class DrawerClose(_Drawer):
     name: str = "drawer-close"
     metaworld_name: str = "drawer-close-v3"
     plan: CollisionPlan = CollisionPlan(
-        XML, touched=HANDLE_GEOMS + (FRONT_GEOM,), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS,
+        XML, touched=(HANDLE_BAR, FRONT_GEOM), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS,
         fold_finger_margin=True,  # the claws rest within the margin of the front panel at reset: see the module docstring
     )
 
