@@ -98,3 +98,22 @@ def test_the_gripper_base_hull_is_capped_and_only_where_the_plan_asks():
     assert PLAN.hull_vertices == 64
     assert hull_vertices(PLAN) <= 64
     assert hull_vertices(dataclasses.replace(PLAN, hull_vertices=None)) > 800
+
+
+def test_each_gripper_part_collides_only_with_the_handle_capsules_it_touches_natively():
+    """The fingers pair with the lower arm and grip (53, 54), the gripper base with the upper arm and grip
+    (52, 54), plus the two pane-frame end stops: 12 pairs, where all three capsules for both made 17."""
+    import mujoco
+
+    from envs.metaworld import scene
+    from envs.metaworld.tasks.window import _GRIPPER_BASE, PLAN
+
+    m = scene.make_mjx_ready(PLAN)
+    name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)  # noqa: E731
+    partners = {}
+    for a, b in zip(m.pair_geom1, m.pair_geom2):
+        partners.setdefault(name(a), set()).add(name(b))
+    assert partners.pop(_GRIPPER_BASE) == {"geom52", "geom54"}
+    assert partners.pop("geom40") == {"geom55"} and partners.pop("geom38") == {"geom56"}
+    assert len(partners) == 4 and all(p == {"geom53", "geom54"} for p in partners.values())  # the four finger geoms
+    assert scene.census(m).mjx_constraint_rows == 100

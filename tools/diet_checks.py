@@ -4,6 +4,7 @@
     python tools/diet_checks.py coffee-pusher 64          # coffee-button: stand-in pusher vs the 64-vertex-hull mesh, stage times
     python tools/diet_checks.py condim drawer-close 64 5  # mixed condim vs pairs at condim <= 3: rows, mjx.step / solver ms, parity
     python tools/diet_checks.py handle-arms drawer-close 64 0  # fingers x whole U handle vs the bar alone: slots, rows, ms
+    python tools/diet_checks.py window-pairs window-open 64 0  # fingers / gripper base x all 3 handle capsules vs those touched
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -153,6 +154,18 @@ def handle_arms(name: str, n: int, variations: int) -> list[dict]:
     return compare_plans(name, {"arms + bar": whole_handle, "bar only": lambda plan: plan}, n, variations)
 
 
+def window_pairs(name: str, n: int, variations: int) -> list[dict]:
+    """A window task's fingers and gripper base each colliding with all three handle capsules (as before)
+    against only the capsules each touches natively (now)."""
+    from envs.metaworld.tasks import window
+
+    def whole_handle(plan):
+        support = tuple((window._GRIPPER_BASE, h) for h in window._HANDLE) + window._STOPS
+        return dataclasses.replace(plan, touched=window._HANDLE, support=support)
+
+    return compare_plans(name, {"whole handle": whole_handle, "touched only": lambda plan: plan}, n, variations)
+
+
 if __name__ == "__main__":
     what, *rest = sys.argv[1:]
     if what == "post-step":
@@ -163,5 +176,7 @@ if __name__ == "__main__":
         print(json.dumps(capped_condim(rest[0], int(rest[1]), int(rest[2]))))
     elif what == "handle-arms":
         print(json.dumps(handle_arms(rest[0], int(rest[1]), int(rest[2]))))
+    elif what == "window-pairs":
+        print(json.dumps(window_pairs(rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher, condim or handle-arms")
+        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher, condim, handle-arms or window-pairs")

@@ -19,9 +19,13 @@ capsule 54 (and 52); the left claw grazes 53/54; the pane's far stile hits the
 frame at the end of its travel (open: pane box 55 against frame box 40; close:
 56 against 38). Nothing else touches. The plan keeps exactly those:
 
-* fingers x handle capsules (the surgery's finger pairs; capsules stay
-  capsules, so their extent is unchanged);
-* gripper base mesh x handle capsules (`support` pairs). With the meshes off
+* fingers x the capsules the claws graze, 53 and 54 (the surgery's finger
+  pairs; capsules stay capsules, so their extent is unchanged);
+* gripper base mesh x the capsules it pushes, 52 and 54 (`support` pairs).
+  Against colliding both with all three capsules: MJX slots / rows 38 / 130
+  -> 28 / 100, mjx.step 1.51x (window-open, 64 envs, CPU; `python
+  tools/diet_checks.py window-pairs window-open 64 0`), parity figures
+  unchanged to the printed digit. With the meshes off
   the fingers alone push the handle: measured natively with that cut, the
   open expert needs ~30 more steps or fails (2 of 5 variations), close 2-5
   more, joint gaps 0.24-0.39 rad (open) / 0.05-0.13 (close). The
@@ -84,6 +88,8 @@ SLIDE_JOINT = "window_slide"
 PANE_BODY = "windowb_a"
 
 _HANDLE = ("geom52", "geom53", "geom54")  # handle capsules: upper arm, lower arm, vertical grip
+_CLAW_TOUCHED = ("geom53", "geom54")  # what the claws graze natively: the plan collides the fingers with these only
+_BASE_TOUCHED = ("geom52", "geom54")  # what the gripper base pushes natively: the plan collides the base with these only
 _GRIPPER_BASE = "geom27"  # eGripperBase mesh on right_hand
 _STOPS = (("geom40", "geom55"), ("geom38", "geom56"))  # pane stile against frame: open end, closed end
 
@@ -92,8 +98,8 @@ _STOPS = (("geom40", "geom55"), ("geom38", "geom56"))  # pane stile against fram
 # over 100 steps, 2 / 4 1e-2, 1 / 3 goes unstable.
 PLAN = CollisionPlan(
     "sawyer_xyz/sawyer_window_horizontal.xml",
-    touched=_HANDLE,
-    support=tuple((_GRIPPER_BASE, h) for h in _HANDLE) + _STOPS,
+    touched=_CLAW_TOUCHED,
+    support=tuple((_GRIPPER_BASE, h) for h in _BASE_TOUCHED) + _STOPS,
     iterations=5,
     ls_iterations=10,
     hull_vertices=64,
