@@ -158,8 +158,10 @@ def run_training(
     progress = Progress(c.n_epochs, c.env_steps_per_iteration)
     failure: list[str] = []
 
+    prior_wall = rows[-1]["wall_s"] if rows else 0.0  # earlier processes' training time: wall_s adds up over resumes
+
     def on_chunk(metrics, done: int) -> bool:
-        chunk_rows = metric_rows(metrics, names, done, time.perf_counter() - t_start)
+        chunk_rows = metric_rows(metrics, names, done, prior_wall + time.perf_counter() - t_start)
         bad = first_non_finite(chunk_rows)
         if bad:  # rows up to the first bad iteration only
             chunk_rows = [r for r in chunk_rows if r["iteration"] <= bad[0]]
@@ -179,7 +181,7 @@ def run_training(
     finally:
         csv_sink.close()
         tb_sink.close()
-    wall_s = time.perf_counter() - t_start
+    wall_s = prior_wall + time.perf_counter() - t_start
     stopped = failure[0] if end.stopped == "non-finite" else end.stopped
     if distributed.is_writer():
         plots.learning_curve(rows, names, out / "learning_curve.png", f"{c.env} {c.algo} seed {seed}")

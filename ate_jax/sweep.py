@@ -304,6 +304,7 @@ def run_groups(
                 d.mkdir(parents=True, exist_ok=True)
             write_run_config(d, t, meta, {"sweep_group": g.label, "sweep_point": m.point})
     start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
+    prior_wall = [r[-1]["wall_s"] if r else 0.0 for r in rows]  # earlier processes' training time: wall_s adds up over resumes
     if until_now and start == 0:
         labels = ", ".join(g.label for g in groups)
         raise ValueError(f"--until-now: group {labels} has no checkpoint to evaluate (in {root})")
@@ -319,7 +320,7 @@ def run_groups(
         for i, ((csv_sink, tb_sink), d) in enumerate(zip(sinks, dirs)):
             if failures[i] is not None:
                 continue
-            chunk = metric_rows(_member(metrics, i), names, done, wall)
+            chunk = metric_rows(_member(metrics, i), names, done, prior_wall[i] + wall)
             bad = first_non_finite(chunk)
             if bad:  # this member stops here; the others go on
                 chunk = [r for r in chunk if r["iteration"] <= bad[0]]
@@ -352,6 +353,9 @@ def run_groups(
     if end.stopped not in (None, "non-finite"):
         return None, end.stopped
 
+    # the evaluation compiles a program of its own (minutes for MJX scenes): say so before the wait
+    print(f"{prefix}evaluating {len(members)} members after {end.done} iterations: {c.eval_episodes} episodes, "
+          f"{' and '.join(mode for mode, _ in EVAL_MODES)}", flush=True)
     evaluate = jax.jit(jax.vmap(make_evaluate(program.networks, program.base_env, c.eval_episodes), in_axes=(0, 0, None)))
     reports, trajectories = [{} for _ in members], None
     for mode, deterministic in EVAL_MODES:
@@ -380,7 +384,7 @@ def run_groups(
             "encoder_means": np.asarray(embeddings.mean[i]).tolist(),
             "encoder_stds": np.asarray(embeddings.std[i]).tolist(),
         }
-        summary = write_summary(d, mc, m.seed, rows[i], wall_s, stopped, reports[i] if not stopped else None, {**extra, "status": "failed" if stopped else "done"})
+        summary = write_summary(d, mc, m.seed, rows[i], prior_wall[i] + wall_s, stopped, reports[i] if not stopped else None, {**extra, "status": "failed" if stopped else "done"})
         summaries.append({**summary, "rows": rows[i], "params": _member(state.params, i), "member": m, "group": group})
     return summaries, None
 

@@ -111,6 +111,8 @@ def test_sigkill_at_random_points_then_resume_is_bitwise_identical(uninterrupted
     assert len(rows) == N_EPOCHS + 1  # header + one row per iteration: none lost, none repeated
     strip_wall = lambda lines: [",".join(line.split(",")[:-1]) for line in lines]  # wall_s, the last column, differs
     assert rows[0] == reference[0] and strip_wall(rows[1:]) == strip_wall(reference[1:])
+    walls = [float(line.split(",")[-1]) for line in rows[1:]]
+    assert walls == sorted(walls)  # wall_s adds the killed processes' training time: it never restarts from 0
 
 
 def test_sigint_checkpoints_and_resumes_and_max_minutes_stops(uninterrupted, tmp_path):
