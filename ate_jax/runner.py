@@ -158,7 +158,7 @@ def run_training(
     progress = Progress(c.n_epochs, c.env_steps_per_iteration)
     failure: list[str] = []
 
-    prior_wall = rows[-1]["wall_s"] if rows else 0.0  # earlier processes' training time: wall_s adds up over resumes
+    prior_wall = wall_before(rows)
 
     def on_chunk(metrics, done: int) -> bool:
         chunk_rows = metric_rows(metrics, names, done, prior_wall + time.perf_counter() - t_start)
@@ -225,6 +225,11 @@ def write_run_config(out: Path, trainer: Trainer, meta: dict, extra: dict | None
     if not distributed.is_writer():
         return
     (out / "config.json").write_text(json.dumps({**info, **(extra or {})}, indent=1))
+
+
+def wall_before(rows: list[dict[str, float]]) -> float:
+    """The training time of the processes that wrote `rows` (restored on resume): wall_s adds up over resumes."""
+    return rows[-1]["wall_s"] if rows else 0.0
 
 
 def metric_rows(metrics, names, done: int, wall_s: float) -> list[dict[str, float]]:

@@ -32,6 +32,7 @@ from ate_jax.runner import (
     resume_rows,
     seed_keys,
     train_in_chunks,
+    wall_before,
     write_run_config,
     write_summary,
 )
@@ -304,7 +305,7 @@ def run_groups(
                 d.mkdir(parents=True, exist_ok=True)
             write_run_config(d, t, meta, {"sweep_group": g.label, "sweep_point": m.point})
     start = min(len(r) for r, f in zip(rows, failures) if f is None) if any(f is None for f in failures) else c.n_epochs
-    prior_wall = [r[-1]["wall_s"] if r else 0.0 for r in rows]  # earlier processes' training time: wall_s adds up over resumes
+    prior_wall = [wall_before(r) for r in rows]
     if until_now and start == 0:
         labels = ", ".join(g.label for g in groups)
         raise ValueError(f"--until-now: group {labels} has no checkpoint to evaluate (in {root})")

@@ -166,17 +166,15 @@ def window_pairs(name: str, n: int, variations: int) -> list[dict]:
     return compare_plans(name, {"whole handle": whole_handle, "touched only": lambda plan: plan}, n, variations)
 
 
+PLAN_CHECKS = {"condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs}  # compare_plans checks
+
 if __name__ == "__main__":
     what, *rest = sys.argv[1:]
     if what == "post-step":
         print(json.dumps(post_step(rest[0], int(rest[1]), int(rest[2]))))
     elif what == "coffee-pusher":
         print(json.dumps(coffee_pusher(int(rest[0]))))
-    elif what == "condim":
-        print(json.dumps(capped_condim(rest[0], int(rest[1]), int(rest[2]))))
-    elif what == "handle-arms":
-        print(json.dumps(handle_arms(rest[0], int(rest[1]), int(rest[2]))))
-    elif what == "window-pairs":
-        print(json.dumps(window_pairs(rest[0], int(rest[1]), int(rest[2]))))
+    elif what in PLAN_CHECKS:  # TASK N_ENVS VARIATIONS
+        print(json.dumps(PLAN_CHECKS[what](rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher, condim, handle-arms or window-pairs")
+        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher or one of {', '.join(PLAN_CHECKS)}")
