@@ -44,3 +44,37 @@ def test_one_training_iteration_on_two_scenes(two_scenes):
     assert metrics.train_return.shape == (1, 2)
     assert float(metrics.episode_length[0]) == SHORT
     assert int(state.env_steps) == SHORT * 2
+
+
+def test_physics_batches_group_consecutive_tasks_of_one_plan():
+    from envs.metaworld.catalog import MT5, make_mt5
+    from envs.metaworld.multitask import physics_batches
+
+    batches = physics_batches(make_mt5().scenes)
+    assert [[MT5[i] for i in b] for b in batches] == [["push"], ["window-open", "window-close"], ["drawer-open"], ["drawer-close"]]
+
+
+def test_shared_physics_batch_equals_one_batch_per_task():
+    """window-open and window-close on one physics batch (SharedModelScenes) give what their own batches give."""
+    scenes = (make_task("window-open", n_variations=2), make_task("window-close", n_variations=3, variation_seed=1))
+    shared = compose(MultiSceneTasks(scenes, max_episode_steps=3), 2)
+    apart = compose(MultiSceneTasks(scenes, max_episode_steps=3, share_models=False), 2)
+    assert len(shared.scenes) == 1 and len(apart.scenes) == 2
+
+    def run(batch):
+        def go(key):
+            def body(state, a):  # scanned, so the step compiles once
+                state = batch.step(state, a)
+                return state, (state.obs, state.reward, state.success, state.truncated)
+
+            state = batch.reset(key)
+            actions = jax.random.uniform(jax.random.PRNGKey(1), (4, batch.n_envs, 4), minval=-1, maxval=1)
+            return state.obs, jax.lax.scan(body, state, actions)[1]  # 4 steps: the limit (3) resets every env once
+
+        return jax.tree.leaves(jax.jit(go)(jax.random.PRNGKey(3)))
+
+    got, want = run(shared), run(apart)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=0, atol=1e-6)
+    obs = np.asarray(got[0])  # reset obs
+    assert not np.allclose(obs[0, 4:7], obs[2, 4:7])  # the two tasks observe different handle sites

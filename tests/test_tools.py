@@ -20,7 +20,7 @@ def commands(script: Path) -> list[tuple[str, list[str]]]:
         match = re.search(r"python3 -m (experiments\.\w+)(.*)", line)
         if not match:
             continue
-        rest = re.sub(r"\$\{(\w+):-([^}]*)\}", lambda m: m.group(2), match.group(2))  # ${2:-all} -> all
+        rest = re.sub(r"\$\{(\w+):?-([^}]*)\}", lambda m: m.group(2), match.group(2))  # ${2:-all} -> all, ${P---profile} -> --profile
         rest = re.sub(r"\$(\w+)", lambda m: VALUES[m.group(1)], rest)
         argv = shlex.split(rest.split(">")[0])
         found.append((match.group(1), argv))

@@ -5,6 +5,7 @@
     python tools/diet_checks.py condim drawer-close 64 5  # mixed condim vs pairs at condim <= 3: rows, mjx.step / solver ms, parity
     python tools/diet_checks.py handle-arms drawer-close 64 0  # fingers x whole U handle vs the bar alone: slots, rows, ms
     python tools/diet_checks.py window-pairs window-open 64 0  # fingers / gripper base x all 3 handle capsules vs those touched
+    python tools/diet_checks.py drawer-union drawer-open 64 5  # drawer-open under its own plan vs drawer-close's
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -166,7 +167,15 @@ def window_pairs(name: str, n: int, variations: int) -> list[dict]:
     return compare_plans(name, {"whole handle": whole_handle, "touched only": lambda plan: plan}, n, variations)
 
 
-PLAN_CHECKS = {"condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs}  # compare_plans checks
+def drawer_union(name: str, n: int, variations: int) -> list[dict]:
+    """drawer-open under its own plan against drawer-close's (the union of both drawers' pairs, plus the
+    folded finger margin): what one shared drawer physics batch would cost drawer-open, and its parity."""
+    from envs.metaworld.tasks import drawer
+
+    return compare_plans(name, {"own plan": lambda plan: plan, "drawer-close's plan": lambda plan: drawer.DrawerClose().plan}, n, variations)
+
+
+PLAN_CHECKS = {"condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs, "drawer-union": drawer_union}  # compare_plans checks
 
 if __name__ == "__main__":
     what, *rest = sys.argv[1:]

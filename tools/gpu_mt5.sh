@@ -5,13 +5,20 @@
 # It resumes runs/mt5-gpu where that holds a sweep (a warm machine), else the checkpoints committed in
 # results/gpu/mt5-gpu-runs.tgz, else starts afresh. The sweep folder comes back as $OUT/mt5-gpu-runs.tgz: copy it over
 # results/gpu/mt5-gpu-runs.tgz and commit it, so the next call, on any machine, goes on from there.
-#   usage (on the GPU machine, .whl carried): tools/gpu_mt5.sh MINUTES [SEEDS]
+# The persistent compilation cache (runs/.jax-cache) travels too: it comes back as $OUT/jax-cache.tgz.NN (15 MB
+# parts, when it is under 45 MB); put them in .gpu-cache/ and carry that folder, and a call on the same card type
+# loads the program instead of compiling it (about 4 min of each call otherwise). Carrying both .whl and .gpu-cache
+# fits the 64 MiB only with the slimmed metaworld wheel (tools/slim_metaworld_wheel.py).
+#   usage (on the GPU machine, .whl and .gpu-cache carried): tools/gpu_mt5.sh MINUTES [SEEDS]
 set -u
 minutes=${1:-5}
 seeds=${2:-3}
 source tools/gpu_setup.sh || exit 1
 saved=results/gpu/mt5-gpu-runs.tgz
 if [ ! -f runs/mt5-gpu/sweep.json ] && [ -f $saved ]; then tar xzf $saved; fi
+if ls .gpu-cache/jax-cache.tgz.* > /dev/null 2>&1 && [ ! -d runs/.jax-cache ]; then
+  mkdir -p runs && cat .gpu-cache/jax-cache.tgz.* | tar xzf - -C runs && echo "compile cache carried in: $(du -sh runs/.jax-cache | cut -f1)"
+fi
 hard=$(python3 -c "print(int($minutes * 60 + 240))")  # a chunk started just before the limit still finishes
 if [ -f runs/mt5-gpu/sweep.json ]; then
   timeout -k 10 -s TERM $hard python3 -m experiments.sweep --resume runs/mt5-gpu --fuse-algos --max-minutes $minutes > $OUT/train.log 2>&1
@@ -21,4 +28,10 @@ else
 fi
 echo "sweep exit $?"
 tar czf $OUT/mt5-gpu-runs.tgz --exclude=.jax-cache runs/mt5-gpu
+if [ -d runs/.jax-cache ]; then
+  tar czf /tmp/jax-cache.tgz -C runs .jax-cache
+  size=$(stat -c %s /tmp/jax-cache.tgz)
+  echo "compile cache: $(du -sh runs/.jax-cache | cut -f1), $((size / 1000000)) MB packed"
+  if [ $size -lt 45000000 ]; then split -b 15m -d /tmp/jax-cache.tgz $OUT/jax-cache.tgz.; else echo "compile cache too large to return"; fi
+fi
 grep -v -i warp $OUT/train.log | tail -c 2000

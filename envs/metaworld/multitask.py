@@ -1,9 +1,12 @@
-"""Several Meta-World scenes as one task set (MT5): each scene batched on its own, task-major.
+"""Several Meta-World scenes as one task set (MT5): one vmapped sub-batch per model, task-major.
 
-Scenes have different models, so one instance cannot switch scenes under
-`vmap`; instead the batch holds one vmapped sub-batch per scene and
-concatenates their outputs. Task k's episodes are block k of the batch, as
-`envs.wrappers.BatchedEnv` lays them out for single-scene envs.
+Scenes with different models cannot share one instance under `vmap`, so the
+batch holds one vmapped sub-batch per physics model and concatenates their
+outputs. Consecutive tasks with the same collision plan (window-open and
+window-close: one XML, one plan) share a sub-batch through
+`sawyer.SharedModelScenes`, so MT5 steps four physics batches, not five. Task
+k's episodes are block k of the batch, as `envs.wrappers.BatchedEnv` lays them
+out for single-scene envs.
 """
 from __future__ import annotations
 
@@ -14,13 +17,13 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.base import Env, EnvState, TaskSet
-from envs.metaworld.sawyer import MAX_PATH_LENGTH, SawyerEnv
+from envs.metaworld.sawyer import MAX_PATH_LENGTH, SawyerEnv, SharedModelScenes
 from envs.wrappers import AutoReset, EpisodeLimit
 
 
 @struct.dataclass
 class SceneBatchState:
-    """One batched EnvState per scene; the fields the trainer reads are concatenated views."""
+    """One batched EnvState per physics batch; the fields the trainer reads are concatenated views."""
 
     parts: tuple[EnvState, ...]
 
@@ -52,31 +55,52 @@ class SceneBatchState:
 class SceneBatch:
     """The batched form of `MultiSceneTasks` (same interface as wrappers.BatchedEnv)."""
 
-    scenes: tuple[Env, ...]  # each AutoReset(EpisodeLimit(SawyerEnv))
-    n_variations: tuple[int, ...]
+    scenes: tuple[Env, ...]  # one per physics batch: AutoReset(EpisodeLimit(SawyerEnv or SharedModelScenes))
+    members: tuple[tuple[int, ...], ...]  # the task indices each physics batch steps, consecutive
+    n_variations: tuple[int, ...]  # per task
     tasks: TaskSet
     episodes_per_task: int
     max_episode_steps: int
 
     @property
     def n_envs(self) -> int:
-        return len(self.scenes) * self.episodes_per_task
+        return self.tasks.n_tasks * self.episodes_per_task
 
     @property
     def task_ids(self) -> jax.Array:
-        return jnp.repeat(jnp.arange(len(self.scenes), dtype=jnp.int32), self.episodes_per_task)
+        return jnp.repeat(jnp.arange(self.tasks.n_tasks, dtype=jnp.int32), self.episodes_per_task)
 
     def reset(self, key: jax.Array) -> SceneBatchState:
+        keys = jax.random.split(key, self.tasks.n_tasks)
         parts = []
-        for scene, n_var, k in zip(self.scenes, self.n_variations, jax.random.split(key, len(self.scenes))):
-            k_var, k_reset = jax.random.split(k)
-            variation = jax.random.randint(k_var, (self.episodes_per_task,), 0, n_var)  # the scene's "task id" is its variation
-            parts.append(jax.vmap(scene.reset)(jax.random.split(k_reset, self.episodes_per_task), variation))
+        for scene, tasks in zip(self.scenes, self.members):
+            ids, reset_keys, offset = [], [], 0
+            for t in tasks:  # each task's keys as when every task had its own batch
+                k_var, k_reset = jax.random.split(keys[t])
+                # the scene's "task id" is its variation, after those of the batch's earlier tasks
+                ids.append(offset + jax.random.randint(k_var, (self.episodes_per_task,), 0, self.n_variations[t]))
+                reset_keys.append(jax.random.split(k_reset, self.episodes_per_task))
+                offset += self.n_variations[t]
+            parts.append(jax.vmap(scene.reset)(jnp.concatenate(reset_keys), jnp.concatenate(ids)))
         return SceneBatchState(tuple(parts))
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        actions = action.reshape(len(self.scenes), self.episodes_per_task, -1)
-        return SceneBatchState(tuple(jax.vmap(s.step)(p, a) for s, p, a in zip(self.scenes, state.parts, actions)))
+        sizes = [len(tasks) * self.episodes_per_task for tasks in self.members]
+        starts = [sum(sizes[:i]) for i in range(len(sizes))]
+        return SceneBatchState(
+            tuple(jax.vmap(s.step)(p, action[a : a + n]) for s, p, a, n in zip(self.scenes, state.parts, starts, sizes))
+        )
+
+
+def physics_batches(scenes: tuple[SawyerEnv, ...]) -> tuple[tuple[int, ...], ...]:
+    """Runs of consecutive tasks with the same collision plan: each run is one physics batch."""
+    runs: list[list[int]] = []
+    for i, scene in enumerate(scenes):
+        if runs and scenes[runs[-1][0]].task.plan == scene.task.plan:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return tuple(tuple(r) for r in runs)
 
 
 @dataclass(frozen=True)
@@ -91,14 +115,18 @@ class MultiSceneTasks:
     max_episode_steps: int = MAX_PATH_LENGTH
     obs_size: int = 39
     action_size: int = 4
+    share_models: bool = True  # tasks on one model share a physics batch (False: one batch per task)
 
     @property
     def tasks(self) -> TaskSet:
         return TaskSet(tuple(s.task.name for s in self.scenes))
 
     def compose(self, episodes_per_task: int, auto_reset: bool = True) -> SceneBatch:
+        members = physics_batches(self.scenes) if self.share_models else tuple((i,) for i in range(len(self.scenes)))
         wrapped = []
-        for scene in self.scenes:
+        for tasks in members:
+            scene = self.scenes[tasks[0]] if len(tasks) == 1 else SharedModelScenes.of(self.scenes[t] for t in tasks)
             env: Env = EpisodeLimit(scene, self.max_episode_steps)
             wrapped.append(AutoReset(env) if auto_reset else env)
-        return SceneBatch(tuple(wrapped), tuple(s.n_variations for s in self.scenes), self.tasks, episodes_per_task, self.max_episode_steps)
+        n_variations = tuple(s.n_variations for s in self.scenes)
+        return SceneBatch(tuple(wrapped), members, n_variations, self.tasks, episodes_per_task, self.max_episode_steps)

@@ -131,6 +131,13 @@ def hand_reset_state(model: mujoco.MjModel, hand_init_pos: np.ndarray) -> tuple[
     return data.qpos.copy(), data.qvel.copy()
 
 
+def reset_qpos_qvel(model: mujoco.MjModel, task) -> tuple[np.ndarray, np.ndarray]:
+    """A task's state after metaworld's reset of the hand, with the qvel entries its reset_model zeroes zeroed."""
+    qpos, qvel = hand_reset_state(model, np.asarray(task.hand_init_pos))
+    qvel[list(task.reset_zero_qvel)] = 0.0
+    return qpos, qvel
+
+
 def post_step_positions(model, data):
     """Positions at the post-step state, as metaworld's trailing `mj_forward` leaves them.
 
@@ -222,9 +229,7 @@ class SawyerEnv:
 
     @cached_property
     def _reset_qpos_qvel(self):
-        qpos, qvel = hand_reset_state(self.model, np.asarray(self.task.hand_init_pos))
-        qvel[list(self.task.reset_zero_qvel)] = 0.0
-        return qpos, qvel
+        return reset_qpos_qvel(self.model, self.task)
 
     @property
     def tasks(self) -> TaskSet:
@@ -238,43 +243,60 @@ class SawyerEnv:
             return jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
 
     # ---- readout
-    def _frame(self, data) -> jax.Array:
+    def _frame(self, task_id, data) -> jax.Array:
         """[18]: hand, gripper opening, padded object poses."""
         ids = self.ids
         hand = data.xpos[ids.body("hand")]
         gap = jnp.linalg.norm(data.xpos[ids.body("rightclaw")] - data.xpos[ids.body("leftclaw")])
-        return jnp.concatenate([hand, jnp.clip(gap / 0.1, 0.0, 1.0)[None], self.task.objects(ids, data)])
+        return jnp.concatenate([hand, jnp.clip(gap / 0.1, 0.0, 1.0)[None], self._objects(task_id, data)])
 
-    def _readout(self, data, prev_obs, target_pos) -> Readout:
+    def _readout(self, task_id, data, prev_obs, target_pos) -> Readout:
         ids = self.ids
-        frame = self._frame(data)
-        lo, hi = self._obs_bounds
+        frame = self._frame(task_id, data)
+        lo, hi = self._bounds(task_id)
         obs = jnp.clip(jnp.concatenate([frame, prev_obs, target_pos]), lo, hi)
         tcp = (data.site_xpos[ids.site("rightEndEffector")] + data.site_xpos[ids.site("leftEndEffector")]) / 2
         return Readout(frame[:3], tcp, data.xpos[ids.body("leftpad")], data.xpos[ids.body("rightpad")], frame, obs)
+
+    # ---- the task-specific parts, by task id: one task here; SharedModelScenes picks one per env
+    def _reset_state(self, task_id) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """qpos, qvel after the hand reset, and the mocap position that holds the hand there."""
+        qpos, qvel = self._reset_qpos_qvel
+        return jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32), jnp.asarray(self.task.hand_init_pos, jnp.float32)
+
+    def _place(self, task_id, qpos: jax.Array, body_pos: jax.Array) -> Placement:
+        return self.task.place(self.ids, qpos, body_pos, self.variation_table[task_id])
+
+    def _objects(self, task_id, data) -> jax.Array:
+        return self.task.objects(self.ids, data)
+
+    def _bounds(self, task_id) -> tuple[jax.Array, jax.Array]:
+        return self._obs_bounds
+
+    def _mocap_bounds(self, task_id) -> tuple[jax.Array, jax.Array]:
+        return jnp.asarray(self.task.mocap_low, jnp.float32), jnp.asarray(self.task.mocap_high, jnp.float32)
+
+    def _reward(self, task_id, action, r: Readout, sim: SawyerSim):
+        return self.task.reward(action, r, sim)
 
     # ---- protocol
     def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
         from mujoco import mjx
 
         del key  # variations are data: task_id picks one
-        rand_vec = self.variation_table[task_id]
-        qpos0, qvel0 = self._reset_qpos_qvel
-        placed = self.task.place(self.ids, jnp.asarray(qpos0, jnp.float32), self.mjx_model.body_pos, rand_vec)
-        mocap = jnp.asarray(self.task.hand_init_pos, jnp.float32)[None]
+        qpos0, qvel0, hand_init = self._reset_state(task_id)
+        placed = self._place(task_id, qpos0, self.mjx_model.body_pos)
         model = self.mjx_model.replace(body_pos=placed.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
             blank = mjx.make_data(model, impl="jax")
-            data = blank.replace(
-                qpos=placed.qpos, qvel=jnp.asarray(qvel0, jnp.float32), mocap_pos=mocap, mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None]
-            )
+            data = blank.replace(qpos=placed.qpos, qvel=qvel0, mocap_pos=hand_init[None], mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None])
             data = mjx.forward(model, data)
-        frame = self._frame(data)
-        r = self._readout(data, frame, placed.target_pos)
+        frame = self._frame(task_id, data)
+        r = self._readout(task_id, data, frame, placed.target_pos)
         sim = SawyerSim(
             data, placed.body_pos, placed.task_state, frame, placed.obj_init_pos, placed.target_pos, r.tcp_center, r.left_pad, r.right_pad
         )
-        _, _, metrics = self.task.reward(jnp.zeros(4), r, sim)
+        _, _, metrics = self._reward(task_id, jnp.zeros(4), r, sim)
         return EnvState(
             sim=sim,
             obs=r.obs,
@@ -293,15 +315,15 @@ class SawyerEnv:
         sim: SawyerSim = state.sim
         data = sim.data
         delta = jnp.clip(action[:3], -1.0, 1.0) * ACTION_SCALE
-        mocap = jnp.clip(data.mocap_pos[0] + delta, jnp.asarray(self.task.mocap_low), jnp.asarray(self.task.mocap_high))
+        mocap = jnp.clip(data.mocap_pos[0] + delta, *self._mocap_bounds(state.task_id))
         data = data.replace(mocap_pos=mocap[None], ctrl=jnp.stack([action[3], -action[3]]))
         model = self.mjx_model.replace(body_pos=sim.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
             data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(model, d), data)
             data = post_step_positions(model, data)
-        r = self._readout(data, sim.prev_obs, sim.target_pos)
+        r = self._readout(state.task_id, data, sim.prev_obs, sim.target_pos)
         sim = sim.replace(data=data, prev_obs=r.frame)
-        reward, success, metrics = self.task.reward(action, r, sim)
+        reward, success, metrics = self._reward(state.task_id, action, r, sim)
         return state.replace(
             sim=sim,
             obs=r.obs,
@@ -311,3 +333,96 @@ class SawyerEnv:
             metrics=metrics,
             steps=state.steps + 1,
         )
+
+
+@dataclass(frozen=True)
+class SharedModelScenes(SawyerEnv):
+    """Several Sawyer tasks on one model (the same collision plan) as one env: one physics batch for all.
+
+    window-open and window-close differ only in placement, readout and reward, so a batch of both
+    can share one vmapped `mjx.step` instead of stepping two scenes in turn (half the compiled
+    physics and the kernel launches per env step). Task id t indexes the members' variations in
+    turn: member k's variation v is `offsets[k] + v`. Every member's placement, object readout and
+    reward is computed for every env (under vmap a per-env switch computes all branches anyway, and
+    they are cheap beside the physics) and the env's own member picks the result; `task_state` and
+    `metrics` hold one entry per member. Build with `SharedModelScenes.of(members)`.
+    """
+
+    members: tuple = ()  # the SawyerEnvs merged, each keeping its own task, variations and seed
+
+    @classmethod
+    def of(cls, members) -> "SharedModelScenes":
+        members = tuple(members)
+        if len(members) < 2:
+            raise ValueError("SharedModelScenes needs at least two tasks")
+        plans = {m.task.plan for m in members}
+        if len(plans) != 1:
+            names = ", ".join(m.task.name for m in members)
+            raise ValueError(f"{names}: tasks on one physics batch need the same collision plan (one model)")
+        first = members[0]
+        n = sum(m.n_variations for m in members)
+        return cls(first.task, n, first.variation_seed, first.max_episode_steps, first.obs_size, first.action_size, members)
+
+    @cached_property
+    def offsets(self) -> tuple[int, ...]:
+        return tuple(int(o) for o in np.cumsum([0] + [m.n_variations for m in self.members])[:-1])
+
+    @cached_property
+    def _member_of(self) -> jax.Array:
+        with jax.ensure_compile_time_eval():
+            return jnp.asarray(np.repeat(np.arange(len(self.members)), [m.n_variations for m in self.members]), jnp.int32)
+
+    def _pick(self, task_id, values) -> jax.Array:
+        """The env's own member's entry of `values` (one array per member, equal shapes)."""
+        return jnp.stack(values)[self._member_of[task_id]]
+
+    @cached_property
+    def _member_tables(self) -> tuple[np.ndarray, ...]:
+        return tuple(np.asarray(m.task.variations(m.n_variations, m.variation_seed), np.float32) for m in self.members)
+
+    @cached_property
+    def variation_table(self) -> jax.Array:
+        """[n_variations, k]: the members' tables in turn, zero-padded to the widest."""
+        width = max(t.shape[1] for t in self._member_tables)
+        with jax.ensure_compile_time_eval():
+            return jnp.asarray(np.concatenate([np.pad(t, ((0, 0), (0, width - t.shape[1]))) for t in self._member_tables]))
+
+    @cached_property
+    def _reset_tables(self):
+        states = [reset_qpos_qvel(self.model, m.task) for m in self.members]
+        with jax.ensure_compile_time_eval():
+            return (
+                jnp.asarray(np.stack([q for q, _ in states]), jnp.float32),
+                jnp.asarray(np.stack([v for _, v in states]), jnp.float32),
+                jnp.asarray(np.stack([m.task.hand_init_pos for m in self.members]), jnp.float32),
+            )
+
+    @property
+    def tasks(self) -> TaskSet:
+        return TaskSet(tuple(name for m in self.members for name in m.tasks.names))
+
+    def _reset_state(self, task_id):
+        k = self._member_of[task_id]
+        return tuple(table[k] for table in self._reset_tables)
+
+    def _place(self, task_id, qpos, body_pos) -> Placement:
+        rand_vec = self.variation_table[task_id]
+        placed = [m.task.place(self.ids, qpos, body_pos, rand_vec[:w]) for m, w in zip(self.members, (t.shape[1] for t in self._member_tables))]
+        pick = lambda name: self._pick(task_id, [getattr(p, name) for p in placed])
+        return Placement(pick("qpos"), pick("obj_init_pos"), pick("target_pos"), pick("body_pos"), tuple(p.task_state for p in placed))
+
+    def _objects(self, task_id, data):
+        return self._pick(task_id, [m.task.objects(self.ids, data) for m in self.members])
+
+    def _bounds(self, task_id):
+        lo, hi = zip(*(m._obs_bounds for m in self.members))
+        return self._pick(task_id, list(lo)), self._pick(task_id, list(hi))
+
+    def _mocap_bounds(self, task_id):
+        lo, hi = zip(*(SawyerEnv._mocap_bounds(m, task_id) for m in self.members))
+        return self._pick(task_id, list(lo)), self._pick(task_id, list(hi))
+
+    def _reward(self, task_id, action, r: Readout, sim: SawyerSim):
+        outs = [m.task.reward(action, r, sim.replace(task_state=st)) for m, st in zip(self.members, sim.task_state)]
+        reward, success, metrics = zip(*outs)
+        return self._pick(task_id, list(reward)), self._pick(task_id, list(success)), tuple(metrics)
