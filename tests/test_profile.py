@@ -65,3 +65,19 @@ def test_kinematics_after_the_substeps_gives_what_a_full_forward_would():
     for field in ("qpos", "qvel", "qacc_warmstart"):
         np.testing.assert_allclose(getattr(after_light, field), getattr(after_full, field), atol=1e-6)
     assert not np.allclose(full.qacc, light.qacc)  # the forward did run a solve that kinematics skipped
+
+
+def test_kinematics_at_reset_gives_the_first_step_a_forward_would():
+    """SawyerEnv.reset: kinematics on the freshly placed data, not mjx.forward; the first step is unchanged."""
+    from envs.metaworld.sawyer import post_step_positions
+
+    model, data = _model_and_data(3)  # blank data with placed qpos, as a reset builds it
+    with jax.numpy_rank_promotion("allow"):
+        full = jax.vmap(lambda x: mjx.forward(model, x))(data)
+        light = jax.vmap(lambda x: post_step_positions(model, x))(data)
+        after_full, after_light = (jax.vmap(lambda x: mjx.step(model, x))(d) for d in (full, light))
+    for field in ("xpos", "xquat", "geom_xpos", "geom_xmat", "site_xpos"):
+        np.testing.assert_allclose(getattr(light, field), getattr(full, field), atol=1e-6)
+    for field in ("qpos", "qvel", "qacc_warmstart", "xpos"):
+        np.testing.assert_allclose(getattr(after_light, field), getattr(after_full, field), atol=1e-6)
+    assert float(jnp.abs(after_full.qvel).max()) > 0  # the step moved something

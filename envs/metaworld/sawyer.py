@@ -290,7 +290,10 @@ class SawyerEnv:
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
             blank = mjx.make_data(model, impl="jax")
             data = blank.replace(qpos=placed.qpos, qvel=qvel0, mocap_pos=hand_init[None], mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None])
-            data = mjx.forward(model, data)
+            # Kinematics, not mjx.forward: the readout and reward read only kinematic fields and the first
+            # mjx.step recomputes the rest (as after every step: post_step_positions), so a forward would
+            # only compile a second collision + constraint + solver pipeline into every program.
+            data = post_step_positions(model, data)
         frame = self._frame(task_id, data)
         r = self._readout(task_id, data, frame, placed.target_pos)
         sim = SawyerSim(
