@@ -6,7 +6,7 @@
 # results/gpu/mt5-gpu-runs.tgz, else starts afresh. The sweep folder comes back as $OUT/mt5-gpu-runs.tgz: copy it over
 # results/gpu/mt5-gpu-runs.tgz and commit it, so the next call, on any machine, goes on from there.
 # The persistent compilation cache (runs/.jax-cache) travels too: it comes back as $OUT/jax-cache.tgz.NN (15 MB
-# parts, when it is under 45 MB); put them in .gpu-cache/ and carry that folder, and a call on the same card type
+# parts, when it packs under 34 MB: with the 24 MB of slim wheels and the tree it must fit the 64 MiB a call carries); put them in .gpu-cache/ and carry that folder, and a call on the same card type
 # loads the program instead of compiling it (about 4 min of each call otherwise). Carrying both .whl and .gpu-cache
 # fits the 64 MiB only with the slimmed metaworld wheel (tools/slim_metaworld_wheel.py).
 #   usage (on the GPU machine, .whl and .gpu-cache carried): tools/gpu_mt5.sh MINUTES [SEEDS]
@@ -32,6 +32,6 @@ if [ -d runs/.jax-cache ]; then
   tar czf /tmp/jax-cache.tgz -C runs .jax-cache
   size=$(stat -c %s /tmp/jax-cache.tgz)
   echo "compile cache: $(du -sh runs/.jax-cache | cut -f1), $((size / 1000000)) MB packed"
-  if [ $size -lt 45000000 ]; then split -b 15m -d /tmp/jax-cache.tgz $OUT/jax-cache.tgz.; else echo "compile cache too large to return"; fi
+  if [ $size -lt 34000000 ]; then split -b 15m -d /tmp/jax-cache.tgz $OUT/jax-cache.tgz.; else echo "compile cache too large to return"; fi
 fi
 grep -v -i warp $OUT/train.log | tail -c 2000
