@@ -24,7 +24,7 @@ def _fields(cls) -> dict[str, type]:
 _REGISTRY: dict[str, tuple[Callable[..., Env], dict[str, type]]] = {
     "pointmass": (PointMass, _fields(PointMass)),
     "navigation": (Navigation, _fields(Navigation)),
-    "mt5": (catalog.make_mt5, catalog.OPTIONS),
+    "mt5": (catalog.make_mt5, catalog.MT5_OPTIONS),
     **{name: (functools.partial(catalog.make_task, name), catalog.OPTIONS) for name in catalog.TASKS},
 }
 
@@ -68,6 +68,11 @@ def parse_options(name: str, text: str) -> dict:
         if key not in types:
             raise ValueError(f"env {name!r} has no option {key!r}: expected one of {', '.join(types)}")
         kind = types[key]
+        if isinstance(kind, tuple):  # a choice among names
+            if value not in kind:
+                raise ValueError(f"env option {key}={value!r}: expected one of {', '.join(kind)}")
+            options[key] = value
+            continue
         try:
             if kind is bool:
                 if value.lower() not in ("true", "false", "1", "0"):

@@ -1,6 +1,6 @@
 """Throughput benchmarks, side by side on the machine it runs on.
 
-    python -m experiments.bench --suite envs [--envs push,drawer-open] [--batch-sizes 256,2048,8192]
+    python -m experiments.bench --suite envs [--envs push,drawer-open,mt5@physics_batches=scene] [--batch-sizes 256,2048,8192]
         [--steps 100] [--native-steps 2000] [--jobs 1] [--out BENCHMARKS-envs.md]
     python -m experiments.bench --suite train [--train-envs pointmass,navigation,mt5] [--train-algos te-ppo,ate-ppo]
         [--seeds 5] [--train-iterations 10] [--train-repeats 1] [--train-presets mt5/te-ppo/gpu,...] [--set FIELD=VALUE ...]
@@ -81,12 +81,21 @@ def device_lock(path: str | None):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def env_spec(spec: str) -> tuple[str, dict]:
+    """`NAME[@KEY=VALUE[;KEY=VALUE]]` (e.g. `mt5@physics_batches=scene`) -> (name, typed options);
+    ValueError naming what is wrong."""
+    name, _, text = spec.partition("@")
+    registry.check_env_name(name)
+    return name, registry.parse_options(name, text.replace(";", ",")) if text else {}
+
+
 def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str | None = None, profile: bool = False) -> dict:
-    """Random-action env-steps/s of `name` with n_envs instances (per task), after compile.
+    """Random-action env-steps/s of `name` (an `env_spec`) with n_envs instances (per task), after compile.
 
     Compilation runs outside `lock`; the warm-up and the timed run inside it. With `profile`, a
     Meta-World scene's row also holds `envs.metaworld.profile.stage_times` at the same batch."""
-    env = registry.make(name)
+    base, options = env_spec(name)
+    env = registry.make(base, **options)
     batch = compose(env, max(1, n_envs // env.tasks.n_tasks))
 
     def run(key):
@@ -421,7 +430,7 @@ def _names(text: str) -> list[str]:
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--suite", default="envs", choices=("envs", "train", "all"), help="what to measure: env steps, end-to-end training, or both")
-    p.add_argument("--envs", default="push", help="envs suite: comma-separated env names")
+    p.add_argument("--envs", default="push", help="envs suite: comma-separated env names, each optionally NAME@KEY=VALUE[;KEY=VALUE] with the env's options (e.g. mt5@physics_batches=scene)")
     p.add_argument("--batch-sizes", default="256,2048,8192", help="envs suite: comma-separated numbers of envs")
     p.add_argument("--steps", type=int, default=100, help="envs suite: steps per timed run")
     p.add_argument("--native-steps", type=int, default=2000, help="envs suite: native steps per process (0: skip native)")
@@ -454,7 +463,7 @@ def main(argv=None) -> int:
         names = _names(args.envs)
         try:
             for n in names:
-                registry.check_env_name(n)
+                env_spec(n)
             sizes = [int(b) for b in args.batch_sizes.split(",")]
         except ValueError as e:
             p.error(str(e) if names else "--envs: give at least one env")

@@ -46,19 +46,50 @@ def test_one_training_iteration_on_two_scenes(two_scenes):
     assert int(state.env_steps) == SHORT * 2
 
 
-def test_physics_batches_group_consecutive_tasks_of_one_plan():
+def test_physics_batches_group_consecutive_tasks_of_one_plan_or_scene():
     from envs.metaworld.catalog import MT5, make_mt5
     from envs.metaworld.multitask import physics_batches
 
-    batches = physics_batches(make_mt5().scenes)
-    assert [[MT5[i] for i in b] for b in batches] == [["push"], ["window-open", "window-close"], ["drawer-open"], ["drawer-close"]]
+    scenes = make_mt5().scenes
+    named = lambda mode: [[MT5[i] for i in b] for b in physics_batches(scenes, mode)]
+    assert named("plan") == [["push"], ["window-open", "window-close"], ["drawer-open"], ["drawer-close"]]
+    assert named("scene") == [["push"], ["window-open", "window-close"], ["drawer-open", "drawer-close"]]
+    assert named("task") == [[name] for name in MT5]
+    with pytest.raises(ValueError, match="physics_batches='x'"):
+        physics_batches(scenes, "x")
+    with pytest.raises(ValueError, match="expected one of plan, scene, task"):
+        from envs import registry
+
+        registry.parse_options("mt5", "physics_batches=bogus")
+
+
+def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
+    """scene mode: drawer-open's pairs are a subset of drawer-close's, so the union is drawer-close's plan;
+    the two tasks' different task_state / metrics pytrees trace through one batch (shapes only, no compile)."""
+    from envs.metaworld.catalog import make_mt5
+    from envs.metaworld.scene import union_plan
+    from envs.metaworld.tasks.drawer import DrawerClose, DrawerOpen
+    from envs.metaworld.tasks.push import Push
+
+    assert union_plan([DrawerOpen().plan, DrawerClose().plan]) == DrawerClose().plan
+    with pytest.raises(ValueError, match="differ in xml"):
+        union_plan([DrawerOpen().plan, Push().plan])
+    batch = compose(make_mt5(physics_batches="scene"), 2)
+    assert len(batch.scenes) == 3
+    def reset_and_step(key):
+        state = batch.step(batch.reset(key), jnp.zeros((batch.n_envs, 4)))
+        return state.obs, state.reward, state.parts[2].metrics
+
+    obs, reward, drawer_metrics = jax.eval_shape(reset_and_step, jax.random.PRNGKey(0))
+    assert obs.shape == (10, 39) and reward.shape == (10,)
+    assert [type(m).__name__ for m in drawer_metrics] == ["DrawerOpenMetrics", "DrawerCloseMetrics"]
 
 
 def test_shared_physics_batch_equals_one_batch_per_task():
     """window-open and window-close on one physics batch (SharedModelScenes) give what their own batches give."""
     scenes = (make_task("window-open", n_variations=2), make_task("window-close", n_variations=3, variation_seed=1))
     shared = compose(MultiSceneTasks(scenes, max_episode_steps=3), 2)
-    apart = compose(MultiSceneTasks(scenes, max_episode_steps=3, share_models=False), 2)
+    apart = compose(MultiSceneTasks(scenes, max_episode_steps=3, physics_batches="task"), 2)
     assert len(shared.scenes) == 1 and len(apart.scenes) == 2
 
     def run(batch):

@@ -102,3 +102,12 @@ def test_the_compile_flags_call_is_accepted(capsys):
     assert module == "experiments.bench"
     assert bench.main(argv + ["--check"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"] == ["drawer-close:8192"]
+
+
+def test_the_mt5_batching_call_is_accepted(capsys):
+    from experiments import bench
+
+    (module, argv), = commands(ROOT / "tools" / "gpu_mt5_batches.sh")
+    assert module == "experiments.bench" and "mt5@physics_batches=scene" in argv[argv.index("--envs") + 1]
+    assert bench.main(argv + ["--check"]) == 0
+    assert "mt5@physics_batches=task:6000" in capsys.readouterr().out

@@ -21,6 +21,11 @@ TRANSFER = ("push-wall", "coffee-button", "push-back", "faucet-open")
 # transfers to 50 (metaworld's MT1 train tasks)
 DEFAULT_VARIATIONS = {**{name: 1 for name in MT5}, **{name: 50 for name in TRANSFER}}
 OPTIONS = {"n_variations": int, "variation_seed": int}
+# mt5 also takes physics_batches, which consecutive tasks share one physics batch (envs.metaworld.multitask):
+# plan (default: tasks of one collision plan, the windows), scene (tasks of one XML under the union of their
+# plans: the drawers too), task (none)
+PHYSICS_BATCHES = ("plan", "scene", "task")
+MT5_OPTIONS = {**OPTIONS, "physics_batches": PHYSICS_BATCHES}  # a tuple: one of these names
 MAX_VARIATIONS = 50  # metaworld's MT1 train tasks per env
 
 
@@ -46,9 +51,11 @@ def make_task(name: str, n_variations: int | None = None, variation_seed: int = 
     return SawyerEnv(task(name), n_variations=n, variation_seed=variation_seed)
 
 
-def make_mt5(n_variations: int = 1, variation_seed: int = 0):
+def make_mt5(n_variations: int = 1, variation_seed: int = 0, physics_batches: str = "plan"):
     """MT5: five tasks, each episode on one of its task's first `n_variations` variations (the paper: 1)."""
     from envs.metaworld.multitask import MultiSceneTasks
 
     check_options(n_variations, variation_seed)
-    return MultiSceneTasks(tuple(make_task(name, n_variations, variation_seed) for name in MT5))
+    if physics_batches not in PHYSICS_BATCHES:
+        raise ValueError(f"physics_batches={physics_batches!r}: expected one of {', '.join(PHYSICS_BATCHES)}")
+    return MultiSceneTasks(tuple(make_task(name, n_variations, variation_seed) for name in MT5), physics_batches=physics_batches)

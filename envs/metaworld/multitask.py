@@ -10,6 +10,7 @@ out for single-scene envs.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax
@@ -17,7 +18,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.base import Env, EnvState, TaskSet
+from envs.metaworld.catalog import PHYSICS_BATCHES  # which consecutive tasks share a physics batch: same plan, same XML, none
 from envs.metaworld.sawyer import MAX_PATH_LENGTH, SawyerEnv, SharedModelScenes
+from envs.metaworld.scene import union_plan
 from envs.wrappers import AutoReset, EpisodeLimit
 
 
@@ -92,15 +95,29 @@ class SceneBatch:
         )
 
 
-def physics_batches(scenes: tuple[SawyerEnv, ...]) -> tuple[tuple[int, ...], ...]:
-    """Runs of consecutive tasks with the same collision plan: each run is one physics batch."""
+
+
+def physics_batches(scenes: tuple[SawyerEnv, ...], mode: str = "plan") -> tuple[tuple[int, ...], ...]:
+    """Runs of consecutive tasks that share one physics batch: with the same collision plan (`plan`),
+    on the same XML under the union of their plans (`scene`), or one task per batch (`task`)."""
+    if mode not in PHYSICS_BATCHES:
+        raise ValueError(f"physics_batches={mode!r}: expected one of {', '.join(PHYSICS_BATCHES)}")
+    if mode == "task":
+        return tuple((i,) for i in range(len(scenes)))
+    key = {"plan": lambda s: s.task.plan, "scene": lambda s: s.task.plan.xml}[mode]
     runs: list[list[int]] = []
     for i, scene in enumerate(scenes):
-        if runs and scenes[runs[-1][0]].task.plan == scene.task.plan:
+        if runs and key(scenes[runs[-1][0]]) == key(scene):
             runs[-1].append(i)
         else:
             runs.append([i])
     return tuple(tuple(r) for r in runs)
+
+
+def shared_batch(members: tuple[SawyerEnv, ...]) -> SharedModelScenes:
+    """The members on one model: under the union of their plans where those differ (`scene` mode)."""
+    plan = union_plan(m.task.plan for m in members)
+    return SharedModelScenes.of(dataclasses.replace(m, task=dataclasses.replace(m.task, plan=plan)) for m in members)
 
 
 @dataclass(frozen=True)
@@ -115,17 +132,17 @@ class MultiSceneTasks:
     max_episode_steps: int = MAX_PATH_LENGTH
     obs_size: int = 39
     action_size: int = 4
-    share_models: bool = True  # tasks on one model share a physics batch (False: one batch per task)
+    physics_batches: str = "plan"  # which consecutive tasks share a physics batch (PHYSICS_BATCHES)
 
     @property
     def tasks(self) -> TaskSet:
         return TaskSet(tuple(s.task.name for s in self.scenes))
 
     def compose(self, episodes_per_task: int, auto_reset: bool = True) -> SceneBatch:
-        members = physics_batches(self.scenes) if self.share_models else tuple((i,) for i in range(len(self.scenes)))
+        members = physics_batches(self.scenes, self.physics_batches)
         wrapped = []
         for tasks in members:
-            scene = self.scenes[tasks[0]] if len(tasks) == 1 else SharedModelScenes.of(self.scenes[t] for t in tasks)
+            scene = self.scenes[tasks[0]] if len(tasks) == 1 else shared_batch(tuple(self.scenes[t] for t in tasks))
             env: Env = EpisodeLimit(scene, self.max_episode_steps)
             wrapped.append(AutoReset(env) if auto_reset else env)
         n_variations = tuple(s.n_variations for s in self.scenes)

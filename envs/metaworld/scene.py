@@ -39,6 +39,8 @@ candidate pairs through high-vertex meshes. The surgery:
 """
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 
 import mujoco
@@ -59,6 +61,26 @@ class CollisionPlan:
     fold_finger_margin: bool = False  # step 5 above
     hull_vertices: int | None = None  # step 6: cap on colliding meshes' hull vertices (None: MuJoCo's full hull)
     max_condim: int | None = 3  # step 7: cap on the pairs' condim (None: MuJoCo's mixed condim)
+
+
+def union_plan(plans) -> CollisionPlan:
+    """One plan colliding every pair any of `plans` collides (finger margin folded if any folds it).
+
+    For tasks on one XML that should share a physics batch (the drawers: drawer-open's pairs are a
+    subset of drawer-close's). The XML and solver / hull / condim settings must agree."""
+    plans = tuple(plans)
+    first = plans[0]
+    same = ("xml", "iterations", "ls_iterations", "hull_vertices", "max_condim")
+    for plan in plans[1:]:
+        differ = [f for f in same if getattr(plan, f) != getattr(first, f)]
+        if differ:
+            raise ValueError(f"plans of {first.xml} and {plan.xml} differ in {', '.join(differ)}: no union")
+    return dataclasses.replace(
+        first,
+        touched=tuple(dict.fromkeys(g for p in plans for g in p.touched)),
+        support=tuple(dict.fromkeys(pair for p in plans for pair in p.support)),
+        fold_finger_margin=any(p.fold_finger_margin for p in plans),
+    )
 
 
 def xml_path(relative: str) -> str:
