@@ -56,6 +56,4 @@ def make_mt5(n_variations: int = 1, variation_seed: int = 0, physics_batches: st
     from envs.metaworld.multitask import MultiSceneTasks
 
     check_options(n_variations, variation_seed)
-    if physics_batches not in PHYSICS_BATCHES:
-        raise ValueError(f"physics_batches={physics_batches!r}: expected one of {', '.join(PHYSICS_BATCHES)}")
     return MultiSceneTasks(tuple(make_task(name, n_variations, variation_seed) for name in MT5), physics_batches=physics_batches)

@@ -95,8 +95,6 @@ class SceneBatch:
         )
 
 
-
-
 def physics_batches(scenes: tuple[SawyerEnv, ...], mode: str = "plan") -> tuple[tuple[int, ...], ...]:
     """Runs of consecutive tasks that share one physics batch: with the same collision plan (`plan`),
     on the same XML under the union of their plans (`scene`), or one task per batch (`task`)."""
@@ -133,6 +131,9 @@ class MultiSceneTasks:
     obs_size: int = 39
     action_size: int = 4
     physics_batches: str = "plan"  # which consecutive tasks share a physics batch (PHYSICS_BATCHES)
+
+    def __post_init__(self):
+        physics_batches(self.scenes, self.physics_batches)  # a bad mode fails here, before anything is traced
 
     @property
     def tasks(self) -> TaskSet:

@@ -345,7 +345,7 @@ class SharedModelScenes(SawyerEnv):
     window-open and window-close differ only in placement, readout and reward, so a batch of both
     can share one vmapped `mjx.step` instead of stepping two scenes in turn (half the compiled
     physics and the kernel launches per env step). Task id t indexes the members' variations in
-    turn: member k's variation v is `offsets[k] + v`. Every member's placement, object readout and
+    turn: member k's variation v is v plus the earlier members' n_variations. Every member's placement, object readout and
     reward is computed for every env (under vmap a per-env switch computes all branches anyway, and
     they are cheap beside the physics) and the env's own member picks the result; `task_state` and
     `metrics` hold one entry per member. Build with `SharedModelScenes.of(members)`.
@@ -365,10 +365,6 @@ class SharedModelScenes(SawyerEnv):
         first = members[0]
         n = sum(m.n_variations for m in members)
         return cls(first.task, n, first.variation_seed, first.max_episode_steps, first.obs_size, first.action_size, members)
-
-    @cached_property
-    def offsets(self) -> tuple[int, ...]:
-        return tuple(int(o) for o in np.cumsum([0] + [m.n_variations for m in self.members])[:-1])
 
     @cached_property
     def _member_of(self) -> jax.Array:
@@ -422,7 +418,7 @@ class SharedModelScenes(SawyerEnv):
         return self._pick(task_id, list(lo)), self._pick(task_id, list(hi))
 
     def _mocap_bounds(self, task_id):
-        lo, hi = zip(*(SawyerEnv._mocap_bounds(m, task_id) for m in self.members))
+        lo, hi = zip(*(m._mocap_bounds(task_id) for m in self.members))
         return self._pick(task_id, list(lo)), self._pick(task_id, list(hi))
 
     def _reward(self, task_id, action, r: Readout, sim: SawyerSim):

@@ -40,7 +40,6 @@ candidate pairs through high-vertex meshes. The surgery:
 from __future__ import annotations
 
 import dataclasses
-
 from dataclasses import dataclass
 
 import mujoco
