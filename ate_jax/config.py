@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 ALGOS = ("te-ppo", "ate-ppo")
+PROGRAMS = ("auto", "fused", "split")  # how a chunk of iterations compiles (ate_jax.programs): not a field, the numbers don't depend on it
 
 
 class ConfigError(ValueError):

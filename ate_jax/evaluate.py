@@ -1,6 +1,7 @@
 """Evaluation separate from training: N episodes per task in the JAX env."""
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import multiprocessing
 from typing import Callable
@@ -11,7 +12,7 @@ import numpy as np
 from flax import struct
 
 from ate_jax.networks import Networks, Params
-from ate_jax.rollout import Batch, rollout
+from ate_jax.rollout import Batch, concatenate, rollout
 from envs.base import Env
 from envs.wrappers import compose
 
@@ -39,19 +40,42 @@ def summarise_episodes(returns, success, lengths) -> EvalResult:
     )
 
 
-def make_evaluate(networks: Networks, env: Env, episodes_per_task: int):
-    """A jittable `evaluate(params, key, deterministic) -> (EvalResult, Batch)`.
+def evaluation_rollout(networks: Networks, batched, params: Params, key: jax.Array, deterministic) -> Batch:
+    """One episode per slot of `batched` (a composed batch, or one of its parts); deterministic (a
+    bool, may be traced: one compile serves both modes): encoder mean and policy mean action;
+    otherwise latent and actions are sampled as in training."""
+    sample = jnp.logical_not(deterministic)
+    return rollout(networks, params, batched, key, sample_latent=sample, sample_action=sample)
 
-    deterministic (a bool, may be traced: one compile serves both modes):
-    encoder mean and policy mean action; otherwise latent and actions are
-    sampled as in training.
-    """
+
+def make_evaluate(networks: Networks, env: Env, episodes_per_task: int):
+    """A jittable `evaluate(params, key, deterministic) -> (EvalResult, Batch)` (`evaluation_rollout`)."""
     batched = compose(env, episodes_per_task)
 
     def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
-        sample = jnp.logical_not(deterministic)
-        batch = rollout(networks, params, batched, key, sample_latent=sample, sample_action=sample)
+        batch = evaluation_rollout(networks, batched, params, key, deterministic)
         return summarise(batch, env.tasks.n_tasks), batch
+
+    return evaluate
+
+
+def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, members: bool = False):
+    """`make_evaluate` compiled: `evaluate(params, key, deterministic)`, vmapped over a leading members
+    axis of params and keys where `members`. Where the batch has several parts (MT5's physics batches),
+    each part's rollout is a program of its own, the parts compile in parallel threads on the first call
+    and run in turn (as `ate_jax.programs`' split chunks); the result is the one program's."""
+    over_members = (lambda f: jax.vmap(f, in_axes=(0, 0, None))) if members else (lambda f: f)
+    parts = compose(env, episodes_per_task).parts
+    if len(parts) == 1:
+        return jax.jit(over_members(make_evaluate(networks, env, episodes_per_task)))
+    rollouts = [jax.jit(over_members(functools.partial(evaluation_rollout, networks, part))) for part in parts]
+    summary = jax.jit(jax.vmap(summarise, in_axes=(0, None)) if members else summarise, static_argnums=1)
+
+    def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
+        with concurrent.futures.ThreadPoolExecutor(len(rollouts)) as pool:
+            batches = [f.result() for f in [pool.submit(r, params, key, deterministic) for r in rollouts]]
+        batch = concatenate(batches, axis=int(members))
+        return summary(batch, env.tasks.n_tasks), batch
 
     return evaluate
 

@@ -57,7 +57,7 @@ def rollout(
     latent_override: jax.Array | None = None,
     sharding=None,
 ) -> Batch:
-    """Runs one episode in each of env.n_envs slots.
+    """Runs one episode in each of env.n_envs slots (of a batch, or of one of its `parts`).
 
     Training samples both; deterministic evaluation uses the encoder mean and
     the policy mean. The two flags may be traced (one compile serves both
@@ -69,14 +69,20 @@ def rollout(
     k_reset, k_latent, k_steps = jax.random.split(key, 3)
     state = constrain(env.reset(k_reset), sharding)
     embedding = networks.embed(params.encoder, env.task_ids)
-    noise = jax.random.normal(k_latent, embedding.mean.shape) * jnp.asarray(sample_latent, embedding.mean.dtype)
+    first, total = env.span
+
+    def normal(k, like: jax.Array) -> jax.Array:
+        """Noise drawn for the whole batch, this part's rows kept: a part's rollout is its slice of the whole one."""
+        return jax.random.normal(k, (total,) + like.shape[1:], like.dtype)[first : first + like.shape[0]]
+
+    noise = normal(k_latent, embedding.mean) * jnp.asarray(sample_latent, embedding.mean.dtype)
     latent = embedding.mean + embedding.std * noise
     if latent_override is not None:
         latent = latent_override
 
     def step(state, step_key):
         dist = networks.act(params.policy, state.obs, latent)
-        action = dist.mean + dist.std * jax.random.normal(step_key, dist.mean.shape) * jnp.asarray(sample_action, dist.mean.dtype)
+        action = dist.mean + dist.std * normal(step_key, dist.mean) * jnp.asarray(sample_action, dist.mean.dtype)
         next_state = constrain(env.step(state, action), sharding)
         out = _StepOut(state.obs, action, next_state.reward, next_state.terminated, next_state.truncated, next_state.success)
         return next_state, out
@@ -98,6 +104,12 @@ def rollout(
         latent_noise=noise,
     )
     return constrain(batch, sharding)
+
+
+def concatenate(parts: list[Batch] | tuple[Batch, ...], axis: int = 0) -> Batch:
+    """The rollouts of a batch's `parts`, in order, as the rollout of the whole batch (episode axis
+    `axis`: 1 under a leading members axis)."""
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=axis), *parts)
 
 
 def observation_windows(obs: jax.Array, valid: jax.Array, window: int) -> jax.Array:

@@ -13,8 +13,9 @@ import numpy as np
 
 from ate_jax import checkpoint, distributed, plots
 from ate_jax.config import Config, from_dict, to_dict
-from ate_jax.evaluate import EvalResult, make_evaluate
+from ate_jax.evaluate import EvalResult, evaluate_program
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink, flatten_metrics
+from ate_jax.programs import ChunkRunner
 from ate_jax.stopping import StopControl
 from ate_jax.train import Trainer, TrainState
 
@@ -49,7 +50,7 @@ def eval_report(result: EvalResult, names) -> dict:
 
 def evaluate_policy(trainer: Trainer, params, key: jax.Array) -> dict:
     """Deterministic (encoder mean, mean action) and stochastic evaluation, per task."""
-    evaluate = jax.jit(make_evaluate(trainer.networks, trainer.base_env, trainer.config.eval_episodes))
+    evaluate = evaluate_program(trainer.networks, trainer.base_env, trainer.config.eval_episodes)
     out = {}
     for mode, deterministic in EVAL_MODES:
         result, _ = evaluate(params, eval_key(key, deterministic), jnp.asarray(deterministic))
@@ -132,11 +133,13 @@ def run_training(
     initial: tuple[TrainState, list[dict]] | None = None,
     stop: StopControl | None = None,
     shard: bool = False,
+    programs: str = "auto",
 ) -> dict:
     """Trains `trainer.config.n_epochs` iterations from `seed`, writing the run folder `out`; or,
     given `initial` = (state, metric rows) from `resume_rows`, continues that run. Stops early when
     `stop` asks. With `shard` (and several devices where the rollout's episodes divide evenly), the
-    episodes are spread over all devices (`distributed.env_sharding`), the state replicated. Only
+    episodes are spread over all devices (`distributed.env_sharding`), the state replicated.
+    `programs`: how a chunk compiles (`ate_jax.programs`: auto, fused or split). Only
     process 0 writes files. Returns the summary (also summary.json)."""
     c = trainer.config
     out = Path(out)
@@ -153,7 +156,7 @@ def run_training(
         trainer = dataclasses.replace(trainer, env_sharding=distributed.env_sharding(trainer.env.n_envs))
     if trainer.env_sharding is not None:
         state = distributed.place(state, distributed.replicated(trainer.env_sharding))
-    run = jax.jit(trainer.run, static_argnums=1)
+    run = ChunkRunner(trainer, programs)
     csv_sink, tb_sink = CsvSink(out / "metrics.csv"), TensorBoardSink(out / "tb")
     progress = Progress(c.n_epochs, c.env_steps_per_iteration)
     failure: list[str] = []

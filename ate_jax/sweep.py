@@ -21,8 +21,9 @@ import numpy as np
 
 from ate_jax import checkpoint, distributed, plots
 from ate_jax import config as cfg
-from ate_jax.evaluate import make_evaluate
+from ate_jax.evaluate import evaluate_program
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink
+from ate_jax.programs import ChunkRunner
 from ate_jax.runner import (
     EVAL_MODES,
     eval_key,
@@ -263,6 +264,7 @@ def run_groups(
     prepare: Callable[[TrainState], TrainState] | None = None,
     shard: bool = True,
     until_now: bool = False,
+    programs: str = "auto",
 ) -> tuple[list[dict] | None, str | None]:
     """Trains all members of `groups` as one vmapped call of `program` in chunks (one group, or a
     `fuse_groups` batch, `program` the trainer whose program they share; `trainers` each group's own,
@@ -271,7 +273,8 @@ def run_groups(
     `prepare` edits each member's fresh state before training (the transfer experiment copies a
     source run's weights in). With `resume`, continues from the members' checkpoints. With
     `shard`, the members are spread over all local devices (`place_members`). With `until_now` (and
-    `resume`), trains no further: the members are evaluated where their checkpoints stand. Returns (the members' summaries, with
+    `resume`), trains no further: the members are evaluated where their checkpoints stand. `programs`:
+    how a chunk compiles (`ate_jax.programs`). Returns (the members' summaries, with
     `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
     group) and the stop reason (None when the group finished).
     """
@@ -287,11 +290,9 @@ def run_groups(
     adversary_on = [t.use_adversary for _, t in owners]
     if any(adversary_on) and not program.use_adversary:
         raise ValueError("run_groups: an ATE-PPO member needs a program with the adversary step")
-    if program.use_adversary and not all(adversary_on):  # a fused batch: TE-PPO members drop the adversary's results
-        flags = jnp.asarray(adversary_on)
-        run = jax.jit(lambda s, n: jax.vmap(lambda x, on: program.run(x, n, on))(s, flags), static_argnums=1)
-    else:
-        run = jax.jit(lambda s, n: jax.vmap(lambda x: program.run(x, n))(s), static_argnums=1)
+    # a fused batch: TE-PPO members drop the adversary's results
+    flags = jnp.asarray(adversary_on) if program.use_adversary and not all(adversary_on) else None
+    run = ChunkRunner(program, programs, members=True, adversary_on=flags)
 
     dirs = [root / g.label / m.label for (g, _), m in zip(owners, members)]
     metas = [{"env": c.env, "algo": mc.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)]
@@ -357,7 +358,7 @@ def run_groups(
     # the evaluation compiles a program of its own (minutes for MJX scenes): say so before the wait
     print(f"{prefix}evaluating {len(members)} members after {end.done} iterations: {c.eval_episodes} episodes, "
           f"{' and '.join(mode for mode, _ in EVAL_MODES)}", flush=True)
-    evaluate = jax.jit(jax.vmap(make_evaluate(program.networks, program.base_env, c.eval_episodes), in_axes=(0, 0, None)))
+    evaluate = evaluate_program(program.networks, program.base_env, c.eval_episodes, members=True)
     reports, trajectories = [{} for _ in members], None
     for mode, deterministic in EVAL_MODES:
         eval_keys = jax.vmap(lambda k: eval_key(k, deterministic))(k_eval)

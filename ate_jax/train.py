@@ -387,19 +387,29 @@ class Trainer:
         return jax.tree.map(jnp.zeros_like, m)
 
     # ---------------------------------------------------------------- one iteration
-    def iteration(self, state: TrainState, adversary_on: jax.Array | None = None) -> tuple[TrainState, Metrics]:
+    def iteration_keys(self, state: TrainState) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """split(state.key, 2 + 6k) = (next key, rollout key, six per slice [k, 6]); k=1: the split of 8
+        of the single-rollout trainer, so k=1 reproduces it bit for bit."""
+        n_slices = self.config.rollouts_per_iteration
+        keys = jax.random.split(state.key, 2 + N_UPDATE_KEYS * n_slices)
+        return keys[0], keys[1], keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
+
+    def collect(self, state: TrainState, part: BatchedEnv) -> Batch:
+        """The iteration's rollout on one of `self.env.parts` (its slice of the whole rollout)."""
+        _, k_roll, _ = self.iteration_keys(state)
+        return rollout(self.networks, state.params, part, k_roll)
+
+    def iteration(self, state: TrainState, adversary_on: jax.Array | None = None, batch: Batch | None = None) -> tuple[TrainState, Metrics]:
         """Rollout of rollouts_per_iteration * batch_size env steps, then `update_on_batch` per slice.
 
-        Keys: split(state.key, 2 + 6k) = next key, rollout key, six per slice (k=1: the split of 8
-        of the single-rollout trainer, so k=1 reproduces it bit for bit). `adversary_on`: as `update_on_batch`.
+        `batch`: this iteration's rollout, collected already (`collect` on every part, concatenated);
+        None rolls out here. `adversary_on`: as `update_on_batch`.
         """
         TRACE_COUNT["iteration"] += 1
         n_slices = self.config.rollouts_per_iteration
-        keys = jax.random.split(state.key, 2 + N_UPDATE_KEYS * n_slices)
-        key, k_roll = keys[0], keys[1]
-        update_keys = keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
-
-        batch = rollout(self.networks, state.params, self.env, k_roll, sharding=self.env_sharding)
+        key, k_roll, update_keys = self.iteration_keys(state)
+        if batch is None:
+            batch = rollout(self.networks, state.params, self.env, k_roll, sharding=self.env_sharding)
         if n_slices == 1:  # no scan: the paper's iteration exactly
             new_state, metrics = self.update_on_batch(state, batch, update_keys[0], adversary_on=adversary_on)
         else:

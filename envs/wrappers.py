@@ -124,6 +124,16 @@ class BatchedEnv:
         """[n_envs] int32: 0,0,...,1,1,...; task k owns a contiguous block."""
         return jnp.repeat(jnp.arange(self.tasks.n_tasks, dtype=jnp.int32), self.episodes_per_task)
 
+    @property
+    def span(self) -> tuple[int, int]:
+        """(first env, envs of the whole batch): this batch is all of it (see `parts`)."""
+        return 0, self.n_envs
+
+    @property
+    def parts(self) -> tuple["BatchedEnv", ...]:
+        """Pieces that step independently and may be rolled out as programs of their own: one here."""
+        return (self,)
+
     def reset(self, key: jax.Array) -> EnvState:
         keys = jax.random.split(key, self.n_envs)
         return jax.vmap(self.env.reset)(keys, self.task_ids)

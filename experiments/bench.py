@@ -227,10 +227,11 @@ def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int
     return targets
 
 
-def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1) -> dict:
+def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1, programs: str = "auto") -> dict:
     """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
     warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
     the median call's seconds; every call's in `wall_s_all`). Mirrors `sweep.run_group`'s setup."""
+    from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import init_members, place_members
 
     group, trainer = target.group, target.trainer
@@ -240,10 +241,11 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     init_s = time.perf_counter() - t0
     if shard:
         state = place_members(state, len(members))
-    run = jax.jit(lambda s: jax.vmap(lambda x: trainer.run(x, iterations))(s))
+    runner = ChunkRunner(trainer, programs, members=True)
     t0 = time.perf_counter()
-    chunk = run.lower(state).compile()
+    runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
+    chunk = lambda s: runner(s, iterations)
     row = {
         "preset": target.preset,
         "env": trainer.config.env,
@@ -255,6 +257,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "iterations": iterations,
         "init_s": init_s,
         "compile_s": compile_s,
+        "programs": runner.program,
         "repeats": repeats,
     }
     if repeats == 0:  # compile only (the compile cache's effect, where an MT5 iteration takes minutes)
@@ -308,11 +311,13 @@ def peer_row(config: cfg.Config, iterations: int) -> dict:
         return {**base, "error": _one_line(e)}
 
 
-def run_train_suite(targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1) -> list[dict]:
+def run_train_suite(
+    targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1, programs: str = "auto"
+) -> list[dict]:
     rows = []
     for t in targets:
         try:
-            rows.append(train_throughput(t, iterations, shard, repeats))
+            rows.append(train_throughput(t, iterations, shard, repeats, programs))
         except Exception as e:  # e.g. out of device memory: that row fails, the others run
             c = t.trainer.config
             rows.append({"preset": t.preset, "env": c.env, "algo": c.algo, "members": len(t.group.members),
@@ -329,11 +334,14 @@ def run_train_suite(targets: list[TrainTarget], iterations: int, peer_config: cf
 
 def machine() -> dict:
     dev = jax.devices()[0]
-    return {"backend": jax.default_backend(), "device": dev.device_kind, "devices": len(jax.devices()), "cpu_cores": os.cpu_count(), "jax": jax.__version__, "host": platform.node()}
+    return {"backend": jax.default_backend(), "device": dev.device_kind, "devices": len(jax.devices()), "cpu_cores": os.cpu_count(), "jax": jax.__version__, "host": platform.node(),
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
 def machine_line(info: dict) -> str:
-    return f"Machine: {info['device']} ({info['backend']}), {info['cpu_cores']} CPU cores, jax {info['jax']}."
+    # XLA_FLAGS change both compile time and the compiled code's speed: a table without them can't be compared.
+    flags = f", XLA_FLAGS='{info['xla_flags']}'" if info.get("xla_flags") else ""
+    return f"Machine: {info['device']} ({info['backend']}), {info['cpu_cores']} CPU cores, jax {info['jax']}{flags}."
 
 
 def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> list[str]:
@@ -390,21 +398,23 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
     ]
     for r in rows:
         algo = r["algo"] + (f" {r['brax']}" if r.get("brax") else "")
+        split = " (split)" if r.get("programs") == "split" else ""
         if "error" in r:
             lines.append(f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |")
             continue
         if r.get("repeats") == 0:
-            lines.append(f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | - (compile only) | {r['compile_s']:.1f} | - | - | - |")
+            lines.append(f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | - (compile only) | {r['compile_s']:.1f}{split} | - | - | - |")
             continue
         lines.append(
-            f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | {r['iterations']} | {r['compile_s']:.1f} "
+            f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | {r['iterations']} | {r['compile_s']:.1f}{split} "
             f"| {r['wall_s_per_iteration']:.3g} | {r['steps_per_s']:,.0f} | {r['steps_per_s'] / r['members']:,.0f} |"
         )
     lines += [
         "",
         "One compiled chunk of the iterations (rollout, reward augmentation, GAE, every update, baseline refit), members "
         "(seeds) vmapped, called once to warm up, then timed (the median of --train-repeats calls); env-steps/s = members x batch x iterations / seconds. "
-        "compile s: XLA compilation of that chunk (state init apart, in the JSON). batch per member: env steps per iteration "
+        "compile s: XLA compilation of that chunk (state init apart, in the JSON); (split): its programs, one per physics batch "
+        "and the update, compiled in parallel threads (ate_jax.programs). batch per member: env steps per iteration "
         "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
     ]
     if any(r["preset"].startswith("brax-ppo") for r in rows):
@@ -445,6 +455,7 @@ def main(argv=None) -> int:
     p.add_argument("--profile", action="store_true", help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size")
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
+    p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="train suite: how the chunk compiles (ate_jax.programs: fused, split, auto = split for MT5)")
     p.add_argument("--compile-cache", default=None, metavar="DIR", help="train suite: keep compiled programs in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)")
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
     p.add_argument("--check", action="store_true", help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)")
@@ -530,7 +541,7 @@ def main(argv=None) -> int:
         sections[-1] = envs_section(info, command, rows, native)
         write()
     if do_train:
-        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats)
+        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats, programs=args.programs)
         result["train"] = rows
         sections.append(train_section(info, command, rows))
         write()

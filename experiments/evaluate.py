@@ -13,7 +13,7 @@ metaworld.evaluation counts it; returns are over the whole episode, as in MJX.
 native: before any episode, every task's native reset observation is held
 against the MJX env's (abs error <= 1e-3, else exit 1); episodes run in
 --workers spawned processes, each with its own CPU copy of the policy.
-mjx: ate_jax.evaluate.make_evaluate, as after training (with the run's
+mjx: ate_jax.evaluate.evaluate_program, as after training (with the run's
 evaluation key, so --episodes = eval_episodes repeats summary.json's figures).
 
 Writes DIR/eval-native.json and/or DIR/eval-mjx.json and prints a Markdown
@@ -89,10 +89,10 @@ def run_mjx(trainer, params, episodes: int, key, deterministic: bool) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from ate_jax.evaluate import make_evaluate
+    from ate_jax.evaluate import evaluate_program
     from ate_jax.runner import eval_report
 
-    evaluate = jax.jit(make_evaluate(trainer.networks, trainer.base_env, episodes))
+    evaluate = evaluate_program(trainer.networks, trainer.base_env, episodes)
     result, _ = evaluate(params, key, jnp.asarray(deterministic))
     return eval_report(jax.device_get(result), trainer.base_env.tasks.names)
 

@@ -41,6 +41,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ate_jax.config import PROGRAMS  # noqa: E402
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args, is_writer  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
@@ -78,6 +79,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--native-eval", action="store_true", help="Meta-World: also evaluate every member in native metaworld through the bridge; fills the table's native success columns")
     p.add_argument("--native-episodes", type=number(int), default=50, help="--native-eval: episodes per task id (default 50)")
     p.add_argument("--workers", type=number(int), default=None, help="--native-eval: host processes running native episodes (default: all cores)")
+    p.add_argument("--programs", default="auto", choices=PROGRAMS, help="how a chunk of iterations compiles: fused, split (per physics batch, in parallel) or auto (split for MT5; default)")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
     add_distributed_args(p)
     args = p.parse_args(argv)
@@ -250,7 +252,7 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
         prefix = f"[{i + 1}/{len(batches)} {label} x{sum(len(g.members) for g in batch_groups)}] "
         group_summaries, stopped = sweep.run_groups(
             batch_groups, batch_trainers, program, out, prefix, args.checkpoint_every,
-            resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now,
+            resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now, programs=args.programs,
         )
         if stopped is not None:
             print(f"stopped ({stopped}) in group {label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)

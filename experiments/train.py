@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from ate_jax import config as cfg
+from ate_jax.config import PROGRAMS
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
@@ -59,6 +60,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
     p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache (jax's persistent compilation cache)")
     p.add_argument("--no-shard", action="store_true", help="keep the run on the first device (default: the rollout's episodes spread over all devices where they divide evenly, params replicated)")
+    p.add_argument("--programs", default="auto", choices=PROGRAMS, help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     add_distributed_args(p)
     args = p.parse_args(argv)
@@ -171,7 +173,7 @@ def main(argv=None) -> int:
     if not args.no_compile_cache:
         enable_compile_cache(out.absolute().parent)
     stop = StopControl(args.max_minutes)
-    summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop, shard=not args.no_shard), stop)
+    summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop, shard=not args.no_shard, programs=args.programs), stop)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "iterations", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))
     if summary["status"] == "failed":
         print(f"error: training stopped, {summary['stopped']}; the last good checkpoint is kept in {out / 'checkpoints'}", file=sys.stderr)

@@ -109,3 +109,21 @@ def test_shared_physics_batch_equals_one_batch_per_task():
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=0, atol=1e-6)
     obs = np.asarray(got[0])  # reset obs
     assert not np.allclose(obs[0, 4:7], obs[2, 4:7])  # the two tasks observe different handle sites
+
+
+def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes):
+    """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on
+    two push scenes kept in two batches; one iteration equals the fused program's."""
+    from ate_jax.programs import ChunkRunner
+
+    apart = MultiSceneTasks(two_scenes.scenes, max_episode_steps=SHORT, physics_batches="task")
+    config = preset("mt5/ate-ppo").replace(batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1, baseline="mlp")
+    trainer = make_trainer(config, apart)
+    assert len(trainer.env.parts) == 2
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    split = ChunkRunner(trainer)
+    assert split.program == "split"
+    got, want = split(state, 1), ChunkRunner(trainer, "fused")(state, 1)
+    np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(want[1].train_return), rtol=1e-5, atol=1e-5)
+    for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)

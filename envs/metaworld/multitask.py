@@ -73,26 +73,72 @@ class SceneBatch:
     def task_ids(self) -> jax.Array:
         return jnp.repeat(jnp.arange(self.tasks.n_tasks, dtype=jnp.int32), self.episodes_per_task)
 
-    def reset(self, key: jax.Array) -> SceneBatchState:
+    @property
+    def span(self) -> tuple[int, int]:
+        return 0, self.n_envs
+
+    @property
+    def parts(self) -> tuple["SceneBatchPart", ...]:
+        """One per physics batch: each steps on its own, so each may be rolled out, and compiled, as a
+        program of its own (`ate_jax.programs`: MT5's four scene programs compile in parallel)."""
+        return tuple(SceneBatchPart(self, b) for b in range(len(self.scenes)))
+
+    def part_sizes(self) -> tuple[int, ...]:
+        return tuple(len(tasks) * self.episodes_per_task for tasks in self.members)
+
+    def reset_part(self, key: jax.Array, b: int) -> EnvState:
+        """Physics batch b's share of `reset(key)`, computed from the whole batch's key."""
         keys = jax.random.split(key, self.tasks.n_tasks)
-        parts = []
-        for scene, tasks in zip(self.scenes, self.members):
-            ids, reset_keys, offset = [], [], 0
-            for t in tasks:  # each task's keys as when every task had its own batch
-                k_var, k_reset = jax.random.split(keys[t])
-                # the scene's "task id" is its variation, after those of the batch's earlier tasks
-                ids.append(offset + jax.random.randint(k_var, (self.episodes_per_task,), 0, self.n_variations[t]))
-                reset_keys.append(jax.random.split(k_reset, self.episodes_per_task))
-                offset += self.n_variations[t]
-            parts.append(jax.vmap(scene.reset)(jnp.concatenate(reset_keys), jnp.concatenate(ids)))
-        return SceneBatchState(tuple(parts))
+        ids, reset_keys, offset = [], [], 0
+        for t in self.members[b]:  # each task's keys as when every task had its own batch
+            k_var, k_reset = jax.random.split(keys[t])
+            # the scene's "task id" is its variation, after those of the batch's earlier tasks
+            ids.append(offset + jax.random.randint(k_var, (self.episodes_per_task,), 0, self.n_variations[t]))
+            reset_keys.append(jax.random.split(k_reset, self.episodes_per_task))
+            offset += self.n_variations[t]
+        return jax.vmap(self.scenes[b].reset)(jnp.concatenate(reset_keys), jnp.concatenate(ids))
+
+    def reset(self, key: jax.Array) -> SceneBatchState:
+        return SceneBatchState(tuple(self.reset_part(key, b) for b in range(len(self.scenes))))
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        sizes = [len(tasks) * self.episodes_per_task for tasks in self.members]
-        starts = [sum(sizes[:i]) for i in range(len(sizes))]
-        return SceneBatchState(
-            tuple(jax.vmap(s.step)(p, action[a : a + n]) for s, p, a, n in zip(self.scenes, state.parts, starts, sizes))
-        )
+        return SceneBatchState(tuple(part.step(p, action[part.span[0] : part.span[0] + part.n_envs]) for part, p in zip(self.parts, state.parts)))
+
+
+@dataclass(frozen=True)
+class SceneBatchPart:
+    """Physics batch `index` of a SceneBatch, with the BatchedEnv interface: its envs are the slice
+    `span[0] : span[0] + n_envs` of the whole batch, and it resets from the whole batch's key, so a
+    rollout of every part, concatenated, is the rollout of the whole batch (`ate_jax.rollout`)."""
+
+    batch: SceneBatch
+    index: int
+
+    @property
+    def tasks(self) -> TaskSet:
+        return self.batch.tasks
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.batch.max_episode_steps
+
+    @property
+    def n_envs(self) -> int:
+        return self.batch.part_sizes()[self.index]
+
+    @property
+    def span(self) -> tuple[int, int]:
+        return sum(self.batch.part_sizes()[: self.index]), self.batch.n_envs
+
+    @property
+    def task_ids(self) -> jax.Array:
+        return jnp.repeat(jnp.asarray(self.batch.members[self.index], jnp.int32), self.batch.episodes_per_task)
+
+    def reset(self, key: jax.Array) -> EnvState:
+        return self.batch.reset_part(key, self.index)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        return jax.vmap(self.batch.scenes[self.index].step)(state, action)
 
 
 def physics_batches(scenes: tuple[SawyerEnv, ...], mode: str = "plan") -> tuple[tuple[int, ...], ...]:

@@ -1,0 +1,104 @@
+"""How a chunk of training iterations is compiled and run: one fused program, or one per env part.
+
+`fused`: `Trainer.run`, the rollout, every update and the scan over the chunk's iterations in one XLA
+program. Where the rollout's batch has several `parts` (MT5: four physics batches, one per MJX model),
+XLA compiles their physics one after the other inside that one program (about 50 s a scene on an H100).
+
+`split`: each part's rollout (`Trainer.collect`) is a program of its own and the update on the
+concatenated rollout (`Trainer.iteration(batch=...)`) another. They are lowered and compiled in
+parallel threads (XLA compiles without the GIL) and run in turn, the host looping over the chunk's
+iterations. Every part draws its noise as a slice of the whole batch's and resets from the whole batch's
+key, so the numbers are the fused program's (tests/test_programs.py). The price is one host round trip
+per part per iteration, which is nothing against an MT5 iteration.
+
+`auto` (the default): split where the batch has several parts and the env axis is not sharded over
+devices (`Trainer.env_sharding`), else fused.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from ate_jax.config import PROGRAMS
+from ate_jax.rollout import concatenate
+from ate_jax.train import Metrics, Trainer, TrainState
+
+
+def check_programs(programs: str) -> None:
+    if programs not in PROGRAMS:
+        raise ValueError(f"programs={programs!r}: expected one of {', '.join(PROGRAMS)}")
+
+
+def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
+    """`fused` or `split` for this trainer (see the module doc)."""
+    check_programs(programs)
+    split_possible = trainer.env_sharding is None
+    if programs == "split" and not split_possible:
+        raise ValueError("programs=split: the env axis is sharded over devices (--shard); use programs=fused")
+    if programs == "auto":
+        return "split" if split_possible and len(trainer.env.parts) > 1 else "fused"
+    return programs
+
+
+def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> Callable:
+    """f(state, *args, adversary_on) as g(state, *args), vmapped over the leading members axis of the
+    state and the args where `members` (a sweep), each member with its own adversary flag."""
+    if not members:
+        return lambda state, *args: f(state, *args, adversary_on)
+    if adversary_on is None:
+        return jax.vmap(lambda state, *args: f(state, *args, None))
+    return lambda state, *args: jax.vmap(lambda s, on, *a: f(s, *a, on))(state, adversary_on, *args)
+
+
+def _on_one_device(tree) -> bool:
+    devices = {d for leaf in jax.tree.leaves(tree) for d in leaf.sharding.device_set}
+    return len(devices) == 1
+
+
+class ChunkRunner:
+    """`runner(state, n) -> (state after n iterations, Metrics stacked over them: [n, ...], or
+    [members, n, ...] for a sweep)`. `compile(state, n)` compiles ahead (timed apart by the bench);
+    otherwise the first call compiles."""
+
+    def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None):
+        self.program = resolve_programs(trainer, programs)
+        self._members = members
+        if self.program == "fused":
+            self._run = jax.jit(lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s), static_argnums=1)
+            self._fused: dict[int, Callable] = {}
+        else:
+            parts = trainer.env.parts
+            self._collect = [jax.jit(_per_member(lambda x, on, p=p: trainer.collect(x, p), members, adversary_on)) for p in parts]
+            self._update = jax.jit(_per_member(lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on))
+            self._split: tuple[list[Callable], Callable] | None = None
+
+    def compile(self, state: TrainState, n: int) -> None:
+        if self.program == "fused":
+            if n not in self._fused:
+                self._fused[n] = self._run.lower(state, n).compile()
+            return
+        if self._split is not None:
+            return
+        if not _on_one_device(state):  # members spread over devices: jit places the rollouts' outputs; compiles serially
+            self._split = (self._collect, self._update)
+            return
+        batches = [jax.eval_shape(c, state) for c in self._collect]
+        jobs = [lambda c=c: c.lower(state).compile() for c in self._collect] + [lambda: self._update.lower(state, batches).compile()]
+        with concurrent.futures.ThreadPoolExecutor(len(jobs)) as pool:
+            compiled = [f.result() for f in [pool.submit(job) for job in jobs]]
+        self._split = (compiled[:-1], compiled[-1])
+
+    def __call__(self, state: TrainState, n: int) -> tuple[TrainState, Metrics]:
+        self.compile(state, n)
+        if self.program == "fused":
+            return self._fused[n](state)
+        collect, update = self._split
+        per_iteration = []
+        for _ in range(n):
+            state, metrics = update(state, [c(state) for c in collect])
+            per_iteration.append(metrics)
+        axis = 1 if self._members else 0
+        return state, jax.tree.map(lambda *xs: jnp.stack(xs, axis=axis), *per_iteration)

@@ -1,0 +1,148 @@
+"""A chunk of iterations as one fused program or as one program per env part: the same numbers.
+
+The stand-in for MT5's physics batches is PointMass's four goals split into two parts of two tasks
+(SceneBatch without MJX), so these tests compile in seconds; tests/test_metaworld_multitask.py runs
+the split on real scenes."""
+import dataclasses
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ate_jax.config import preset
+from ate_jax.programs import ChunkRunner, resolve_programs
+from ate_jax.rollout import concatenate, rollout
+from ate_jax.train import make_trainer
+from envs.base import EnvState
+from envs.metaworld.multitask import SceneBatch
+from envs.point_mass import PointMass
+from envs.wrappers import AutoReset, EpisodeLimit, Wrapper, compose
+
+
+@dataclass(frozen=True)
+class ShiftTask(Wrapper):
+    """Task id + shift: part 1's scene ids 0, 1 are PointMass's goals 2, 3."""
+
+    shift: int = 0
+
+    def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
+        return self.env.reset(key, task_id + self.shift)
+
+
+@dataclass(frozen=True)
+class TwoPartPointMass:
+    """PointMass as a task set of two physics batches (goals 0-1 and 2-3), each a part of the batch."""
+
+    env: PointMass = PointMass(max_episode_steps=20)
+
+    tasks = PointMass.tasks
+    obs_size = PointMass.obs_size
+    action_size = PointMass.action_size
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.env.max_episode_steps
+
+    def compose(self, episodes_per_task: int, auto_reset: bool = True) -> SceneBatch:
+        scene = lambda shift: AutoReset(EpisodeLimit(ShiftTask(self.env, shift), self.max_episode_steps))
+        return SceneBatch((scene(0), scene(2)), ((0, 1), (2, 3)), (1, 1, 1, 1), self.tasks, episodes_per_task, self.max_episode_steps)
+
+
+def _trainer(algo="ate-ppo", **changes):
+    # the MLP critic: the ridge baseline's coefficients are ill-conditioned (t^3 features), so the two
+    # programs' rounding moves them by 1e-2 while its predictions agree
+    config = preset(f"pointmass/{algo}").replace(batch_size=20 * 4 * 2, opt_epochs=2, log_every=2, baseline="mlp", **changes)
+    return make_trainer(config, TwoPartPointMass())
+
+
+def _close(got, want, atol=1e-4, rtol=1e-3):
+    """Two programs sum in different orders; Adam then scales the rounding of near-zero gradient
+    components up to parameter steps, so after two iterations weights agree to ~1e-5, not bitwise. A
+    wrong key, slice or order differs by 1e-2 and more."""
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_allclose(np.asarray(g, np.float64), np.asarray(w, np.float64), rtol=rtol, atol=atol)
+
+
+def _close_metrics(got, want):
+    """Every metric as `_close` but the baseline's explained variance, 1 - var(G - V) / var(G): with the
+    sparse reward var(G) is tiny, and the relative difference of the two programs is larger."""
+    ev = lambda m: m.baseline_explained_variance
+    _close(got.replace(baseline_explained_variance=0.0), want.replace(baseline_explained_variance=0.0))
+    np.testing.assert_allclose(np.asarray(ev(got)), np.asarray(ev(want)), rtol=1e-3)
+
+
+def test_rollouts_of_the_parts_concatenated_are_the_rollout_of_the_batch():
+    trainer = _trainer()
+    batch = trainer.env
+    assert [p.span for p in batch.parts] == [(0, 8), (4, 8)] and [p.n_envs for p in batch.parts] == [4, 4]
+    np.testing.assert_array_equal(np.concatenate([p.task_ids for p in batch.parts]), batch.task_ids)
+    params = trainer.init(jax.random.PRNGKey(0)).params
+    key = jax.random.PRNGKey(1)
+    whole = jax.jit(lambda k: rollout(trainer.networks, params, batch, k))(key)
+    parts = [jax.jit(lambda k, p=p: rollout(trainer.networks, params, p, k))(key) for p in batch.parts]
+    _close(concatenate(parts), whole, atol=1e-6, rtol=1e-6)
+    goals = np.asarray(whole.obs[:, 0, :])  # the reset obs: distance 3 to each goal, from the origin
+    np.testing.assert_allclose(goals[:, 2], 3.0, atol=1e-6)
+    assert len(np.unique(np.round(np.asarray(whole.latent), 5), axis=0)) == 8  # 8 episodes, 8 latent draws
+
+
+def test_split_chunks_give_the_fused_chunks_numbers():
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    fused, split = ChunkRunner(trainer, "fused"), ChunkRunner(trainer, "split")
+    assert (fused.program, split.program) == ("fused", "split")
+    want_state, want_metrics = fused(state, 2)
+    got_state, got_metrics = split(state, 2)
+    assert got_metrics.train_return.shape == want_metrics.train_return.shape == (2, 4)
+    _close_metrics(got_metrics, want_metrics)
+    _close(got_state, want_state)
+    again_state, _ = split(got_state, 1)  # compiled once: the next chunk reuses the programs
+    assert int(again_state.iteration) == 3
+
+
+def test_split_sweep_members_with_their_own_adversary_flags():
+    """A fused TE-PPO + ATE-PPO sweep batch (members vmapped, adversary on / off per member)."""
+    from ate_jax.sweep import _stack
+
+    trainer = _trainer(n_epochs=2)
+    state = _stack([jax.jit(trainer.init)(jax.random.PRNGKey(s)) for s in (0, 1)])
+    flags = jnp.asarray([True, False])
+    want = ChunkRunner(trainer, "fused", members=True, adversary_on=flags)(state, 2)
+    got = ChunkRunner(trainer, "split", members=True, adversary_on=flags)(state, 2)
+    assert got[1].train_return.shape == (2, 2, 4)  # [members, iterations, tasks]
+    _close(got[0], want[0])
+    _close_metrics(got[1], want[1])
+    assert float(jnp.abs(got[1].adversary.loss[1]).max()) == 0.0  # the TE-PPO member's adversary is dropped
+
+
+def test_auto_splits_only_a_batch_of_several_parts_on_an_unsharded_env_axis():
+    assert resolve_programs(_trainer()) == "split"
+    plain = make_trainer(preset("pointmass/te-ppo").replace(batch_size=400), PointMass())
+    assert len(compose(PointMass(), 1).parts) == 1 and resolve_programs(plain) == "fused"
+    sharded = dataclasses.replace(_trainer(), env_sharding=object())
+    assert resolve_programs(sharded) == "fused"
+    with pytest.raises(ValueError, match="sharded"):
+        resolve_programs(sharded, "split")
+    with pytest.raises(ValueError, match="programs='both'"):
+        resolve_programs(plain, "both")
+
+
+@pytest.mark.parametrize("members", [False, True])
+def test_evaluation_per_part_equals_the_one_program(members):
+    from ate_jax.evaluate import evaluate_program, make_evaluate
+    from ate_jax.sweep import _stack
+
+    trainer = _trainer()
+    env, nets = trainer.base_env, trainer.networks
+    params = trainer.init(jax.random.PRNGKey(0)).params
+    key = jax.random.PRNGKey(5)
+    one = jax.jit(make_evaluate(nets, env, 3))
+    if members:
+        params, key = _stack([params, trainer.init(jax.random.PRNGKey(1)).params]), jax.random.split(key, 2)
+        one = jax.jit(jax.vmap(make_evaluate(nets, env, 3), in_axes=(0, 0, None)))
+    for deterministic in (True, False):
+        got = evaluate_program(nets, env, 3, members=members)(params, key, jnp.asarray(deterministic))
+        _close(got, one(params, key, jnp.asarray(deterministic)), atol=1e-6, rtol=1e-6)
+        assert got[1].obs.shape[int(members)] == 4 * 3  # episodes: 4 tasks x 3
