@@ -17,6 +17,7 @@ devices (`Trainer.env_sharding`), else fused.
 from __future__ import annotations
 
 import concurrent.futures
+import time
 from typing import Callable
 
 import jax
@@ -91,14 +92,35 @@ class ChunkRunner:
             compiled = [f.result() for f in [pool.submit(job) for job in jobs]]
         self._split = (compiled[:-1], compiled[-1])
 
-    def __call__(self, state: TrainState, n: int) -> tuple[TrainState, Metrics]:
+    def __call__(self, state: TrainState, n: int, timed: bool = False) -> tuple[TrainState, Metrics]:
+        """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`
+        (`part <i>` / `update`, summed over the n iterations): where an iteration's time goes, at the
+        price of the host's running ahead."""
         self.compile(state, n)
         if self.program == "fused":
             return self._fused[n](state)
         collect, update = self._split
+        self.seconds = {**{f"part {i}": 0.0 for i in range(len(collect))}, "update": 0.0}
+        clock = _Clock(self.seconds, timed)
         per_iteration = []
         for _ in range(n):
-            state, metrics = update(state, [c(state) for c in collect])
+            batches = [clock(f"part {i}", c, state) for i, c in enumerate(collect)]
+            state, metrics = clock("update", update, state, batches)
             per_iteration.append(metrics)
         axis = 1 if self._members else 0
         return state, jax.tree.map(lambda *xs: jnp.stack(xs, axis=axis), *per_iteration)
+
+
+class _Clock:
+    """Calls a program; where `on`, waits for it and adds its seconds to `seconds[name]`."""
+
+    def __init__(self, seconds: dict[str, float], on: bool):
+        self.seconds, self.on = seconds, on
+
+    def __call__(self, name: str, program: Callable, *args):
+        if not self.on:
+            return program(*args)
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(program(*args))
+        self.seconds[name] += time.perf_counter() - t0
+        return out

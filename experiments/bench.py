@@ -245,7 +245,11 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     t0 = time.perf_counter()
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
-    chunk = lambda s: runner(s, iterations)
+    print(json.dumps({"preset": target.preset, "programs": runner.program, "compiled_s": compile_s}), flush=True)  # kept if a limit cuts the row
+    # split programs are each waited for (ChunkRunner timed): an MT5 program runs for seconds, so waiting costs
+    # nothing measurable and tells where an iteration's time goes
+    timed = runner.program == "split"
+    chunk = lambda s: runner(s, iterations, timed=timed)
     row = {
         "preset": target.preset,
         "env": trainer.config.env,
@@ -267,10 +271,13 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     warmup_s = time.perf_counter() - t0
     before = np.asarray(state.env_steps)
     times = []
+    program_s: dict[str, float] = {}
     for _ in range(repeats):
         t0 = time.perf_counter()
         state, metrics = jax.block_until_ready(chunk(state))
         times.append(time.perf_counter() - t0)
+        for name, sec in (runner.seconds if timed else {}).items():
+            program_s[name] = program_s.get(name, 0.0) + sec / (iterations * repeats)
     wall_s = float(np.median(times))
     # env steps per iteration per member (rollouts_per_iteration batches for the GPU presets),
     # checked against the trainer's own count
@@ -289,6 +296,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "steps_per_s_per_member": steps / wall_s / len(members),
         "all_finite": bool(np.all(np.asarray(metrics.all_finite))),
         "devices": len(jax.tree.leaves(state)[0].sharding.device_set),  # where place_members put the members
+        "program_s_per_iteration": program_s,  # split: seconds of each part's rollout and of the update
     }
 
 
@@ -417,6 +425,10 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         "and the update, compiled in parallel threads (ate_jax.programs). batch per member: env steps per iteration "
         "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
     ]
+    for r in rows:  # split rows: the timed calls waited for each program
+        if r.get("program_s_per_iteration"):
+            parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["program_s_per_iteration"].items())
+            lines.append(f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}.")
     if any(r["preset"].startswith("brax-ppo") for r in rows):
         lines.append(
             "brax ppo: Brax's PPO trainer (`brax.training.agents.ppo.train`) on our PointMass (task one-hot in the observation, "

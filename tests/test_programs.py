@@ -146,3 +146,13 @@ def test_evaluation_per_part_equals_the_one_program(members):
         got = evaluate_program(nets, env, 3, members=members)(params, key, jnp.asarray(deterministic))
         _close(got, one(params, key, jnp.asarray(deterministic)), atol=1e-6, rtol=1e-6)
         assert got[1].obs.shape[int(members)] == 4 * 3  # episodes: 4 tasks x 3
+
+
+def test_timed_split_chunk_reports_each_program_and_changes_nothing():
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    runner = ChunkRunner(trainer, "split")
+    plain = runner(state, 2)
+    timed = runner(state, 2, timed=True)
+    assert set(runner.seconds) == {"part 0", "part 1", "update"} and all(v > 0 for v in runner.seconds.values())
+    _close(timed, plain, atol=0, rtol=0)  # the same compiled programs, only waited for

@@ -111,3 +111,12 @@ def test_the_mt5_batching_call_is_accepted(capsys):
     assert module == "experiments.bench" and "mt5@physics_batches=scene" in argv[argv.index("--envs") + 1]
     assert bench.main(argv + ["--check"]) == 0
     assert "mt5@physics_batches=task:6000" in capsys.readouterr().out
+
+
+def test_the_mt5_iteration_call_is_accepted(capsys):
+    from experiments import bench
+
+    (module, argv), = commands(ROOT / "tools" / "gpu_mt5_iteration.sh")
+    assert module == "experiments.bench" and argv[argv.index("--seeds") + 1] == "6"
+    assert bench.main(argv + ["--check"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["train"] == ["mt5/ate-ppo/gpu"]
