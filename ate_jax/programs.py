@@ -75,6 +75,7 @@ class ChunkRunner:
             self._collect = [jax.jit(_per_member(lambda x, on, p=p: trainer.collect(x, p), members, adversary_on)) for p in parts]
             self._update = jax.jit(_per_member(lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on))
             self._split: tuple[list[Callable], Callable] | None = None
+            self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
 
     def compile(self, state: TrainState, n: int) -> None:
         if self.program == "fused":
@@ -94,17 +95,17 @@ class ChunkRunner:
 
     def __call__(self, state: TrainState, n: int, timed: bool = False) -> tuple[TrainState, Metrics]:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`
-        (`part <i>` / `update`, summed over the n iterations): where an iteration's time goes, at the
-        price of the host's running ahead."""
+        (each part's label, e.g. `push`, and `update`, summed over the n iterations): where an
+        iteration's time goes, at the price of the host's running ahead."""
         self.compile(state, n)
         if self.program == "fused":
             return self._fused[n](state)
         collect, update = self._split
-        self.seconds = {**{f"part {i}": 0.0 for i in range(len(collect))}, "update": 0.0}
+        self.seconds = {**{label: 0.0 for label in self.part_labels}, "update": 0.0}
         clock = _Clock(self.seconds, timed)
         per_iteration = []
         for _ in range(n):
-            batches = [clock(f"part {i}", c, state) for i, c in enumerate(collect)]
+            batches = [clock(label, c, state) for label, c in zip(self.part_labels, collect)]
             state, metrics = clock("update", update, state, batches)
             per_iteration.append(metrics)
         axis = 1 if self._members else 0

@@ -154,5 +154,5 @@ def test_timed_split_chunk_reports_each_program_and_changes_nothing():
     runner = ChunkRunner(trainer, "split")
     plain = runner(state, 2)
     timed = runner(state, 2, timed=True)
-    assert set(runner.seconds) == {"part 0", "part 1", "update"} and all(v > 0 for v in runner.seconds.values())
+    assert list(runner.seconds) == ["up+right", "down+left", "update"] and all(v > 0 for v in runner.seconds.values())
     _close(timed, plain, atol=0, rtol=0)  # the same compiled programs, only waited for

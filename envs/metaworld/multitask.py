@@ -131,6 +131,11 @@ class SceneBatchPart:
         return sum(self.batch.part_sizes()[: self.index]), self.batch.n_envs
 
     @property
+    def label(self) -> str:
+        """Its tasks' names, e.g. `window-open+window-close`."""
+        return "+".join(self.tasks.names[t] for t in self.batch.members[self.index])
+
+    @property
     def task_ids(self) -> jax.Array:
         return jnp.repeat(jnp.asarray(self.batch.members[self.index], jnp.int32), self.batch.episodes_per_task)
 
