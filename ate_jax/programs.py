@@ -87,11 +87,26 @@ class ChunkRunner:
         if not _on_one_device(state):  # members spread over devices: jit places the rollouts' outputs; compiles serially
             self._split = (self._collect, self._update)
             return
-        batches = [jax.eval_shape(c, state) for c in self._collect]
-        jobs = [lambda c=c: c.lower(state).compile() for c in self._collect] + [lambda: self._update.lower(state, batches).compile()]
-        with concurrent.futures.ThreadPoolExecutor(len(jobs)) as pool:
-            compiled = [f.result() for f in [pool.submit(job) for job in jobs]]
-        self._split = (compiled[:-1], compiled[-1])
+        # Each thread traces (under the GIL) then compiles (without it) one part's program; the update's
+        # thread lowers as soon as every part's output shapes are known, so its compile overlaps theirs.
+        shapes = [concurrent.futures.Future() for _ in self._collect]
+
+        def collect_program(i: int):
+            try:
+                lowered = self._collect[i].lower(state)
+            except BaseException as e:
+                shapes[i].set_exception(e)
+                raise
+            shapes[i].set_result(lowered.out_info)
+            return lowered.compile()
+
+        def update_program():
+            return self._update.lower(state, [f.result() for f in shapes]).compile()
+
+        with concurrent.futures.ThreadPoolExecutor(len(self._collect) + 1) as pool:
+            parts = [pool.submit(collect_program, i) for i in range(len(self._collect))]
+            update = pool.submit(update_program)
+            self._split = ([f.result() for f in parts], update.result())
 
     def __call__(self, state: TrainState, n: int, timed: bool = False) -> tuple[TrainState, Metrics]:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`

@@ -127,3 +127,18 @@ def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes
     np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(want[1].train_return), rtol=1e-5, atol=1e-5)
     for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)
+
+
+def test_variation_tables_built_in_parallel_threads_are_metaworlds():
+    """The split programs trace scenes in threads; metaworld draws its tasks from numpy's global random
+    state, which tasks/common.py guards (unguarded, two threads interleave their draws)."""
+    import concurrent.futures
+
+    from envs.metaworld.tasks.common import metaworld_rand_vecs
+
+    names = ["push-v3", "drawer-open-v3", "window-open-v3", "drawer-close-v3"] * 2
+    serial = [metaworld_rand_vecs(n, 50, 0) for n in names[:4]]
+    with concurrent.futures.ThreadPoolExecutor(len(names)) as pool:
+        threaded = list(pool.map(lambda n: metaworld_rand_vecs(n, 50, 0), names))
+    for got, want in zip(threaded, serial * 2):
+        np.testing.assert_array_equal(got, want)

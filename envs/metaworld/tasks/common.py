@@ -2,8 +2,13 @@
 from __future__ import annotations
 
 import pickle
+import threading
 
 import numpy as np
+
+# metaworld draws its tasks from numpy's global random state: two threads building tables at once (the
+# parallel compile of ate_jax.programs traces the scenes in threads) would draw from one stream
+_METAWORLD_TASKS = threading.Lock()
 
 
 def metaworld_rand_vecs(env_name: str, n: int, seed: int) -> np.ndarray:
@@ -16,8 +21,9 @@ def metaworld_rand_vecs(env_name: str, n: int, seed: int) -> np.ndarray:
 
     from envs.metaworld import compat
 
-    compat.apply()
-    tasks = metaworld.MT1(env_name, seed=seed).train_tasks
+    with _METAWORLD_TASKS:
+        compat.apply()
+        tasks = metaworld.MT1(env_name, seed=seed).train_tasks
     if not 1 <= n <= len(tasks):
         raise ValueError(f"{env_name}: n_variations={n}, expected 1..{len(tasks)}")
     return np.stack([pickle.loads(t.data)["rand_vec"] for t in tasks[:n]])
