@@ -38,7 +38,7 @@ def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
     check_programs(programs)
     split_possible = trainer.env_sharding is None
     if programs == "split" and not split_possible:
-        raise ValueError("programs=split: the env axis is sharded over devices (--shard); use programs=fused")
+        raise ValueError("programs=split: the env axis is sharded over devices (train on several devices without --no-shard); use programs=fused")
     if programs == "auto":
         return "split" if split_possible and len(trainer.env.parts) > 1 else "fused"
     return programs
@@ -62,7 +62,8 @@ def _on_one_device(tree) -> bool:
 class ChunkRunner:
     """`runner(state, n) -> (state after n iterations, Metrics stacked over them: [n, ...], or
     [members, n, ...] for a sweep)`. `compile(state, n)` compiles ahead (timed apart by the bench);
-    otherwise the first call compiles."""
+    otherwise the first call compiles. The fused program is called through jit unless compiled ahead, so
+    a state whose sharding moved between chunks is placed again rather than refused."""
 
     def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None):
         self.program = resolve_programs(trainer, programs)
@@ -112,9 +113,10 @@ class ChunkRunner:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`
         (each part's label, e.g. `push`, and `update`, summed over the n iterations): where an
         iteration's time goes, at the price of the host's running ahead."""
-        self.compile(state, n)
         if self.program == "fused":
-            return self._fused[n](state)
+            compiled = self._fused.get(n)
+            return compiled(state) if compiled is not None else self._run(state, n)
+        self.compile(state, n)
         collect, update = self._split
         self.seconds = {**{label: 0.0 for label in self.part_labels}, "update": 0.0}
         clock = _Clock(self.seconds, timed)
