@@ -28,14 +28,10 @@ from ate_jax.rollout import concatenate
 from ate_jax.train import Metrics, Trainer, TrainState
 
 
-def check_programs(programs: str) -> None:
-    if programs not in PROGRAMS:
-        raise ValueError(f"programs={programs!r}: expected one of {', '.join(PROGRAMS)}")
-
-
 def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
     """`fused` or `split` for this trainer (see the module doc)."""
-    check_programs(programs)
+    if programs not in PROGRAMS:
+        raise ValueError(f"programs={programs!r}: expected one of {', '.join(PROGRAMS)}")
     split_possible = trainer.env_sharding is None
     if programs == "split" and not split_possible:
         raise ValueError("programs=split: the env axis is sharded over devices (train on several devices without --no-shard); use programs=fused")

@@ -394,8 +394,8 @@ class Trainer:
         keys = jax.random.split(state.key, 2 + N_UPDATE_KEYS * n_slices)
         return keys[0], keys[1], keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
 
-    def collect(self, state: TrainState, part: BatchedEnv) -> Batch:
-        """The iteration's rollout on one of `self.env.parts` (its slice of the whole rollout)."""
+    def collect(self, state: TrainState, part) -> Batch:
+        """The iteration's rollout on `part`, one of `self.env.parts` (its slice of the whole rollout)."""
         _, k_roll, _ = self.iteration_keys(state)
         return rollout(self.networks, state.params, part, k_roll)
 

@@ -41,8 +41,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ate_jax.config import PROGRAMS  # noqa: E402
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
+from ate_jax.config import PROGRAMS  # noqa: E402
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args, is_writer  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from ate_jax.sweep import PROTOCOLS  # noqa: E402

@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 from ate_jax import config as cfg
-from ate_jax.config import PROGRAMS
 from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
@@ -60,7 +59,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
     p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache (jax's persistent compilation cache)")
     p.add_argument("--no-shard", action="store_true", help="keep the run on the first device (default: the rollout's episodes spread over all devices where they divide evenly, params replicated)")
-    p.add_argument("--programs", default="auto", choices=PROGRAMS, help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)")
+    p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     add_distributed_args(p)
     args = p.parse_args(argv)

@@ -8,6 +8,7 @@ and one optimisation epoch: the compile doesn't depend on the batch. Prints one 
 (lower = tracing, compile = XLA) and writes them to FILE."""
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -36,7 +37,7 @@ def one_side(env_name: str, algo: str, episodes: int, programs: str) -> dict:
     t0 = time.perf_counter()
     jax.block_until_ready(runner(state, 1))
     return {"env": env_name, "algo": algo, "programs": runner.program, "parts": len(trainer.env.parts), "compile_s": compile_s,
-            "first_iteration_s": time.perf_counter() - t0, "device": jax.devices()[0].device_kind, "cores": __import__("os").cpu_count()}
+            "first_iteration_s": time.perf_counter() - t0, "device": jax.devices()[0].device_kind, "cores": os.cpu_count()}
 
 
 def main() -> None:
