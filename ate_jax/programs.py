@@ -75,6 +75,8 @@ class ChunkRunner:
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
 
     def compile(self, state: TrainState, n: int) -> None:
+        """Compile ahead. Split: `self.compile_seconds` keeps each program's (label, or `update`) trace
+        and compile seconds, each measured in its own thread (they overlap: where the wall time goes)."""
         if self.program == "fused":
             if n not in self._fused:
                 self._fused[n] = self._run.lower(state, n).compile()
@@ -87,18 +89,28 @@ class ChunkRunner:
         # Each thread traces (under the GIL) then compiles (without it) one part's program; the update's
         # thread lowers as soon as every part's output shapes are known, so its compile overlaps theirs.
         shapes = [concurrent.futures.Future() for _ in self._collect]
+        self.compile_seconds: dict[str, dict[str, float]] = {}
+
+        def timed_compile(name: str, lowered, t0: float):
+            traced = time.perf_counter()
+            compiled = lowered.compile()
+            self.compile_seconds[name] = {"trace_s": traced - t0, "compile_s": time.perf_counter() - traced}
+            return compiled
 
         def collect_program(i: int):
+            t0 = time.perf_counter()
             try:
                 lowered = self._collect[i].lower(state)
             except BaseException as e:
                 shapes[i].set_exception(e)
                 raise
             shapes[i].set_result(lowered.out_info)
-            return lowered.compile()
+            return timed_compile(self.part_labels[i], lowered, t0)
 
         def update_program():
-            return self._update.lower(state, [f.result() for f in shapes]).compile()
+            batches = [f.result() for f in shapes]
+            t0 = time.perf_counter()  # after the parts' tracing, which it waits for
+            return timed_compile("update", self._update.lower(state, batches), t0)
 
         with concurrent.futures.ThreadPoolExecutor(len(self._collect) + 1) as pool:
             parts = [pool.submit(collect_program, i) for i in range(len(self._collect))]

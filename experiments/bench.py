@@ -245,7 +245,8 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     t0 = time.perf_counter()
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
-    print(json.dumps({"preset": target.preset, "programs": runner.program, "compiled_s": compile_s}), flush=True)  # kept if a limit cuts the row
+    per_program = getattr(runner, "compile_seconds", {})  # split: each program's trace and compile seconds
+    print(json.dumps({"preset": target.preset, "programs": runner.program, "compiled_s": compile_s, "per_program": per_program}), flush=True)  # kept if a limit cuts the row
     # split programs are each waited for (ChunkRunner timed): an MT5 program runs for seconds, so waiting costs
     # nothing measurable and tells where an iteration's time goes
     timed = runner.program == "split"
@@ -261,6 +262,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "iterations": iterations,
         "init_s": init_s,
         "compile_s": compile_s,
+        "compile_s_per_program": per_program,
         "programs": runner.program,
         "repeats": repeats,
     }
@@ -425,7 +427,10 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         "and the update, compiled in parallel threads (ate_jax.programs). batch per member: env steps per iteration "
         "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
     ]
-    for r in rows:  # split rows: the timed calls waited for each program
+    for r in rows:  # split rows: each program's compile (in its own thread) and the timed calls' seconds by program
+        if r.get("compile_s_per_program"):
+            parts = ", ".join(f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items())
+            lines.append(f"{r['preset']}, trace + compile seconds by program (in parallel threads): {parts}.")
         if r.get("program_s_per_iteration"):
             parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["program_s_per_iteration"].items())
             lines.append(f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}.")

@@ -122,3 +122,14 @@ def test_compile_cache_flag_fills_the_cache_folder(tmp_path):
     (row,) = json.loads((tmp_path / "B.json").read_text())["train"]
     assert _positive(row["compile_s"]) and row["repeats"] == 0 and "wall_s" not in row  # --train-repeats 0: compile only
     assert "| pointmass/te-ppo | te-ppo | 1 | 400 | - (compile only) |" in (tmp_path / "B.md").read_text()
+
+
+def test_split_rows_say_where_compile_and_iteration_go():
+    row = {"preset": "mt5/ate-ppo", "algo": "ate-ppo", "members": 2, "batch_size": 2500, "iterations": 1, "compile_s": 120.0,
+           "programs": "split", "repeats": 1, "wall_s_per_iteration": 25.0, "steps_per_s": 200.0,
+           "compile_s_per_program": {"push": {"trace_s": 7.5, "compile_s": 60.25}, "update": {"trace_s": 2.0, "compile_s": 30.0}},
+           "program_s_per_iteration": {"push": 4.79, "update": 0.1}}
+    text = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [row]))
+    assert "| mt5/ate-ppo | ate-ppo | 2 | 2,500 | 1 | 120.0 (split) | 25 | 200 | 100 |" in text
+    assert "mt5/ate-ppo, trace + compile seconds by program (in parallel threads): push 7.5 + 60.2, update 2 + 30." in text
+    assert "seconds per iteration by program (the timed calls, each program waited for): push 4.79, update 0.1." in text

@@ -152,6 +152,9 @@ def test_timed_split_chunk_reports_each_program_and_changes_nothing():
     trainer = _trainer()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     runner = ChunkRunner(trainer, "split")
+    runner.compile(state, 2)
+    assert sorted(runner.compile_seconds) == ["down+left", "up+right", "update"]
+    assert all(t["trace_s"] > 0 and t["compile_s"] > 0 for t in runner.compile_seconds.values())
     plain = runner(state, 2)
     timed = runner(state, 2, timed=True)
     assert list(runner.seconds) == ["up+right", "down+left", "update"] and all(v > 0 for v in runner.seconds.values())
