@@ -47,6 +47,25 @@ def valid_mask(done: jax.Array) -> jax.Array:
     return (done_before == 0).astype(jnp.float32)
 
 
+def _depending_on(tree, key: jax.Array):
+    """`tree` plus a zero computed from `key`: the same numbers, but every leaf now depends on the key.
+
+    Why: under an outer vmap (a sweep's members) the MJX state's constant leaves (time, warm starts, ...)
+    enter the step scan unbatched and leave it batched, and the scan's batching rule then batches the
+    whole step body a second time. With every leaf batched at entry it batches it once: lowering an MT5
+    physics batch's vmapped rollout took 0.73x the time (2-core CPU, four batches, tools/trace_parts.py: 72.9 -> 53.4 s).
+    """
+    data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    zero = data.ravel()[0] * 0
+
+    def add(x):
+        if not isinstance(x, jax.Array) or jnp.issubdtype(x.dtype, jax.dtypes.prng_key):
+            return x
+        return x | zero.astype(bool) if x.dtype == jnp.bool_ else x + zero.astype(x.dtype)
+
+    return jax.tree.map(add, tree)
+
+
 def rollout(
     networks: Networks,
     params: Params,
@@ -67,7 +86,7 @@ def rollout(
     its devices; None leaves the program as on one device.
     """
     k_reset, k_latent, k_steps = jax.random.split(key, 3)
-    state = constrain(env.reset(k_reset), sharding)
+    state = constrain(_depending_on(env.reset(k_reset), k_reset), sharding)
     embedding = networks.embed(params.encoder, env.task_ids)
     first, total = env.span
 

@@ -159,3 +159,20 @@ def test_timed_split_chunk_reports_each_program_and_changes_nothing():
     timed = runner(state, 2, timed=True)
     assert list(runner.seconds) == ["up+right", "down+left", "update"] and all(v > 0 for v in runner.seconds.values())
     _close(timed, plain, atol=0, rtol=0)  # the same compiled programs, only waited for
+
+
+def test_reset_state_depends_on_the_key_so_a_members_vmap_batches_every_leaf():
+    """rollout._depending_on: the same numbers, and under vmap even a constant leaf comes out batched
+    (so the step scan's carry is batched at entry and its body is batched once, not twice)."""
+    from ate_jax.rollout import _depending_on
+
+    tree = {"time": jnp.zeros(()), "count": jnp.ones(3, jnp.int32), "flag": jnp.asarray([True, False]), "key": jax.random.key(1)}
+    same = _depending_on(tree, jax.random.PRNGKey(7))
+    for name in ("time", "count", "flag"):
+        np.testing.assert_array_equal(same[name], tree[name])
+        assert same[name].dtype == tree[name].dtype
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+    for name in ("time", "count", "flag"):
+        np.testing.assert_array_equal(jax.vmap(lambda k: tree[name], out_axes=None)(keys), tree[name])  # a constant: unbatched
+        with pytest.raises(ValueError, match="out_axes"):  # now batched: vmap refuses to leave it unmapped
+            jax.vmap(lambda k: _depending_on(tree, k)[name], out_axes=None)(keys)

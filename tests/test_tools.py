@@ -120,3 +120,14 @@ def test_the_mt5_iteration_call_is_accepted(capsys):
     assert module == "experiments.bench" and argv[argv.index("--seeds") + 1] == "6"
     assert bench.main(argv + ["--check"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["train"] == ["mt5/ate-ppo/gpu"]
+
+
+def test_trace_parts_lowers_each_part(capsys, monkeypatch):
+    import json
+    import runpy
+
+    monkeypatch.setattr("sys.argv", ["trace_parts.py", "pointmass", "--members", "2"])
+    runpy.run_path("tools/trace_parts.py", run_name="__main__")
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["env"] == "pointmass" and row["members"] == 2 and len(row["lower_s"]) == 1
+    assert row["total_s"] == pytest.approx(sum(row["lower_s"].values())) and row["total_s"] > 0
