@@ -1,7 +1,6 @@
 """Evaluation separate from training: N episodes per task in the JAX env."""
 from __future__ import annotations
 
-import concurrent.futures
 import functools
 import multiprocessing
 from typing import Callable
@@ -12,6 +11,7 @@ import numpy as np
 from flax import struct
 
 from ate_jax.networks import Networks, Params
+from ate_jax.programs import compile_in_order
 from ate_jax.rollout import Batch, concatenate, rollout
 from envs.base import Env
 from envs.wrappers import compose
@@ -62,19 +62,22 @@ def make_evaluate(networks: Networks, env: Env, episodes_per_task: int):
 def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, members: bool = False):
     """`make_evaluate` compiled: `evaluate(params, key, deterministic)`, vmapped over a leading members
     axis of params and keys where `members`. Where the batch has several parts (MT5's physics batches),
-    each part's rollout is a program of its own, the parts compile in parallel threads on the first call
-    and run in turn (as `ate_jax.programs`' split chunks); the result is the one program's."""
+    each part's rollout is a program of its own, the parts compile as `ate_jax.programs.compile_in_order`
+    does on the first call with new argument shapes, and run in turn (as split chunks); the result is the one program's."""
     over_members = (lambda f: jax.vmap(f, in_axes=(0, 0, None))) if members else (lambda f: f)
     parts = compose(env, episodes_per_task).parts
     if len(parts) == 1:
         return jax.jit(over_members(make_evaluate(networks, env, episodes_per_task)))
     rollouts = [jax.jit(over_members(functools.partial(evaluation_rollout, networks, part))) for part in parts]
     summary = jax.jit(jax.vmap(summarise, in_axes=(0, None)) if members else summarise, static_argnums=1)
+    compiled: dict = {}  # the parts' compiled rollouts, by the arguments' shapes, dtypes and shardings
 
     def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
-        with concurrent.futures.ThreadPoolExecutor(len(rollouts)) as pool:
-            batches = [f.result() for f in [pool.submit(r, params, key, deterministic) for r in rollouts]]
-        batch = concatenate(batches, axis=int(members))
+        args = (params, key, deterministic)
+        signature = tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in jax.tree.leaves(args)), jax.tree.structure(args)
+        if signature not in compiled:
+            compiled[signature], _ = compile_in_order([(str(i), lambda done, r=r: r.lower(*args)) for i, r in enumerate(rollouts)])
+        batch = concatenate([program(*args) for program in compiled[signature]], axis=int(members))
         return summary(batch, env.tasks.n_tasks), batch
 
     return evaluate

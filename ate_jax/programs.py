@@ -5,8 +5,8 @@ program. Where the rollout's batch has several `parts` (MT5: four physics batche
 XLA compiles their physics one after the other inside that one program (about 50 s a scene on an H100).
 
 `split`: each part's rollout (`Trainer.collect`) is a program of its own and the update on the
-concatenated rollout (`Trainer.iteration(batch=...)`) another. They are lowered and compiled in
-parallel threads (XLA compiles without the GIL) and run in turn, the host looping over the chunk's
+concatenated rollout (`Trainer.iteration(batch=...)`) another. They are lowered one after another and
+compiled in parallel threads (XLA compiles without the GIL; `compile_in_order`) and run in turn, the host looping over the chunk's
 iterations. Every part draws its noise as a slice of the whole batch's and resets from the whole batch's
 key, so the numbers are the fused program's (tests/test_programs.py). The price is one host round trip
 per part per iteration, which is nothing against an MT5 iteration.
@@ -50,6 +50,33 @@ def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> C
     return lambda state, *args: jax.vmap(lambda s, on, *a: f(s, *a, on))(state, adversary_on, *args)
 
 
+def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[str, dict[str, float]]]:
+    """Programs lowered one at a time, in list order, each compiled in a thread of its own as soon as it
+    is lowered: `lowerings` = [(name, lower(lowered so far) -> jax.stages.Lowered)]. Returns the compiled
+    programs in order and each one's trace and compile seconds, by name.
+
+    Why in order: lowering holds the GIL, so threads gain little by lowering at once, and jax numbers a
+    module's helper functions by what the process has lowered before (jax issue 38828): modules lowered
+    concurrently come out different from run to run and miss the persistent compilation cache. Lowered
+    in a fixed order, a rerun or resume builds the same modules. XLA compiles without the GIL, so the
+    compiles overlap each other and the next lowering."""
+    lowered, seconds = [], {}
+
+    def compile_one(name: str, program, trace_s: float):
+        t0 = time.perf_counter()
+        out = program.compile()
+        seconds[name] = {"trace_s": trace_s, "compile_s": time.perf_counter() - t0}
+        return out
+
+    with concurrent.futures.ThreadPoolExecutor(max(1, len(lowerings))) as pool:
+        futures = []
+        for name, lower in lowerings:
+            t0 = time.perf_counter()
+            lowered.append(lower(lowered))
+            futures.append(pool.submit(compile_one, name, lowered[-1], time.perf_counter() - t0))
+        return [f.result() for f in futures], seconds
+
+
 def _on_one_device(tree) -> bool:
     devices = {d for leaf in jax.tree.leaves(tree) for d in leaf.sharding.device_set}
     return len(devices) == 1
@@ -75,8 +102,8 @@ class ChunkRunner:
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
 
     def compile(self, state: TrainState, n: int) -> None:
-        """Compile ahead. Split: `self.compile_seconds` keeps each program's (label, or `update`) trace
-        and compile seconds, each measured in its own thread (they overlap: where the wall time goes)."""
+        """Compile ahead. Split: the programs compile as `compile_in_order` does, and `self.compile_seconds`
+        keeps each one's (a part's label, or `update`) trace and compile seconds."""
         if self.program == "fused":
             if n not in self._fused:
                 self._fused[n] = self._run.lower(state, n).compile()
@@ -86,36 +113,11 @@ class ChunkRunner:
         if not _on_one_device(state):  # members spread over devices: jit places the rollouts' outputs; compiles serially
             self._split = (self._collect, self._update)
             return
-        # Each thread traces (under the GIL) then compiles (without it) one part's program; the update's
-        # thread lowers as soon as every part's output shapes are known, so its compile overlaps theirs.
-        shapes = [concurrent.futures.Future() for _ in self._collect]
-        self.compile_seconds: dict[str, dict[str, float]] = {}
-
-        def timed_compile(name: str, lowered, t0: float):
-            traced = time.perf_counter()
-            compiled = lowered.compile()
-            self.compile_seconds[name] = {"trace_s": traced - t0, "compile_s": time.perf_counter() - traced}
-            return compiled
-
-        def collect_program(i: int):
-            t0 = time.perf_counter()
-            try:
-                lowered = self._collect[i].lower(state)
-            except BaseException as e:
-                shapes[i].set_exception(e)
-                raise
-            shapes[i].set_result(lowered.out_info)
-            return timed_compile(self.part_labels[i], lowered, t0)
-
-        def update_program():
-            batches = [f.result() for f in shapes]
-            t0 = time.perf_counter()  # after the parts' tracing, which it waits for
-            return timed_compile("update", self._update.lower(state, batches), t0)
-
-        with concurrent.futures.ThreadPoolExecutor(len(self._collect) + 1) as pool:
-            parts = [pool.submit(collect_program, i) for i in range(len(self._collect))]
-            update = pool.submit(update_program)
-            self._split = ([f.result() for f in parts], update.result())
+        lowerings = [(label, lambda done, c=c: c.lower(state)) for label, c in zip(self.part_labels, self._collect)]
+        # the update is lowered from the parts' output shapes (it would trace them again from the state)
+        lowerings.append(("update", lambda done: self._update.lower(state, [lowered.out_info for lowered in done])))
+        compiled, self.compile_seconds = compile_in_order(lowerings)
+        self._split = (compiled[:-1], compiled[-1])
 
     def __call__(self, state: TrainState, n: int, timed: bool = False) -> tuple[TrainState, Metrics]:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`

@@ -430,7 +430,7 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
     for r in rows:  # split rows: each program's compile (in its own thread) and the timed calls' seconds by program
         if r.get("compile_s_per_program"):
             parts = ", ".join(f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items())
-            lines.append(f"{r['preset']}, trace + compile seconds by program (in parallel threads): {parts}.")
+            lines.append(f"{r['preset']}, trace (one program after another) + compile (in parallel threads) seconds by program: {parts}.")
         if r.get("program_s_per_iteration"):
             parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["program_s_per_iteration"].items())
             lines.append(f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}.")

@@ -131,5 +131,5 @@ def test_split_rows_say_where_compile_and_iteration_go():
            "program_s_per_iteration": {"push": 4.79, "update": 0.1}}
     text = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [row]))
     assert "| mt5/ate-ppo | ate-ppo | 2 | 2,500 | 1 | 120.0 (split) | 25 | 200 | 100 |" in text
-    assert "mt5/ate-ppo, trace + compile seconds by program (in parallel threads): push 7.5 + 60.2, update 2 + 30." in text
+    assert "mt5/ate-ppo, trace (one program after another) + compile (in parallel threads) seconds by program: push 7.5 + 60.2, update 2 + 30." in text
     assert "seconds per iteration by program (the timed calls, each program waited for): push 4.79, update 0.1." in text

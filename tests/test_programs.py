@@ -176,3 +176,24 @@ def test_reset_state_depends_on_the_key_so_a_members_vmap_batches_every_leaf():
         np.testing.assert_array_equal(jax.vmap(lambda k: tree[name], out_axes=None)(keys), tree[name])  # a constant: unbatched
         with pytest.raises(ValueError, match="out_axes"):  # now batched: vmap refuses to leave it unmapped
             jax.vmap(lambda k: _depending_on(tree, k)[name], out_axes=None)(keys)
+
+
+def test_compile_in_order_lowers_one_at_a_time_in_list_order():
+    import threading
+
+    from ate_jax.programs import compile_in_order
+
+    seen = []
+
+    def lowering(name, f):
+        def lower(done):
+            seen.append((name, len(done), threading.get_ident()))  # the programs lowered before this one
+            return jax.jit(f).lower(jnp.ones(3))
+        return name, lower
+
+    programs, seconds = compile_in_order([lowering("double", lambda x: 2 * x), lowering("square", lambda x: x * x), lowering("sum", jnp.sum)])
+    assert [(n, k) for n, k, _ in seen] == [("double", 0), ("square", 1), ("sum", 2)]
+    assert {t for _, _, t in seen} == {threading.get_ident()}  # lowered in the calling thread, never two at once
+    np.testing.assert_allclose(programs[1](jnp.full(3, 3.0)), 9.0)
+    assert float(programs[2](jnp.ones(3))) == 3.0
+    assert sorted(seconds) == ["double", "square", "sum"] and all(t["compile_s"] > 0 for t in seconds.values())
