@@ -73,7 +73,7 @@ def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, membe
     compiled: dict = {}  # the parts' compiled rollouts, by the arguments' shapes, dtypes and shardings
 
     def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
-        args = (params, key, deterministic)
+        args = (params, key, jnp.asarray(deterministic))  # compiled programs take arrays, not Python bools
         signature = tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in jax.tree.leaves(args)), jax.tree.structure(args)
         if signature not in compiled:
             compiled[signature], _ = compile_in_order([(str(i), lambda done, r=r: r.lower(*args)) for i, r in enumerate(rollouts)])

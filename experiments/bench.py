@@ -427,7 +427,7 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         "and the update, compiled in parallel threads (ate_jax.programs). batch per member: env steps per iteration "
         "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
     ]
-    for r in rows:  # split rows: each program's compile (in its own thread) and the timed calls' seconds by program
+    for r in rows:  # split rows: each program's trace and compile seconds, and the timed calls' seconds by program
         if r.get("compile_s_per_program"):
             parts = ", ".join(f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items())
             lines.append(f"{r['preset']}, trace (one program after another) + compile (in parallel threads) seconds by program: {parts}.")

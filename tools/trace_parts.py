@@ -29,7 +29,7 @@ def main() -> None:
     from envs import registry
 
     env = registry.make(a.env)
-    config = preset(f"mt5/ate-ppo" if a.env == "mt5" else f"{a.env}/ate-ppo")
+    config = preset("mt5/ate-ppo" if a.env == "mt5" else f"{a.env}/ate-ppo")
     config = config.replace(env=a.env, batch_size=env.tasks.n_tasks * env.max_episode_steps, opt_epochs=1)
     trainer = make_trainer(config, env)
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
@@ -37,7 +37,7 @@ def main() -> None:
         state = _stack([state] * a.members)
     for _ in range(a.repeats):
         seconds = {}
-        for i, part in enumerate(trainer.env.parts):  # a fresh jit each time: nothing is reused from a cache
+        for i, part in enumerate(trainer.env.parts):  # a fresh jit per part (jax keeps nested functions' traces within a process: --repeats shows how much)
             program = jax.jit(_per_member(lambda x, on, p=part: trainer.collect(x, p), a.members > 0, None))
             t0 = time.perf_counter()
             program.lower(state)
