@@ -50,6 +50,14 @@ def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> C
     return lambda state, *args: jax.vmap(lambda s, on, *a: f(s, *a, on))(state, adversary_on, *args)
 
 
+def collect_program(trainer: Trainer, part, members: bool = False) -> Callable:
+    """state -> `part`'s rollout (`Trainer.collect`); over a leading members axis where `members`, the env
+    stepping every member's envs as one batch (traced once, not batched over members)."""
+    if not members:
+        return lambda state: trainer.collect(state, part)
+    return lambda state: trainer.collect(state, part, members=jax.tree.leaves(state)[0].shape[0])
+
+
 def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[str, dict[str, float]]]:
     """Programs lowered one at a time, in list order, each compiled in a thread of its own as soon as it
     is lowered: `lowerings` = [(name, lower(lowered so far) -> jax.stages.Lowered)]. Returns the compiled
@@ -96,7 +104,7 @@ class ChunkRunner:
             self._fused: dict[int, Callable] = {}
         else:
             parts = trainer.env.parts
-            self._collect = [jax.jit(_per_member(lambda x, on, p=p: trainer.collect(x, p), members, adversary_on)) for p in parts]
+            self._collect = [jax.jit(collect_program(trainer, p, members)) for p in parts]
             self._update = jax.jit(_per_member(lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on))
             self._split: tuple[list[Callable], Callable] | None = None
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]

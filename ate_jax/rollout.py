@@ -75,6 +75,7 @@ def rollout(
     sample_action: bool | jax.Array = True,
     latent_override: jax.Array | None = None,
     sharding=None,
+    members: int = 0,
 ) -> Batch:
     """Runs one episode in each of env.n_envs slots (of a batch, or of one of its `parts`).
 
@@ -84,31 +85,40 @@ def rollout(
     `latent_override` [E, D] replaces the latent (analysis). `sharding` (a NamedSharding of the
     episode axis, `ate_jax.distributed.env_sharding`): the env state and the Batch are spread over
     its devices; None leaves the program as on one device.
+    `members` = M > 0: params and key carry a leading axis of M sweep members, and so does the Batch;
+    the numbers are those of `jax.vmap` over members, but the env steps all M x E envs as one batch, so
+    the MJX step is traced once and never batched over members (a third less tracing for MT5's parts).
     """
-    k_reset, k_latent, k_steps = jax.random.split(key, 3)
-    state = constrain(_depending_on(env.reset(k_reset), k_reset), sharding)
-    embedding = networks.embed(params.encoder, env.task_ids)
+    per_member = (lambda f, in_axes=0: jax.vmap(f, in_axes=in_axes)) if members else (lambda f, in_axes=0: f)
+    # [M, E, ..] <-> [M * E, ..] between the policy's view (per member) and the env's (one batch); no -1:
+    # MJX has empty leaves
+    flat = (lambda t: jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), t)) if members else (lambda t: t)
+    unflat = (lambda t: jax.tree.map(lambda x: x.reshape((members, x.shape[0] // members) + x.shape[1:]), t)) if members else (lambda t: t)
+    k_reset, k_latent, k_steps = per_member(lambda k: tuple(jax.random.split(k, 3)))(key)
+    state = constrain(_depending_on(flat(per_member(env.reset)(k_reset)), k_reset), sharding)
+    embedding = per_member(networks.embed, (0, None))(params.encoder, env.task_ids)
     first, total = env.span
 
     def normal(k, like: jax.Array) -> jax.Array:
         """Noise drawn for the whole batch, this part's rows kept: a part's rollout is its slice of the whole one."""
         return jax.random.normal(k, (total,) + like.shape[1:], like.dtype)[first : first + like.shape[0]]
 
-    noise = normal(k_latent, embedding.mean) * jnp.asarray(sample_latent, embedding.mean.dtype)
+    noise = per_member(normal)(k_latent, embedding.mean) * jnp.asarray(sample_latent, embedding.mean.dtype)
     latent = embedding.mean + embedding.std * noise
     if latent_override is not None:
         latent = latent_override
 
     def step(state, step_key):
-        dist = networks.act(params.policy, state.obs, latent)
-        action = dist.mean + dist.std * normal(step_key, dist.mean) * jnp.asarray(sample_action, dist.mean.dtype)
-        next_state = constrain(env.step(state, action), sharding)
-        out = _StepOut(state.obs, action, next_state.reward, next_state.terminated, next_state.truncated, next_state.success)
+        obs = unflat(state.obs)
+        dist = per_member(networks.act)(params.policy, obs, latent)
+        action = dist.mean + dist.std * per_member(normal)(step_key, dist.mean) * jnp.asarray(sample_action, dist.mean.dtype)
+        next_state = constrain(env.step(state, flat(action)), sharding)
+        out = _StepOut(obs, action, *unflat((next_state.reward, next_state.terminated, next_state.truncated, next_state.success)))
         return next_state, out
 
-    keys = jax.random.split(k_steps, env.max_episode_steps)
-    _, traj = jax.lax.scan(step, state, keys)
-    traj = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), traj)  # [T, E, ..] -> [E, T, ..]
+    keys = per_member(lambda k: jax.random.split(k, env.max_episode_steps))(k_steps)
+    _, traj = jax.lax.scan(step, state, jnp.swapaxes(keys, 0, 1) if members else keys)
+    traj = jax.tree.map(lambda x: jnp.moveaxis(x, 0, 2 if members else 1), traj)  # [T, (M,) E, ..] -> [(M,) E, T, ..]
     valid = valid_mask(traj.terminated | traj.truncated)
     batch = Batch(
         obs=traj.obs,
@@ -118,7 +128,7 @@ def rollout(
         terminated=traj.terminated & (valid > 0),
         truncated=traj.truncated & (valid > 0),
         success=traj.success & (valid > 0),
-        task_id=env.task_ids,
+        task_id=jnp.broadcast_to(env.task_ids, latent.shape[:-1]),
         latent=latent,
         latent_noise=noise,
     )

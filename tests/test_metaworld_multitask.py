@@ -111,19 +111,24 @@ def test_shared_physics_batch_equals_one_batch_per_task():
     assert not np.allclose(obs[0, 4:7], obs[2, 4:7])  # the two tasks observe different handle sites
 
 
-def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes):
+@pytest.mark.parametrize("members", [False, True])
+def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes, members):
     """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on
-    two push scenes kept in two batches; one iteration equals the fused program's."""
+    two push scenes kept in two batches; one iteration equals the fused program's. With members (a
+    sweep's), the split rollouts step both members' envs as one MJX batch, the fused program vmaps."""
     from ate_jax.programs import ChunkRunner
+    from ate_jax.sweep import _stack
 
     apart = MultiSceneTasks(two_scenes.scenes, max_episode_steps=SHORT, physics_batches="task")
     config = preset("mt5/ate-ppo").replace(batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1, baseline="mlp")
     trainer = make_trainer(config, apart)
     assert len(trainer.env.parts) == 2
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
-    split = ChunkRunner(trainer)
+    init = jax.jit(trainer.init)
+    state = _stack([init(jax.random.PRNGKey(0)), init(jax.random.PRNGKey(1))]) if members else init(jax.random.PRNGKey(0))
+    split = ChunkRunner(trainer, members=members)
     assert split.program == "split"
-    got, want = split(state, 1), ChunkRunner(trainer, "fused")(state, 1)
+    got, want = split(state, 1), ChunkRunner(trainer, "fused", members=members)(state, 1)
+    assert got[1].train_return.shape == ((2, 1, 2) if members else (1, 2))  # [members,] iterations, tasks
     np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(want[1].train_return), rtol=1e-5, atol=1e-5)
     for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)

@@ -23,7 +23,7 @@ def main() -> None:
     import jax
 
     from ate_jax.config import preset
-    from ate_jax.programs import _per_member
+    from ate_jax.programs import collect_program
     from ate_jax.sweep import _stack
     from ate_jax.train import make_trainer
     from envs import registry
@@ -38,7 +38,7 @@ def main() -> None:
     for _ in range(a.repeats):
         seconds = {}
         for i, part in enumerate(trainer.env.parts):  # a fresh jit per part (jax keeps nested functions' traces within a process: --repeats shows how much)
-            program = jax.jit(_per_member(lambda x, on, p=part: trainer.collect(x, p), a.members > 0, None))
+            program = jax.jit(collect_program(trainer, part, a.members > 0))
             t0 = time.perf_counter()
             program.lower(state)
             seconds[getattr(part, "label", f"part {i}")] = round(time.perf_counter() - t0, 2)
