@@ -17,6 +17,7 @@ devices (`Trainer.env_sharding`), else fused.
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import time
 from typing import Callable
 
@@ -48,14 +49,6 @@ def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> C
     if adversary_on is None:
         return jax.vmap(lambda state, *args: f(state, *args, None))
     return lambda state, *args: jax.vmap(lambda s, on, *a: f(s, *a, on))(state, adversary_on, *args)
-
-
-def collect_program(trainer: Trainer, part, members: bool = False) -> Callable:
-    """state -> `part`'s rollout (`Trainer.collect`); over a leading members axis where `members`, the env
-    stepping every member's envs as one batch (traced once, not batched over members)."""
-    if not members:
-        return lambda state: trainer.collect(state, part)
-    return lambda state: trainer.collect(state, part, members=jax.tree.leaves(state)[0].shape[0])
 
 
 def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[str, dict[str, float]]]:
@@ -99,12 +92,14 @@ class ChunkRunner:
     def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None):
         self.program = resolve_programs(trainer, programs)
         self._members = members
+        self.compile_seconds: dict[str, dict[str, float]] = {}  # split: filled by compile
         if self.program == "fused":
             self._run = jax.jit(lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s), static_argnums=1)
             self._fused: dict[int, Callable] = {}
         else:
             parts = trainer.env.parts
-            self._collect = [jax.jit(collect_program(trainer, p, members)) for p in parts]
+            # members: the env steps every member's envs as one batch (Trainer.collect), not vmapped
+            self._collect = [jax.jit(functools.partial(trainer.collect, part=p, members=members)) for p in parts]
             self._update = jax.jit(_per_member(lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on))
             self._split: tuple[list[Callable], Callable] | None = None
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]

@@ -75,7 +75,7 @@ def rollout(
     sample_action: bool | jax.Array = True,
     latent_override: jax.Array | None = None,
     sharding=None,
-    members: int = 0,
+    members: bool = False,
 ) -> Batch:
     """Runs one episode in each of env.n_envs slots (of a batch, or of one of its `parts`).
 
@@ -85,7 +85,7 @@ def rollout(
     `latent_override` [E, D] replaces the latent (analysis). `sharding` (a NamedSharding of the
     episode axis, `ate_jax.distributed.env_sharding`): the env state and the Batch are spread over
     its devices; None leaves the program as on one device.
-    `members` = M > 0: params and key carry a leading axis of M sweep members, and so does the Batch;
+    `members`: params and key carry a leading axis of M sweep members, and so does the Batch;
     the numbers are those of `jax.vmap` over members, but the env steps all M x E envs as one batch, so
     the MJX step is traced once and never batched over members (a third less tracing for MT5's parts).
     """
@@ -93,7 +93,8 @@ def rollout(
     # [M, E, ..] <-> [M * E, ..] between the policy's view (per member) and the env's (one batch); no -1:
     # MJX has empty leaves
     flat = (lambda t: jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), t)) if members else (lambda t: t)
-    unflat = (lambda t: jax.tree.map(lambda x: x.reshape((members, x.shape[0] // members) + x.shape[1:]), t)) if members else (lambda t: t)
+    m = key.shape[0]  # members, where members
+    unflat = (lambda t: jax.tree.map(lambda x: x.reshape((m, x.shape[0] // m) + x.shape[1:]), t)) if members else (lambda t: t)
     k_reset, k_latent, k_steps = per_member(lambda k: tuple(jax.random.split(k, 3)))(key)
     state = constrain(_depending_on(flat(per_member(env.reset)(k_reset)), k_reset), sharding)
     embedding = per_member(networks.embed, (0, None))(params.encoder, env.task_ids)

@@ -394,14 +394,14 @@ class Trainer:
         keys = jax.random.split(state.key, 2 + N_UPDATE_KEYS * n_slices)
         return keys[0], keys[1], keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
 
-    def collect(self, state: TrainState, part, members: int = 0) -> Batch:
+    def collect(self, state: TrainState, part, members: bool = False) -> Batch:
         """The iteration's rollout on `part`, one of `self.env.parts` (its slice of the whole rollout).
-        `members` = M > 0: `state` holds M stacked members, and the rollout is `jax.vmap`'s over them,
+        `members`: `state` holds stacked members, and the rollout is `jax.vmap`'s over them,
         with the env stepping all members' envs as one batch (`rollout`'s members)."""
         if not members:
             return rollout(self.networks, state.params, part, self.iteration_keys(state)[1])
         k_roll = jax.vmap(lambda s: self.iteration_keys(s)[1])(state)
-        return rollout(self.networks, state.params, part, k_roll, members=members)
+        return rollout(self.networks, state.params, part, k_roll, members=True)
 
     def iteration(self, state: TrainState, adversary_on: jax.Array | None = None, batch: Batch | None = None) -> tuple[TrainState, Metrics]:
         """Rollout of rollouts_per_iteration * batch_size env steps, then `update_on_batch` per slice.

@@ -245,7 +245,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     t0 = time.perf_counter()
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
-    per_program = getattr(runner, "compile_seconds", {})  # split: each program's trace and compile seconds
+    per_program = runner.compile_seconds  # split: each program's trace and compile seconds
     print(json.dumps({"preset": target.preset, "programs": runner.program, "compiled_s": compile_s, "per_program": per_program}), flush=True)  # kept if a limit cuts the row
     # split programs are each waited for (ChunkRunner timed): an MT5 program runs for seconds, so waiting costs
     # nothing measurable and tells where an iteration's time goes

@@ -7,6 +7,7 @@ ENV (default mt5) with its ATE-PPO paper preset cut to one episode per task; --m
 program over N stacked members as a sweep builds it, 0 lowers the plain single-run program. Prints one JSON line
 per repeat: each part's seconds and their total."""
 import argparse
+import functools
 import json
 import time
 
@@ -23,7 +24,6 @@ def main() -> None:
     import jax
 
     from ate_jax.config import preset
-    from ate_jax.programs import collect_program
     from ate_jax.sweep import _stack
     from ate_jax.train import make_trainer
     from envs import registry
@@ -38,7 +38,7 @@ def main() -> None:
     for _ in range(a.repeats):
         seconds = {}
         for i, part in enumerate(trainer.env.parts):  # a fresh jit per part (jax keeps nested functions' traces within a process: --repeats shows how much)
-            program = jax.jit(collect_program(trainer, part, a.members > 0))
+            program = jax.jit(functools.partial(trainer.collect, part=part, members=a.members > 0))
             t0 = time.perf_counter()
             program.lower(state)
             seconds[getattr(part, "label", f"part {i}")] = round(time.perf_counter() - t0, 2)
