@@ -40,36 +40,41 @@ def summarise_episodes(returns, success, lengths) -> EvalResult:
     )
 
 
-def evaluation_rollout(networks: Networks, batched, params: Params, key: jax.Array, deterministic) -> Batch:
+def evaluation_rollout(networks: Networks, batched, params: Params, key: jax.Array, deterministic, members: bool = False) -> Batch:
     """One episode per slot of `batched` (a composed batch, or one of its parts); deterministic (a
     bool, may be traced: one compile serves both modes): encoder mean and policy mean action;
-    otherwise latent and actions are sampled as in training."""
+    otherwise latent and actions are sampled as in training. `members`: as `rollout`'s (a leading
+    members axis of params, key and the Batch; the env steps every member's episodes as one batch)."""
     sample = jnp.logical_not(deterministic)
-    return rollout(networks, params, batched, key, sample_latent=sample, sample_action=sample)
+    return rollout(networks, params, batched, key, sample_latent=sample, sample_action=sample, members=members)
 
 
-def make_evaluate(networks: Networks, env: Env, episodes_per_task: int):
-    """A jittable `evaluate(params, key, deterministic) -> (EvalResult, Batch)` (`evaluation_rollout`)."""
+def _summary(members: bool):
+    return jax.vmap(summarise, in_axes=(0, None)) if members else summarise
+
+
+def make_evaluate(networks: Networks, env: Env, episodes_per_task: int, members: bool = False):
+    """A jittable `evaluate(params, key, deterministic) -> (EvalResult, Batch)` (`evaluation_rollout`);
+    `members`: equal to `jax.vmap` of it over params and key, with the env traced once, unbatched."""
     batched = compose(env, episodes_per_task)
 
     def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
-        batch = evaluation_rollout(networks, batched, params, key, deterministic)
-        return summarise(batch, env.tasks.n_tasks), batch
+        batch = evaluation_rollout(networks, batched, params, key, deterministic, members)
+        return _summary(members)(batch, env.tasks.n_tasks), batch
 
     return evaluate
 
 
 def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, members: bool = False):
-    """`make_evaluate` compiled: `evaluate(params, key, deterministic)`, vmapped over a leading members
-    axis of params and keys where `members`. Where the batch has several parts (MT5's physics batches),
+    """`make_evaluate` compiled: `evaluate(params, key, deterministic)`, over a leading members
+    axis of params and keys where `members` (as `jax.vmap` of it, the env traced once). Where the batch has several parts (MT5's physics batches),
     each part's rollout is a program of its own, the parts compile as `ate_jax.programs.compile_in_order`
     does on the first call with new argument shapes, and run in turn (as split chunks); the result is the one program's."""
-    over_members = (lambda f: jax.vmap(f, in_axes=(0, 0, None))) if members else (lambda f: f)
     parts = compose(env, episodes_per_task).parts
     if len(parts) == 1:
-        return jax.jit(over_members(make_evaluate(networks, env, episodes_per_task)))
-    rollouts = [jax.jit(over_members(functools.partial(evaluation_rollout, networks, part))) for part in parts]
-    summary = jax.jit(jax.vmap(summarise, in_axes=(0, None)) if members else summarise, static_argnums=1)
+        return jax.jit(make_evaluate(networks, env, episodes_per_task, members))
+    rollouts = [jax.jit(functools.partial(evaluation_rollout, networks, part, members=members)) for part in parts]
+    summary = jax.jit(_summary(members), static_argnums=1)
     compiled: dict = {}  # the parts' compiled rollouts, by the arguments' shapes, dtypes and shardings
 
     def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:

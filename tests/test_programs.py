@@ -130,12 +130,15 @@ def test_auto_splits_only_a_batch_of_several_parts_on_an_unsharded_env_axis():
 
 
 @pytest.mark.parametrize("members", [False, True])
-def test_evaluation_per_part_equals_the_one_program(members):
+@pytest.mark.parametrize("env_parts", [2, 1])
+def test_evaluation_per_part_equals_the_one_program(members, env_parts):
+    """Split over parts or not, members stepped as one flat env batch equal jax.vmap over members."""
     from ate_jax.evaluate import evaluate_program, make_evaluate
     from ate_jax.sweep import _stack
 
-    trainer = _trainer()
+    trainer = _trainer() if env_parts == 2 else make_trainer(preset("pointmass/ate-ppo").replace(batch_size=400), PointMass())
     env, nets = trainer.base_env, trainer.networks
+    assert len(compose(env, 3).parts) == env_parts
     params = trainer.init(jax.random.PRNGKey(0)).params
     key = jax.random.PRNGKey(5)
     one = jax.jit(make_evaluate(nets, env, 3))
