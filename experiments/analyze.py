@@ -78,8 +78,9 @@ class RunAnalyzer:
         return report
 
 
-def load_run(run: Path):
-    """(trainer, params, seed) of a run folder's latest checkpoint; CheckpointError / ValueError on bad input."""
+def load_run(run: Path, flag: str = "--run"):
+    """(trainer, params, seed) of a run folder's latest checkpoint; CheckpointError / ValueError on bad
+    input, naming the folder by the command line's `flag`."""
     import jax
 
     from ate_jax import checkpoint
@@ -87,7 +88,7 @@ def load_run(run: Path):
     from ate_jax.train import make_trainer
     from experiments.train import build_env
 
-    _, config, seed = read_run_config(run, "--run")
+    _, config, seed = read_run_config(run, flag)
     trainer = make_trainer(config, build_env(config))
     like = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
     state, _ = checkpoint.restore(run / "checkpoints", like, {"env": config.env, "algo": config.algo, "seed": seed})

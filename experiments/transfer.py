@@ -76,7 +76,7 @@ def plan(args):
 
     registry.check_env_name(args.task)
     source_dir = Path(args.source)
-    src_trainer, src_params, src_seed = load_run(source_dir)
+    src_trainer, src_params, src_seed = load_run(source_dir, "--from")
     config = target_config(src_trainer.config, args.task, args.epochs, args.overrides)
     env = build_env(config)
     src_env = src_trainer.base_env

@@ -77,3 +77,12 @@ def test_transfer_cli_fine_tunes_every_seed_from_the_source(tmp_path, capsys):
     assert transfer.main(["--from", str(source), "--task", "navigation", "--out", str(tmp_path / "nav")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --task navigation: obs / action sizes 2 / 2, the source's 3 / 2") and "\n" not in err, err
+
+
+def test_a_source_that_is_not_a_run_folder_is_named_by_its_flag(tmp_path, capsys):
+    from experiments import transfer
+
+    for source, why in ((tmp_path / "missing", "not a folder"), (tmp_path, "no config.json")):
+        assert transfer.main(["--from", str(source), "--task", "push-wall"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"error: --from {source}: {why}") and "\n" not in err, err
