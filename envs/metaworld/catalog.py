@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import importlib
 
+from envs.metaworld.solver_loop import SOLVER_LOOPS, check_solver_loop
+
 # name -> (module, class) of the task description in envs/metaworld/tasks/
 TASKS: dict[str, tuple[str, str]] = {
     "push": ("envs.metaworld.tasks.push", "Push"),
@@ -20,7 +22,7 @@ TRANSFER = ("push-wall", "coffee-button", "push-back", "faucet-open")
 # goal variations per task by default: the paper trains MT5 on one per task and
 # transfers to 50 (metaworld's MT1 train tasks)
 DEFAULT_VARIATIONS = {**{name: 1 for name in MT5}, **{name: 50 for name in TRANSFER}}
-OPTIONS = {"n_variations": int, "variation_seed": int}
+OPTIONS = {"n_variations": int, "variation_seed": int, "solver_loop": SOLVER_LOOPS}  # solver_loop: envs.metaworld.solver_loop
 # mt5 also takes physics_batches, which consecutive tasks share one physics batch (envs.metaworld.multitask):
 # plan (default: tasks of one collision plan, the windows), scene (tasks of one XML under the union of their
 # plans: the drawers too), task (none)
@@ -41,19 +43,20 @@ def task(name: str):
     return getattr(importlib.import_module(module), cls)()
 
 
-def make_task(name: str, n_variations: int | None = None, variation_seed: int = 0):
+def make_task(name: str, n_variations: int | None = None, variation_seed: int = 0, solver_loop: str = "while"):
     """One task; its task ids are its goal variations (metaworld's MT1 tasks), `n_variations` of them
     (default: DEFAULT_VARIATIONS)."""
     from envs.metaworld.sawyer import SawyerEnv
 
     n = DEFAULT_VARIATIONS[name] if n_variations is None else n_variations
     check_options(n, variation_seed)
-    return SawyerEnv(task(name), n_variations=n, variation_seed=variation_seed)
+    check_solver_loop(solver_loop)
+    return SawyerEnv(task(name), n_variations=n, variation_seed=variation_seed, solver_loop=solver_loop)
 
 
-def make_mt5(n_variations: int = 1, variation_seed: int = 0, physics_batches: str = "plan"):
+def make_mt5(n_variations: int = 1, variation_seed: int = 0, physics_batches: str = "plan", solver_loop: str = "while"):
     """MT5: five tasks, each episode on one of its task's first `n_variations` variations (the paper: 1)."""
     from envs.metaworld.multitask import MultiSceneTasks
 
     check_options(n_variations, variation_seed)
-    return MultiSceneTasks(tuple(make_task(name, n_variations, variation_seed) for name in MT5), physics_batches=physics_batches)
+    return MultiSceneTasks(tuple(make_task(name, n_variations, variation_seed, solver_loop) for name in MT5), physics_batches=physics_batches)

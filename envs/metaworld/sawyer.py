@@ -19,6 +19,7 @@ from flax import struct
 
 from envs.base import EnvState, TaskSet
 from envs.metaworld.scene import CollisionPlan, make_mjx_ready
+from envs.metaworld.solver_loop import fixed_iterations
 
 FRAME_SKIP = 5
 ACTION_SCALE = 0.01  # mocap displacement per unit action, metaworld's 1/100
@@ -203,6 +204,7 @@ class SawyerEnv:
     max_episode_steps: int = MAX_PATH_LENGTH
     obs_size: int = 39
     action_size: int = 4
+    solver_loop: str = "while"  # MJX's solver loop: while (as MJX has it) or scan (envs.metaworld.solver_loop)
 
     # ---- host-side constants, built once
     @cached_property
@@ -322,7 +324,8 @@ class SawyerEnv:
         data = data.replace(mocap_pos=mocap[None], ctrl=jnp.stack([action[3], -action[3]]))
         model = self.mjx_model.replace(body_pos=sim.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
-            data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(model, d), data)
+            with fixed_iterations(self.solver_loop, self.model.opt.iterations):
+                data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(model, d), data)
             data = post_step_positions(model, data)
         r = self._readout(state.task_id, data, sim.prev_obs, sim.target_pos)
         sim = sim.replace(data=data, prev_obs=r.frame)
@@ -364,7 +367,7 @@ class SharedModelScenes(SawyerEnv):
             raise ValueError(f"{names}: tasks on one physics batch need the same collision plan (one model)")
         first = members[0]
         n = sum(m.n_variations for m in members)
-        return cls(first.task, n, first.variation_seed, first.max_episode_steps, first.obs_size, first.action_size, members)
+        return cls(first.task, n, first.variation_seed, first.max_episode_steps, first.obs_size, first.action_size, first.solver_loop, members)
 
     @cached_property
     def _member_of(self) -> jax.Array:
