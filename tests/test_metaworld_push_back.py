@@ -53,7 +53,7 @@ def test_scene_facts_the_port_relies_on():
     np.testing.assert_allclose(m.body_inertia[ids.body("obj")], [1e5, 1e5, 1e5])  # it does not turn
     assert ids.joint_qpos("objjoint") == 9  # metaworld's _set_obj_xyz writes qpos[9:12]
     assert m.npair == 4 + 1  # 4 fingers x block, block x table top
-    assert m.opt.iterations == 5 and m.opt.ls_iterations == 10
+    assert m.opt.iterations == 5 and m.opt.ls_iterations == 6
 
 
 def test_reset_matches_native(mjx_env):

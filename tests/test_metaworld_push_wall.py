@@ -60,7 +60,7 @@ def test_scene_facts_the_port_relies_on():
     np.testing.assert_allclose(m.geom_pos[puck], [0.0, 0.0, 0.0])  # geom xpos == body xpos
     assert ids.joint_qpos("objjoint") == 9  # metaworld's _set_obj_xyz writes qpos[9:12]
     assert m.npair == 4 * 2 + 2  # 4 fingers x (puck, wall), puck x table, puck x wall
-    assert m.opt.iterations == 5 and m.opt.ls_iterations == 10
+    assert m.opt.iterations == 5 and m.opt.ls_iterations == 6
 
 
 def test_quaternion_is_scipys():

@@ -6,6 +6,7 @@
     python tools/diet_checks.py handle-arms drawer-close 64 0  # fingers x whole U handle vs the bar alone: slots, rows, ms
     python tools/diet_checks.py window-pairs window-open 64 0  # fingers / gripper base x all 3 handle capsules vs those touched
     python tools/diet_checks.py drawer-union drawer-open 64 5  # drawer-open under its own plan vs drawer-close's
+    python tools/diet_checks.py line-search drawer-close 64 5  # line-search iterations 10 / 6 (LS_ITERATION_CHOICES=10,6,4): ms, parity
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -175,7 +176,17 @@ def drawer_union(name: str, n: int, variations: int) -> list[dict]:
     return compare_plans(name, {"own plan": lambda plan: plan, "drawer-close's plan": lambda plan: drawer.DrawerClose().plan}, n, variations)
 
 
-PLAN_CHECKS = {"condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs, "drawer-union": drawer_union}  # compare_plans checks
+def line_search(name: str, n: int, variations: int) -> list[dict]:
+    """The task's plan with 10 line-search iterations (as before) against 6 (LS_ITERATION_CHOICES, or what
+    the plan has): under vmap MJX computes every line-search iteration for every env (a converged one's
+    are no-op selects), so they cost whether needed or not."""
+    counts = [int(k) for k in os.environ.get("LS_ITERATION_CHOICES", "10,6").split(",")]
+    return compare_plans(name, {f"ls_iterations {k}": (lambda plan, k=k: dataclasses.replace(plan, ls_iterations=k)) for k in counts}, n, variations)
+
+
+PLAN_CHECKS = {  # compare_plans checks
+    "condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs, "drawer-union": drawer_union, "line-search": line_search,
+}
 
 if __name__ == "__main__":
     what, *rest = sys.argv[1:]

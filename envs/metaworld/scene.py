@@ -17,7 +17,12 @@ candidate pairs through high-vertex meshes. The surgery:
    condim, mean solref / solimp, max margin / gap).
 4. Solver iterations are cut from 50 / 50 (Newton, line search) to the
    task's `iterations` / `ls_iterations`: with a handful of contacts Newton
-   converges in a few iterations, and MJX unrolls every one.
+   converges in a few iterations, and MJX unrolls every one. The line search
+   runs 6 steps (10 before): under vmap every env computes all of them, and on
+   all nine scenes the expert's first successes and the obs gaps to native are
+   those of 10 but one success a step nearer native (push-wall), for a solver
+   stage 0.67-0.98x as long (`python tools/diet_checks.py line-search TASK 64 5`;
+   BENCHMARKS.md).
 5. Optionally (`fold_finger_margin`), each finger box collides through a
    massless copy with its 1 mm margin folded into its size (margin 0; the
    original keeps the mass). MJX's box-box and capsule-box colliders make a
@@ -56,7 +61,7 @@ class CollisionPlan:
     touched: tuple[str, ...]  # what the gripper may touch
     support: tuple[tuple[str, str], ...] = ()  # extra pairs, e.g. (("objGeom", "body:tablelink"),)
     iterations: int = 5
-    ls_iterations: int = 10
+    ls_iterations: int = 6  # step 4: MJX's line search; its parity figures are those of 10
     fold_finger_margin: bool = False  # step 5 above
     hull_vertices: int | None = None  # step 6: cap on colliding meshes' hull vertices (None: MuJoCo's full hull)
     max_condim: int | None = 3  # step 7: cap on the pairs' condim (None: MuJoCo's mixed condim)

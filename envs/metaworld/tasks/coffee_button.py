@@ -52,7 +52,7 @@ With the mesh's hull capped at 64 vertices (scene.py, step 6) the mesh plan is c
 but still dearer than the stand-in: CPU, 64 envs, collision 41.9 against 20.1 ms per mjx.step, the
 whole step 1.16x slower (`python tools/diet_checks.py coffee-pusher 64`); the stand-in stays.
 
-Solver: Newton 5 iterations / 10 line-search steps. Natively the cut at 5 / 10 and at 50 / 50 give the
+Solver: Newton 5 iterations / 6 line-search steps (scene.py step 4). Natively the cut at 5 / 10 and at 50 / 50 give the
 same expert trajectories (200 steps, variations 0-4, obs gap < 1e-6); 3 / 6 drifts up to 1.4e-3.
 
 Known gaps vs native:
@@ -96,10 +96,10 @@ SUCCESS_DIST = 0.02
 NEAR_BUTTON = 0.05  # near_button's bound, the 8 * button_pressed gate, info near_object
 
 PLAN = CollisionPlan(
-    XML, touched=(BUTTON, LOWER_FRAME), support=((HAND_CYLINDER, BUTTON), (BUTTON, HOUSING)), iterations=5, ls_iterations=10
+    XML, touched=(BUTTON, LOWER_FRAME), support=((HAND_CYLINDER, BUTTON), (BUTTON, HOUSING)), iterations=5
 )
 GRIPPER_BASE_PLAN = CollisionPlan(
-    XML, touched=(BUTTON, LOWER_FRAME), support=((GRIPPER_BASE, BUTTON), (BUTTON, HOUSING)), iterations=5, ls_iterations=10
+    XML, touched=(BUTTON, LOWER_FRAME), support=((GRIPPER_BASE, BUTTON), (BUTTON, HOUSING)), iterations=5
 )
 
 

@@ -77,7 +77,7 @@ OPEN_MAX_DIST = 0.2  # drawer-open's maxDist
 CLOSE_MAX_DIST = 0.15  # drawer-close's maxDist: how far reset pulls the drawer out
 CLOSE_TARGET_RADIUS = 0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEnv's 0.05, not its own _TARGET_RADIUS 0.04
 
-# Solver: Newton, 5 iterations / 10 line-search steps, as push. The constraint
+# Solver: Newton, 5 iterations / 6 line-search steps (scene.py step 4), as push; measured at 5 / 10: The constraint
 # set is small (the mocap weld, finger / slide joint limits, a few finger-handle
 # contacts, in drawer-close the panel-wall contacts) and Newton converges on it
 # in a few iterations. Measured: MJX expert rollouts (100 steps, variations
@@ -85,7 +85,7 @@ CLOSE_TARGET_RADIUS = 0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEn
 # and in the success step, and the surgery model run by C MuJoCo at 5 / 10
 # reproduces native metaworld (stock 50 / 50) to 1e-7 in qpos over 30 random
 # steps. Fewer iterations are unrolled, so compile and step faster.
-ITERATIONS, LS_ITERATIONS = 5, 10
+ITERATIONS, LS_ITERATIONS = 5, 6
 
 
 def _drawer_link_offset(model: mujoco.MjModel) -> np.ndarray:

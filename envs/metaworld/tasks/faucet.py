@@ -42,7 +42,7 @@ parent-child bodies). The plan keeps:
   the fingers hit them during the expert's turn (obs gap 0.004-0.018 within
   100 steps natively, against 0 without).
 
-Solver: Newton 6 iterations / 10 line-search steps. Natively the stock scene's
+Solver: Newton 6 iterations / 6 line-search steps (scene.py step 4; the figures below were made at 6 / 10). Natively the stock scene's
 Newton never takes more than 6 iterations here (expert, noisy and random runs,
 v0-4, 37,500 substeps: 1: 68 %, 2: 24 %, 3: 6 %, 4: 1.3 %, 5: 0.25 %,
 6: 0.04 %); with 6 / 10 the cut reproduces the stock scene (50 / 50) to
@@ -100,7 +100,7 @@ REACH_RADIUS = 0.01  # compute_reward's faucet_reach_radius
 OBJ_OFFSET = (-0.04, 0.0, 0.03)  # compute_reward's obj = obs[4:7] + this
 SITE_OFFSET = (0.0, 0.0, -0.01)  # _get_pos_objects: handleStartOpen + this
 
-ITERATIONS, LS_ITERATIONS = 6, 10  # see the module doc
+ITERATIONS, LS_ITERATIONS = 6, 6  # see the module doc
 
 PLAN = CollisionPlan(
     XML,

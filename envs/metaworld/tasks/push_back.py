@@ -30,7 +30,7 @@ block on the table top; nothing else (the expert grips the block with effort
 steps: only the block on the table. Collision plan, as push's: fingers x
 block, block x table top: 5 box-box pairs, 20 MJX contact slots, no mesh.
 
-Solver: Newton 5 iterations / 10 line-search steps. In C MuJoCo the cut at
+Solver: Newton 5 iterations / 6 line-search steps (scene.py step 4). In C MuJoCo the cut at
 5 / 10 reproduces the stock scene (all its pairs, 50 / 50) exactly, bit for
 bit, over 500 expert steps on variations 0-4 and 200 random steps: the
 dropped pairs never touch and Newton converges in under 5 iterations here.
@@ -68,7 +68,7 @@ OBJ_RADIUS = 0.007  # SawyerPushBackEnvV3.OBJ_RADIUS (the caging reward's lower 
 TARGET_RADIUS = 0.05  # SawyerPushBackEnvV3.TARGET_RADIUS: the reward's 10 branch
 SUCCESS_RADIUS = 0.07  # evaluate_state: success = target_to_obj <= 0.07
 
-PLAN = CollisionPlan(XML, touched=("objGeom",), support=(("objGeom", "body:tablelink"),), iterations=5, ls_iterations=10)
+PLAN = CollisionPlan(XML, touched=("objGeom",), support=(("objGeom", "body:tablelink"),), iterations=5)
 
 
 @struct.dataclass

@@ -49,7 +49,7 @@ moved along the wall line with the gripper open it passes through the wall's
 end (0.25). The puck cannot pass the wall in any of these, and none happens
 in the expert runs.
 
-Solver: Newton 5 iterations / 10 line-search steps. In C MuJoCo the cut at
+Solver: Newton 5 iterations / 6 line-search steps (scene.py step 4). In C MuJoCo the cut at
 5 / 10 and at the stock 50 / 50 give the same expert runs (variations 0-4,
 150 steps) and wall probes to print precision; 3 / 6 moves variation 2's
 first success from step 83 to 78.
@@ -96,7 +96,6 @@ PLAN = CollisionPlan(
     touched=("objGeom", WALL_GEOM),
     support=(("objGeom", "body:tablelink"), ("objGeom", WALL_GEOM)),
     iterations=5,
-    ls_iterations=10,
 )
 
 

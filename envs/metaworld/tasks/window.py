@@ -93,7 +93,7 @@ _BASE_TOUCHED = ("geom52", "geom54")  # what the gripper base pushes natively: t
 _GRIPPER_BASE = "geom27"  # eGripperBase mesh on right_hand
 _STOPS = (("geom40", "geom55"), ("geom38", "geom56"))  # pane stile against frame: open end, closed end
 
-# Solver: natively the cut with Newton 5 iterations / 10 line-search steps reproduces the stock 50 / 50
+# Solver: Newton 5 iterations / 6 line-search steps (scene.py step 4). Natively the cut at 5 / 10 reproduces the stock 50 / 50
 # expert trajectories to < 1e-6 (the few contacts converge in <= 5 Newton steps); 3 / 6 drifts 1.5e-3 rad
 # over 100 steps, 2 / 4 1e-2, 1 / 3 goes unstable.
 PLAN = CollisionPlan(
@@ -101,7 +101,6 @@ PLAN = CollisionPlan(
     touched=_CLAW_TOUCHED,
     support=tuple((_GRIPPER_BASE, h) for h in _BASE_TOUCHED) + _STOPS,
     iterations=5,
-    ls_iterations=10,
     hull_vertices=64,
 )
 
