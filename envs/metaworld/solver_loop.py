@@ -1,14 +1,14 @@
 """MJX's constraint solver with its outer loop of fixed length: the `solver_loop` env option.
 
 `mjx.step` runs the Newton solver's iterations in a `lax.while_loop` that stops once every env has
-converged or `opt.iterations` is reached. On a GPU, XLA evaluates a while loop's condition on the host:
-every iteration waits for the device to drain its queue, reads one flag and launches the next
-iteration's kernels (jax issue 2491). With few envs, where an MJX step is bound by launches, those
+converged or `opt.iterations` is reached. On a GPU, XLA reads a data-dependent loop's condition back
+to the host each iteration (jax issue 2491; unless command buffers capture the loop): the host waits
+for the device to drain its queue, reads one flag and then launches the next iteration's kernels. With few envs, where an MJX step is bound by launches, those
 round trips serialise the step. `solver_loop="scan"` traces that loop as MJX's own line search is
 traced, a `lax.scan` of `opt.iterations` steps that turn into no-ops after convergence
 (`mujoco.mjx._src.solver._while_loop_scan`; mujoco PR 3264 proposes the same switch for autodiff):
 a trip count known at compile time, no host round trip. The numbers are the while loop's
-(tests/test_metaworld_push.py). The price: under vmap a no-op is a select, so every env pays for
+(tests/test_solver_loop.py). The price: under vmap a no-op is a select, so every env pays for
 `opt.iterations` iterations even when all have converged sooner. `experiments.bench` measures both
 (`--envs push,push@solver_loop=scan`).
 
