@@ -7,7 +7,7 @@ a variation vector (metaworld's `rand_vec`), object pose readout and reward;
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import Any, Protocol
 
@@ -366,8 +366,8 @@ class SharedModelScenes(SawyerEnv):
             names = ", ".join(m.task.name for m in members)
             raise ValueError(f"{names}: tasks on one physics batch need the same collision plan (one model)")
         first = members[0]
-        n = sum(m.n_variations for m in members)
-        return cls(first.task, n, first.variation_seed, first.max_episode_steps, first.obs_size, first.action_size, first.solver_loop, members)
+        inherited = {f.name: getattr(first, f.name) for f in fields(SawyerEnv)}  # every setting of the first member's
+        return cls(**{**inherited, "n_variations": sum(m.n_variations for m in members)}, members=members)
 
     @cached_property
     def _member_of(self) -> jax.Array:
