@@ -173,3 +173,44 @@ def test_pairs_are_capped_at_condim_3_and_mjx_solves_fewer_rows():
     rows = {name: scene.census(m) for name, m in (("capped", capped), ("mixed", mixed))}
     assert rows["capped"].mjx_contact_slots == rows["mixed"].mjx_contact_slots == 32
     assert (rows["mixed"].mjx_constraint_rows, rows["capped"].mjx_constraint_rows) == (136, 112)
+
+
+def test_contact_cap_keeps_the_deepest_slots_and_their_rows_only():
+    """scene.make_mjx_ready step 8: with max_contacts=k MJX allocates k contact slots (drawer-close: 32 -> 8,
+    rows 112 -> 40) and fills them with the deepest contacts, so where no more than k touch, the touching
+    ones are those of the uncapped scene; where more touch, only k do."""
+    import dataclasses
+
+    from mujoco import mjx
+
+    from envs.metaworld import scene
+
+    plan = DrawerClose().plan
+    models = {k: scene.make_mjx_ready(dataclasses.replace(plan, max_contacts=k)) for k in (None, 8, 2)}
+    census = {k: scene.census(m) for k, m in models.items()}
+    assert (census[None].mjx_contact_slots, census[None].mjx_constraint_rows) == (32, 112)
+    assert (census[8].mjx_contact_slots, census[8].mjx_constraint_rows) == (8, 40)
+
+    def touching(model):  # the shut drawer moved 2 cm into the wall: its bottom panel penetrates it
+        model.body_pos[model.body("drawer").id, 1] += 0.02
+        m = mjx.put_model(model, impl="jax")
+        with jax.numpy_rank_promotion("allow"):
+            d = jax.jit(lambda d: mjx.collision(m, mjx.kinematics(m, d)))(mjx.make_data(m, impl="jax"))
+        c = d._impl.contact
+        return np.sort(np.asarray(c.dist)[np.asarray(c.dist) < np.asarray(c.includemargin)])
+
+    full = touching(models[None])
+    assert 2 < full.size <= 8, full  # the bottom panel's box-box contacts with the wall
+    np.testing.assert_allclose(touching(models[8]), full, atol=1e-7)
+    np.testing.assert_allclose(touching(models[2]), full[:2], atol=1e-7)
+
+
+def test_max_contacts_env_option_overrides_the_plan_and_refuses_negatives():
+    from envs import registry
+
+    assert registry.parse_options("mt5", "max_contacts=16") == {"max_contacts": 16}
+    assert registry.make("drawer-close", max_contacts=16).task.plan.max_contacts == 16
+    assert registry.make("drawer-close", max_contacts=0).task.plan.max_contacts is None
+    assert registry.make("drawer-close").task.plan == DrawerClose().plan
+    with pytest.raises(ValueError, match="max_contacts=-1: expected >= 1"):
+        registry.make("drawer-close", max_contacts=-1)

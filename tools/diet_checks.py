@@ -1,12 +1,14 @@
 """The one-off contact-diet measurements quoted in BENCHMARKS.md and the task docstrings, kept runnable.
 
     python tools/diet_checks.py post-step push 64 30     # trailing mjx.forward vs kinematics: obs / reward diff, time ratio
+    python tools/diet_checks.py contact-count drawer-close 10  # active contact slots per condim group: 500 random + 500 expert steps x 10 variations
     python tools/diet_checks.py coffee-pusher 64          # coffee-button: stand-in pusher vs the 64-vertex-hull mesh, stage times
     python tools/diet_checks.py condim drawer-close 64 5  # mixed condim vs pairs at condim <= 3: rows, mjx.step / solver ms, parity
     python tools/diet_checks.py handle-arms drawer-close 64 0  # fingers x whole U handle vs the bar alone: slots, rows, ms
     python tools/diet_checks.py window-pairs window-open 64 0  # fingers / gripper base x all 3 handle capsules vs those touched
     python tools/diet_checks.py drawer-union drawer-open 64 5  # drawer-open under its own plan vs drawer-close's
     python tools/diet_checks.py line-search drawer-close 64 5  # line-search iterations 10 / 6 (LS_ITERATION_CHOICES=10,6,4): ms, parity
+    python tools/diet_checks.py contact-cap drawer-close 64 5  # all contact slots vs the deepest 12 / 8 (MAX_CONTACT_CHOICES=0,12,8)
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -26,6 +28,7 @@ xla_flags.set_mjx_cpu_flags()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 
 def post_step(name: str, n: int, steps: int) -> dict:
@@ -184,17 +187,62 @@ def line_search(name: str, n: int, variations: int) -> list[dict]:
     return compare_plans(name, {f"ls_iterations {k}": (lambda plan, k=k: dataclasses.replace(plan, ls_iterations=k)) for k in counts}, n, variations)
 
 
+def _active_by_condim(dims: np.ndarray, active: np.ndarray) -> dict:
+    """Per condim group of contact slots: how many are active ([..., slots] mask), at most and at the 99.9th percentile."""
+    out = {}
+    for dim in sorted(set(dims.tolist())):
+        n = active[..., dims == dim].sum(-1)
+        counts = np.bincount(n.ravel())
+        out[f"condim {dim}"] = {
+            "slots": int((dims == dim).sum()), "max": int(n.max()), "p99.9": float(np.percentile(n, 99.9)),
+            "share": {int(k): round(float(c) / n.size, 5) for k, c in enumerate(counts) if c},  # active count -> share of samples
+        }
+    return out
+
+
+def contact_count(name: str, variations: int, random_steps: int = 500) -> dict:
+    """How many of the scene's MJX contact slots are active (dist below the included margin: MJX's test for
+    a contact's rows) after each env step of the parity run on `variations` variations: `random_steps`
+    steps of uniform random actions, then the scripted expert's episode. The slots MJX allocates but never
+    fills are rows the solver carries for nothing (scene step 8, `max_contacts`)."""
+    from mujoco import mjx
+
+    from envs import registry
+    from envs.metaworld import parity
+
+    def record(phase, state):  # host copies, compared in numpy
+        c = state.sim.data._impl.contact
+        seen[phase].append(np.asarray(c.dist) < np.asarray(c.includemargin))
+
+    seen = {"random": [], "expert": []}
+    parity.measure(name, variations=variations, random_steps=random_steps, on_step=record)
+    with jax.numpy_rank_promotion("allow"):
+        dims = np.asarray(mjx.make_data(registry.make(name).mjx_model, impl="jax")._impl.contact.dim)
+    return {"env": name, "variations": variations, "random_steps": random_steps, **{k: _active_by_condim(dims, np.stack(v)) for k, v in seen.items()}}
+
+
+def contact_cap(name: str, n: int, variations: int) -> list[dict]:
+    """The task's plan with every contact slot MJX allocates against only the deepest k per condim group
+    (scene step 8; MAX_CONTACT_CHOICES, default 0,12,8; 0: no cap): fewer slots, fewer solver rows, and parity
+    says whether a dropped slot was ever one that touched."""
+    caps = [int(k) for k in os.environ.get("MAX_CONTACT_CHOICES", "0,12,8").split(",")]
+    return compare_plans(name, {f"max_contacts {k or 'none'}": (lambda plan, k=k: dataclasses.replace(plan, max_contacts=k or None)) for k in caps}, n, variations)
+
+
 PLAN_CHECKS = {  # compare_plans checks
     "condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs, "drawer-union": drawer_union, "line-search": line_search,
+    "contact-cap": contact_cap,
 }
 
 if __name__ == "__main__":
     what, *rest = sys.argv[1:]
     if what == "post-step":
         print(json.dumps(post_step(rest[0], int(rest[1]), int(rest[2]))))
+    elif what == "contact-count":  # TASK VARIATIONS
+        print(json.dumps(contact_count(rest[0], int(rest[1]))))
     elif what == "coffee-pusher":
         print(json.dumps(coffee_pusher(int(rest[0]))))
     elif what in PLAN_CHECKS:  # TASK N_ENVS VARIATIONS
         print(json.dumps(PLAN_CHECKS[what](rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step, coffee-pusher or one of {', '.join(PLAN_CHECKS)}")
+        sys.exit(f"unknown check {what!r}: expected post-step, contact-count, coffee-pusher or one of {', '.join(PLAN_CHECKS)}")

@@ -55,8 +55,10 @@ def _first(flags: np.ndarray) -> int | None:
     return int(hits[0]) + 1 if hits.size else None
 
 
-def measure(task_name: str, variations: int = 5, random_steps: int = 30, expert_steps: int = 500, seed: int = 0) -> TaskParity:
-    """The figures above for one task (a name of envs.metaworld.catalog.TASKS)."""
+def measure(task_name: str, variations: int = 5, random_steps: int = 30, expert_steps: int = 500, seed: int = 0, on_step=None) -> TaskParity:
+    """The figures above for one task (a name of envs.metaworld.catalog.TASKS).
+
+    `on_step(phase, state)`, if given, sees the batched MJX state after every step ("random" or "expert")."""
     import jax
     import jax.numpy as jnp
     from metaworld.policies import ENV_POLICY_MAP
@@ -85,6 +87,8 @@ def measure(task_name: str, variations: int = 5, random_steps: int = 30, expert_
     for a in actions:
         results = [e.step(a[v]) for v, e in enumerate(native)]
         state = step(state, jnp.asarray(a))
+        if on_step:
+            on_step("random", state)
         obs_err = max(obs_err, float(np.abs(np.asarray(state.obs) - np.stack([r[0] for r in results])).max()))
         reward_err = max(reward_err, float(np.abs(np.asarray(state.reward) - np.array([r[1] for r in results])).max()))
         agree.extend(np.asarray(state.success) == np.array([bool(r[4]["success"]) for r in results]))
@@ -99,6 +103,8 @@ def measure(task_name: str, variations: int = 5, random_steps: int = 30, expert_
     for t in range(expert_steps):
         mjx_obs = np.asarray(state.obs, np.float64)
         state = step(state, jnp.asarray(np.stack([policy.get_action(o) for o in mjx_obs]), jnp.float32))
+        if on_step:
+            on_step("expert", state)
         results = [e.step(policy.get_action(native_obs[v])) for v, e in enumerate(native)]
         native_obs = np.stack([r[0] for r in results])
         native_success[t] = [bool(r[4]["success"]) for r in results]

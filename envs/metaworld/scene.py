@@ -41,6 +41,12 @@ candidate pairs through high-vertex meshes. The surgery:
    nine scenes the scripted expert's first successes stay within a step of
    where they were (`python tools/diet_checks.py condim TASK 64 5`; the
    figures are in BENCHMARKS.md).
+8. Optionally (`max_contacts`), MJX keeps only that many contact slots per
+   condim group, the deepest (its `max_contact_points`). Every pair type has a
+   fixed number of slots (box-box 4, capsule-box 2) and MJX solves the rows of
+   all of them every step, touching or not; a scene whose pairs allocate 32
+   slots has a handful active at once (`python tools/diet_checks.py
+   contact-count TASK 64 5`).
 """
 from __future__ import annotations
 
@@ -65,6 +71,7 @@ class CollisionPlan:
     fold_finger_margin: bool = False  # step 5 above
     hull_vertices: int | None = None  # step 6: cap on colliding meshes' hull vertices (None: MuJoCo's full hull)
     max_condim: int | None = 3  # step 7: cap on the pairs' condim (None: MuJoCo's mixed condim)
+    max_contacts: int | None = None  # step 8: contact slots kept per condim group (None: every slot MJX allocates)
 
 
 def union_plan(plans) -> CollisionPlan:
@@ -84,6 +91,7 @@ def union_plan(plans) -> CollisionPlan:
         touched=tuple(dict.fromkeys(g for p in plans for g in p.touched)),
         support=tuple(dict.fromkeys(pair for p in plans for pair in p.support)),
         fold_finger_margin=any(p.fold_finger_margin for p in plans),
+        max_contacts=None if any(p.max_contacts is None for p in plans) else max(p.max_contacts for p in plans),
     )
 
 
@@ -190,6 +198,8 @@ def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
         _add_pair(spec, a, b, plan.max_condim)
     spec.option.iterations = plan.iterations
     spec.option.ls_iterations = plan.ls_iterations
+    if plan.max_contacts:
+        spec.add_numeric(name="max_contact_points", data=[plan.max_contacts])  # read by MJX's collision driver
     return spec.compile()
 
 
