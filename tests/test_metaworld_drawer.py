@@ -166,7 +166,7 @@ def test_pairs_are_capped_at_condim_3_and_mjx_solves_fewer_rows():
 
     from envs.metaworld import scene
 
-    plan = DrawerClose().plan
+    plan = dataclasses.replace(DrawerClose().plan, max_contacts=None)  # every slot: step 8's cap apart
     capped, mixed = (scene.make_mjx_ready(p) for p in (plan, dataclasses.replace(plan, max_condim=None)))
     assert plan.max_condim == 3 and capped.pair_dim.max() == 3
     assert (mixed.pair_dim == 4).sum() == 8  # the finger pairs: the pads are condim 4 in metaworld's XML
@@ -186,6 +186,7 @@ def test_contact_cap_keeps_the_deepest_slots_and_their_rows_only():
     from envs.metaworld import scene
 
     plan = DrawerClose().plan
+    assert plan.max_contacts == 16 and scene.census(scene.make_mjx_ready(plan)).mjx_constraint_rows == 64
     models = {k: scene.make_mjx_ready(dataclasses.replace(plan, max_contacts=k)) for k in (None, 8, 2)}
     census = {k: scene.census(m) for k, m in models.items()}
     assert (census[None].mjx_contact_slots, census[None].mjx_constraint_rows) == (32, 112)

@@ -116,4 +116,4 @@ def test_each_gripper_part_collides_only_with_the_handle_capsules_it_touches_nat
     assert partners.pop(_GRIPPER_BASE) == {"geom52", "geom54"}
     assert partners.pop("geom40") == {"geom55"} and partners.pop("geom38") == {"geom56"}
     assert len(partners) == 4 and all(p == {"geom53", "geom54"} for p in partners.values())  # the four finger geoms
-    assert scene.census(m).mjx_constraint_rows == 100
+    assert scene.census(m).mjx_constraint_rows == 64  # 100 with all 28 contact slots (scene step 8 keeps 16)

@@ -131,3 +131,13 @@ def test_trace_parts_lowers_each_part(capsys, monkeypatch):
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert row["env"] == "pointmass" and row["members"] == 2 and len(row["lower_s"]) == 1
     assert row["total_s"] == pytest.approx(sum(row["lower_s"].values())) and row["total_s"] > 0
+
+
+def test_the_env_ab_call_is_accepted(capsys):
+    from experiments import bench
+
+    (module, argv), = commands(ROOT / "tools" / "gpu_envs_ab.sh")
+    assert module == "experiments.bench"
+    assert bench.main(argv + ["--check"]) == 0
+    planned = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"]
+    assert "drawer-close@max_contacts=0:8192" in planned and "push@solver_loop=scan:1024" in planned

@@ -44,9 +44,11 @@ candidate pairs through high-vertex meshes. The surgery:
 8. Optionally (`max_contacts`), MJX keeps only that many contact slots per
    condim group, the deepest (its `max_contact_points`). Every pair type has a
    fixed number of slots (box-box 4, capsule-box 2) and MJX solves the rows of
-   all of them every step, touching or not; a scene whose pairs allocate 32
-   slots has a handful active at once (`python tools/diet_checks.py
-   contact-count TASK 64 5`).
+   all of them every step, touching or not; drawer-close's pairs allocate 32
+   slots and at most 12 touch at once (`python tools/diet_checks.py
+   contact-count TASK 10`). The caps (16 or 20 on six scenes) sit above the
+   most seen touching, and their parity figures are the uncapped ones or
+   within a step (`contact-cap TASK 64 5`; BENCHMARKS.md).
 """
 from __future__ import annotations
 

@@ -95,8 +95,12 @@ BUTTON_OFFSET = (0.0, -0.22, 0.3)  # reset_model: pos_button = obj_init_pos + th
 SUCCESS_DIST = 0.02
 NEAR_BUTTON = 0.05  # near_button's bound, the 8 * button_pressed gate, info near_object
 
+# max_contacts (scene step 8): of the 40 slots its pairs allocate, at most 16 touch after any step of the
+# 10-variation parity run (`python tools/diet_checks.py contact-count coffee-button 10`); at 20, 76 MJX rows
+# instead of 136, mjx.step 1.47x faster on the 2-core CPU (64 envs), every parity figure unchanged
+# (`contact-cap coffee-button 64 5`).
 PLAN = CollisionPlan(
-    XML, touched=(BUTTON, LOWER_FRAME), support=((HAND_CYLINDER, BUTTON), (BUTTON, HOUSING)), iterations=5
+    XML, touched=(BUTTON, LOWER_FRAME), support=((HAND_CYLINDER, BUTTON), (BUTTON, HOUSING)), iterations=5, max_contacts=20
 )
 GRIPPER_BASE_PLAN = CollisionPlan(
     XML, touched=(BUTTON, LOWER_FRAME), support=((GRIPPER_BASE, BUTTON), (BUTTON, HOUSING)), iterations=5

@@ -86,6 +86,12 @@ CLOSE_TARGET_RADIUS = 0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEn
 # reproduces native metaworld (stock 50 / 50) to 1e-7 in qpos over 30 random
 # steps. Fewer iterations are unrolled, so compile and step faster.
 ITERATIONS, LS_ITERATIONS = 5, 6
+# Contact slots MJX keeps (scene step 8): drawer-close's pairs allocate 32, of which at most 12 touch after
+# any step of a 10-variation parity run (500 random + 500 expert steps; `python tools/diet_checks.py
+# contact-count drawer-close 10`). At 16: 64 MJX rows instead of 112, mjx.step 1.76x faster on the 2-core CPU
+# (64 envs), every parity figure unchanged (`contact-cap drawer-close 64 5`). drawer-open's 8 slots are
+# under it; it is on both plans so that their union (one drawer physics batch) keeps it.
+MAX_CONTACTS = 16
 
 
 def _drawer_link_offset(model: mujoco.MjModel) -> np.ndarray:
@@ -147,7 +153,7 @@ class _Drawer(MetaworldTask):
 class DrawerOpen(_Drawer):
     name: str = "drawer-open"
     metaworld_name: str = "drawer-open-v3"
-    plan: CollisionPlan = CollisionPlan(XML, touched=(HANDLE_BAR,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS)
+    plan: CollisionPlan = CollisionPlan(XML, touched=(HANDLE_BAR,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS, max_contacts=MAX_CONTACTS)
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
         """reset_model: drawer body to rand_vec (drawer closed, slide at its hand-reset value ~0).
@@ -187,7 +193,7 @@ class DrawerClose(_Drawer):
     name: str = "drawer-close"
     metaworld_name: str = "drawer-close-v3"
     plan: CollisionPlan = CollisionPlan(
-        XML, touched=(HANDLE_BAR, FRONT_GEOM), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS,
+        XML, touched=(HANDLE_BAR, FRONT_GEOM), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS, max_contacts=MAX_CONTACTS,
         fold_finger_margin=True,  # the claws rest within the margin of the front panel at reset: see the module docstring
     )
 

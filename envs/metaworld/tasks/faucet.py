@@ -110,6 +110,10 @@ PLAN = CollisionPlan(
     ls_iterations=LS_ITERATIONS,
     fold_finger_margin=True,  # MJX drops the in-margin pad contact that turns the handle natively (scene.py, step 5)
     hull_vertices=64,  # the gripper-base mesh's hull (scene.py, step 6): collision 35 -> 15 ms per CPU mjx.step, parity unchanged
+    # scene step 8: of 28 slots at most 16 touch after any step of the 10-variation parity run (all four fingers
+    # on the table: `python tools/diet_checks.py contact-count faucet-open 10`); at 20, 76 MJX rows instead
+    # of 100, mjx.step 1.16x faster on the 2-core CPU (64 envs), first successes unchanged (`contact-cap`)
+    max_contacts=20,
 )
 
 

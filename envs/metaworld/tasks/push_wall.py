@@ -96,6 +96,11 @@ PLAN = CollisionPlan(
     touched=("objGeom", WALL_GEOM),
     support=(("objGeom", "body:tablelink"), ("objGeom", WALL_GEOM)),
     iterations=5,
+    # scene step 8: of the 40 slots the 10 box-box pairs allocate, at most 12 touch after any step of the
+    # 10-variation parity run (`python tools/diet_checks.py contact-count push-wall 10`); at 16, 63 MJX rows
+    # instead of 135, mjx.step 1.55x faster on the 2-core CPU (64 envs), expert first successes within a step
+    # of where they were and two of five a step nearer native (`contact-cap push-wall 64 5`).
+    max_contacts=16,
 )
 
 

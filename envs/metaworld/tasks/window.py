@@ -102,6 +102,11 @@ PLAN = CollisionPlan(
     support=tuple((_GRIPPER_BASE, h) for h in _BASE_TOUCHED) + _STOPS,
     iterations=5,
     hull_vertices=64,
+    # scene step 8: of 28 slots at most 12 touch after any step of window-open's 10-variation parity run
+    # (`python tools/diet_checks.py contact-count window-open 10`); at 16, 64 MJX rows instead of 100,
+    # mjx.step 1.02x (window-open) / 1.20x (window-close) on the 2-core CPU (64 envs), parity figures of
+    # both unchanged (`contact-cap window-open 64 5`, `contact-cap window-close 64 5`)
+    max_contacts=16,
 )
 
 
