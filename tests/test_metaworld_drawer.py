@@ -215,3 +215,15 @@ def test_max_contacts_env_option_overrides_the_plan_and_refuses_negatives():
     assert registry.make("drawer-close").task.plan == DrawerClose().plan
     with pytest.raises(ValueError, match="max_contacts=-1: expected >= 1"):
         registry.make("drawer-close", max_contacts=-1)
+
+
+def test_one_drawer_physics_batch_keeps_the_largest_cap_and_none_means_every_slot():
+    """physics_batches=scene steps both drawers under scene.union_plan: its cap must cover each plan's."""
+    import dataclasses
+
+    from envs.metaworld import scene
+
+    assert scene.union_plan([DrawerOpen().plan, DrawerClose().plan]).max_contacts == 16
+    wider = dataclasses.replace(DrawerClose().plan, max_contacts=24)
+    assert scene.union_plan([DrawerOpen().plan, wider]).max_contacts == 24
+    assert scene.union_plan([DrawerOpen().plan, dataclasses.replace(wider, max_contacts=None)]).max_contacts is None
