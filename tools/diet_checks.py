@@ -179,12 +179,21 @@ def drawer_union(name: str, n: int, variations: int) -> list[dict]:
     return compare_plans(name, {"own plan": lambda plan: plan, "drawer-close's plan": lambda plan: drawer.DrawerClose().plan}, n, variations)
 
 
+def _field_choices(name: str, n: int, variations: int, field: str, variable: str, default: str, zero_is_none: bool = False) -> list[dict]:
+    """compare_plans over the task's plan with `field` set to each of the comma-separated ints in the env
+    variable `variable` (else `default`); with `zero_is_none`, 0 stands for None (the field's "no cap")."""
+    choices = [int(k) for k in os.environ.get(variable, default).split(",")]
+    value = (lambda k: k or None) if zero_is_none else (lambda k: k)
+    return compare_plans(
+        name, {f"{field} {k or 'none'}": (lambda plan, k=k: dataclasses.replace(plan, **{field: value(k)})) for k in choices}, n, variations
+    )
+
+
 def line_search(name: str, n: int, variations: int) -> list[dict]:
     """The task's plan with 10 line-search iterations (as before) against 6 (LS_ITERATION_CHOICES, or what
     the plan has): under vmap MJX computes every line-search iteration for every env (a converged one's
     are no-op selects), so they cost whether needed or not."""
-    counts = [int(k) for k in os.environ.get("LS_ITERATION_CHOICES", "10,6").split(",")]
-    return compare_plans(name, {f"ls_iterations {k}": (lambda plan, k=k: dataclasses.replace(plan, ls_iterations=k)) for k in counts}, n, variations)
+    return _field_choices(name, n, variations, "ls_iterations", "LS_ITERATION_CHOICES", "10,6")
 
 
 def _active_by_condim(dims: np.ndarray, active: np.ndarray) -> dict:
@@ -205,19 +214,16 @@ def contact_count(name: str, variations: int, random_steps: int = 500) -> dict:
     a contact's rows) after each env step of the parity run on `variations` variations: `random_steps`
     steps of uniform random actions, then the scripted expert's episode. The slots MJX allocates but never
     fills are rows the solver carries for nothing (scene step 8, `max_contacts`)."""
-    from mujoco import mjx
-
-    from envs import registry
     from envs.metaworld import parity
 
     def record(phase, state):  # host copies, compared in numpy
+        nonlocal dims
         c = state.sim.data._impl.contact
+        dims = np.asarray(c.dim)  # static (one condim per slot), the same every step
         seen[phase].append(np.asarray(c.dist) < np.asarray(c.includemargin))
 
-    seen = {"random": [], "expert": []}
+    seen, dims = {"random": [], "expert": []}, None
     parity.measure(name, variations=variations, random_steps=random_steps, on_step=record)
-    with jax.numpy_rank_promotion("allow"):
-        dims = np.asarray(mjx.make_data(registry.make(name).mjx_model, impl="jax")._impl.contact.dim)
     return {"env": name, "variations": variations, "random_steps": random_steps, **{k: _active_by_condim(dims, np.stack(v)) for k, v in seen.items()}}
 
 
@@ -225,8 +231,7 @@ def contact_cap(name: str, n: int, variations: int) -> list[dict]:
     """The task's plan with every contact slot MJX allocates against only the deepest k per condim group
     (scene step 8; MAX_CONTACT_CHOICES, default 0,12,8; 0: no cap): fewer slots, fewer solver rows, and parity
     says whether a dropped slot was ever one that touched."""
-    caps = [int(k) for k in os.environ.get("MAX_CONTACT_CHOICES", "0,12,8").split(",")]
-    return compare_plans(name, {f"max_contacts {k or 'none'}": (lambda plan, k=k: dataclasses.replace(plan, max_contacts=k or None)) for k in caps}, n, variations)
+    return _field_choices(name, n, variations, "max_contacts", "MAX_CONTACT_CHOICES", "0,12,8", zero_is_none=True)
 
 
 PLAN_CHECKS = {  # compare_plans checks
