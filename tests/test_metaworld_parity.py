@@ -22,3 +22,14 @@ def test_scripted_expert_succeeds_in_mjx_where_it_does_natively(task):
     assert r.mjx_successes_where_native >= 0.9 * r.native_successes, r
     assert r.reset_obs_err < 1e-3, r
     assert r.random_success_agree >= 0.95, r
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [("cholesky=qr", "cholesky='qr': expected one of auto, lapack, unrolled"), ("n_variations=3", "set by --variations"), ("foo=1", "no option 'foo'")],
+)
+def test_parity_cli_refuses_bad_env_options_before_building_anything(options, message, capsys):
+    from envs.metaworld.parity import main
+
+    assert main(["--tasks", "push", "--env-options", options]) == 2
+    assert message in capsys.readouterr().err

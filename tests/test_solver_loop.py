@@ -1,11 +1,14 @@
-"""The `solver_loop` env option (envs.metaworld.solver_loop): MJX's solver loop as a fixed-length scan
-gives the while loop's numbers, and the while loop is really gone from the traced step."""
+"""MJX's trace-time swaps (envs.metaworld.mjx_swap). The `solver_loop` env option: MJX's solver loop as a
+fixed-length scan gives the while loop's numbers, and the while loop is really gone from the traced step.
+The `cholesky` env option: the unrolled factor and solves give LAPACK's numbers, and on the CPU the step
+holds no LAPACK call by default (jaxlib 0.10's batched LAPACK kernels can deadlock there)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from envs import registry
+from envs.metaworld import cholesky
 from envs.metaworld.solver_loop import fixed_iterations
 from envs.wrappers import compose
 
@@ -70,3 +73,75 @@ def test_swap_is_undone_and_bad_kinds_are_refused():
     assert solver.jax is original
     with pytest.raises(ValueError, match="solver_loop='loop': expected one of while, scan"):
         registry.make("push", solver_loop="loop")
+
+
+def _spd(rng, batch: int, n: int) -> np.ndarray:
+    a = rng.normal(size=(batch, n, n)).astype(np.float32)
+    return a @ a.transpose(0, 2, 1) + n * np.eye(n, dtype=np.float32)
+
+
+@pytest.mark.parametrize("n", [1, 3, 16])
+@pytest.mark.parametrize("lower", [False, True])
+def test_unrolled_cholesky_solves_as_lapack_does(n, lower):
+    rng = np.random.default_rng(n)
+    a, b, rhs = _spd(rng, 4, n), rng.normal(size=(4, n)).astype(np.float32), rng.normal(size=(n, 3)).astype(np.float32)
+    want = np.linalg.solve(a.astype(np.float64), b[..., None].astype(np.float64))[..., 0]
+    under_vmap = jax.vmap(lambda x, y: cholesky.cho_solve(cholesky.cho_factor(x, lower=lower), y))(a, b)
+    np.testing.assert_allclose(np.asarray(under_vmap), want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(cholesky.cho_solve(cholesky.cho_factor(a, lower=lower), b)), want, rtol=1e-4, atol=1e-5)
+    matrix = cholesky.cho_solve(cholesky.cho_factor(a[0], lower=lower), rhs)
+    np.testing.assert_allclose(np.asarray(matrix), np.linalg.solve(a[0], rhs), rtol=1e-4, atol=1e-5)
+    factor, is_lower = cholesky.cho_factor(a, lower=lower)
+    lapack, _ = jax.scipy.linalg.cho_factor(a, lower=lower)
+    triangle = np.tril if lower else np.triu
+    assert is_lower == lower and not np.any(np.asarray(factor) - triangle(np.asarray(factor)))  # the other triangle is zero
+    np.testing.assert_allclose(np.asarray(factor), triangle(np.asarray(lapack)), rtol=1e-4, atol=1e-5)
+
+
+def test_unrolled_cho_solve_reads_only_its_triangle():
+    """MJX's put_data factors M with scipy, which leaves the other triangle as it was: it must not matter."""
+    a = _spd(np.random.default_rng(0), 1, 5)[0]
+    upper = np.triu(np.asarray(cholesky.cho_factor(a)[0]))
+    with_garbage = upper + np.tril(np.full_like(upper, 7.0), -1)
+    b = np.arange(5, dtype=np.float32)
+    np.testing.assert_allclose(np.asarray(cholesky.cho_solve((with_garbage, False), b)), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5)
+
+
+def test_cpu_step_holds_no_lapack_call_by_default():
+    assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "unrolled"
+    default = _primitives(registry.make("push"))
+    assert not {"cholesky", "triangular_solve"} & default
+    assert {"cholesky", "triangular_solve"} <= _primitives(registry.make("push", cholesky="lapack"))
+    both = _primitives(registry.make("push", cholesky="unrolled", solver_loop="scan"))  # the two swaps nest
+    assert not {"cholesky", "triangular_solve", "while"} & both
+
+
+def test_unrolled_cholesky_replays_lapack():
+    want, got = _replay(registry.make("push", cholesky="lapack")), _replay(registry.make("push", cholesky="unrolled"))
+    for w, g in zip(want, got):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-4)
+
+
+def test_bad_cholesky_kind_is_refused():
+    with pytest.raises(ValueError, match="cholesky='qr'"):
+        registry.make("push", cholesky="qr")
+
+
+@pytest.mark.slow
+def test_cpu_steps_of_500_push_wall_envs_return():
+    """The case that hung with LAPACK's Cholesky (jaxlib 0.10, the 2-core CPU: 200 envs ran, 500 never returned)."""
+    import subprocess
+    import sys
+
+    program = (
+        "from envs import xla_flags; xla_flags.set_mjx_cpu_flags()\n"
+        "import jax; from envs import registry; from envs.wrappers import compose\n"
+        "batch = compose(registry.make('push-wall'), 10)\n"
+        "def run(key):\n"
+        "    step = lambda s, k: (batch.step(s, jax.random.uniform(k, (batch.n_envs, 4), minval=-1, maxval=1)), None)\n"
+        "    return jax.lax.scan(step, batch.reset(key), jax.random.split(key, 2))[0].reward\n"
+        "print(batch.n_envs, float(jax.jit(run)(jax.random.PRNGKey(0)).mean()))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1].split()[0] == "500"  # (MJX prints its warp notices first)

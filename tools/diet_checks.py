@@ -9,6 +9,7 @@
     python tools/diet_checks.py drawer-union drawer-open 64 5  # drawer-open under its own plan vs drawer-close's
     python tools/diet_checks.py line-search drawer-close 64 5  # line-search iterations 10 / 6 (LS_ITERATION_CHOICES=10,6,4): ms, parity
     python tools/diet_checks.py contact-cap drawer-close 64 5  # all contact slots vs the deepest 12 / 8 (MAX_CONTACT_CHOICES=0,12,8)
+    python tools/diet_checks.py cholesky 15 64,1024      # LAPACK vs unrolled Cholesky factor + solve of n x n SPD, per batch size
                                                           # (0 variations: no parity; run one check at a time, the timings share the cores)
 
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
@@ -234,6 +235,34 @@ def contact_cap(name: str, n: int, variations: int) -> list[dict]:
     return _field_choices(name, n, variations, "max_contacts", "MAX_CONTACT_CHOICES", "0,12,8", zero_is_none=True)
 
 
+def cholesky_micro(n: int, batches: list[int], calls: int = 50) -> list[dict]:
+    """us per factor + solve of a batch of random n x n SPD matrices (vmapped, as MJX's step has them):
+    jax.scipy.linalg's LAPACK calls against envs.metaworld.cholesky's unrolled ones, with their max error."""
+    from envs.metaworld import cholesky
+
+    kinds = {"lapack": jax.scipy.linalg, "unrolled": cholesky}
+    rng = np.random.default_rng(0)
+    rows = []
+    for batch in batches:
+        a = rng.normal(size=(batch, n, n)).astype(np.float32)
+        a = a @ a.transpose(0, 2, 1) + n * np.eye(n, dtype=np.float32)
+        b = rng.normal(size=(batch, n)).astype(np.float32)
+        want = np.linalg.solve(a.astype(np.float64), b[..., None].astype(np.float64))[..., 0]
+        row = {"n": n, "batch": batch}
+        for kind, module in kinds.items():
+            solve = jax.vmap(lambda x, y, m=module: m.cho_solve(m.cho_factor(x), y))
+            # `calls` dependent solves in one program, so that dispatch does not dominate
+            many = jax.jit(lambda x, y, f=solve: jax.lax.fori_loop(0, calls, lambda _, c: f(x, c + 1e-3 * y), y)).lower(a, b).compile()
+            jax.block_until_ready(many(a, b))
+            t0 = time.perf_counter()
+            jax.block_until_ready(many(a, b))
+            row[f"{kind}_us"] = 1e6 * (time.perf_counter() - t0) / calls
+            row[f"{kind}_max_err"] = float(np.abs(np.asarray(jax.jit(solve)(a, b)) - want).max())
+        row["speedup"] = row["lapack_us"] / row["unrolled_us"]
+        rows.append(row)
+    return rows
+
+
 PLAN_CHECKS = {  # compare_plans checks
     "condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs, "drawer-union": drawer_union, "line-search": line_search,
     "contact-cap": contact_cap,
@@ -247,7 +276,9 @@ if __name__ == "__main__":
         print(json.dumps(contact_count(rest[0], int(rest[1]))))
     elif what == "coffee-pusher":
         print(json.dumps(coffee_pusher(int(rest[0]))))
+    elif what == "cholesky":  # N BATCHES
+        print(json.dumps(cholesky_micro(int(rest[0]), [int(b) for b in rest[1].split(",")])))
     elif what in PLAN_CHECKS:  # TASK N_ENVS VARIATIONS
         print(json.dumps(PLAN_CHECKS[what](rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step, contact-count, coffee-pusher or one of {', '.join(PLAN_CHECKS)}")
+        sys.exit(f"unknown check {what!r}: expected post-step, contact-count, coffee-pusher, cholesky or one of {', '.join(PLAN_CHECKS)}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
+from envs.metaworld.cholesky import CHOLESKY_KINDS, check_cholesky
 from envs.metaworld.solver_loop import SOLVER_LOOPS, check_solver_loop
 
 # name -> (module, class) of the task description in envs/metaworld/tasks/
@@ -23,8 +24,8 @@ TRANSFER = ("push-wall", "coffee-button", "push-back", "faucet-open")
 # goal variations per task by default: the paper trains MT5 on one per task and
 # transfers to 50 (metaworld's MT1 train tasks)
 DEFAULT_VARIATIONS = {**{name: 1 for name in MT5}, **{name: 50 for name in TRANSFER}}
-# solver_loop: envs.metaworld.solver_loop; max_contacts: overrides the plan's contact-slot cap (scene.py step 8; 0: none)
-OPTIONS = {"n_variations": int, "variation_seed": int, "solver_loop": SOLVER_LOOPS, "max_contacts": int}
+# solver_loop: envs.metaworld.solver_loop; cholesky: envs.metaworld.cholesky; max_contacts: overrides the plan's contact-slot cap (scene.py step 8; 0: none)
+OPTIONS = {"n_variations": int, "variation_seed": int, "solver_loop": SOLVER_LOOPS, "cholesky": CHOLESKY_KINDS, "max_contacts": int}
 # mt5 also takes physics_batches, which consecutive tasks share one physics batch (envs.metaworld.multitask):
 # plan (default: tasks of one collision plan, the windows), scene (tasks of one XML under the union of their
 # plans: the drawers too), task (none)
@@ -54,7 +55,14 @@ def with_max_contacts(description, max_contacts: int | None):
     return dataclasses.replace(description, plan=dataclasses.replace(description.plan, max_contacts=max_contacts or None))
 
 
-def make_task(name: str, n_variations: int | None = None, variation_seed: int = 0, solver_loop: str = "while", max_contacts: int | None = None):
+def make_task(
+    name: str,
+    n_variations: int | None = None,
+    variation_seed: int = 0,
+    solver_loop: str = "while",
+    max_contacts: int | None = None,
+    cholesky: str = "auto",
+):
     """One task; its task ids are its goal variations (metaworld's MT1 tasks), `n_variations` of them
     (default: DEFAULT_VARIATIONS)."""
     from envs.metaworld.sawyer import SawyerEnv
@@ -62,13 +70,22 @@ def make_task(name: str, n_variations: int | None = None, variation_seed: int = 
     n = DEFAULT_VARIATIONS[name] if n_variations is None else n_variations
     check_options(n, variation_seed)
     check_solver_loop(solver_loop)
-    return SawyerEnv(with_max_contacts(task(name), max_contacts), n_variations=n, variation_seed=variation_seed, solver_loop=solver_loop)
+    check_cholesky(cholesky)
+    description = with_max_contacts(task(name), max_contacts)
+    return SawyerEnv(description, n_variations=n, variation_seed=variation_seed, solver_loop=solver_loop, cholesky=cholesky)
 
 
-def make_mt5(n_variations: int = 1, variation_seed: int = 0, physics_batches: str = "plan", solver_loop: str = "while", max_contacts: int | None = None):
+def make_mt5(
+    n_variations: int = 1,
+    variation_seed: int = 0,
+    physics_batches: str = "plan",
+    solver_loop: str = "while",
+    max_contacts: int | None = None,
+    cholesky: str = "auto",
+):
     """MT5: five tasks, each episode on one of its task's first `n_variations` variations (the paper: 1)."""
     from envs.metaworld.multitask import MultiSceneTasks
 
     check_options(n_variations, variation_seed)
-    tasks = tuple(make_task(name, n_variations, variation_seed, solver_loop, max_contacts) for name in MT5)
+    tasks = tuple(make_task(name, n_variations, variation_seed, solver_loop, max_contacts, cholesky) for name in MT5)
     return MultiSceneTasks(tasks, physics_batches=physics_batches)

@@ -55,10 +55,13 @@ def _first(flags: np.ndarray) -> int | None:
     return int(hits[0]) + 1 if hits.size else None
 
 
-def measure(task_name: str, variations: int = 5, random_steps: int = 30, expert_steps: int = 500, seed: int = 0, on_step=None) -> TaskParity:
+def measure(
+    task_name: str, variations: int = 5, random_steps: int = 30, expert_steps: int = 500, seed: int = 0, on_step=None, options: dict | None = None
+) -> TaskParity:
     """The figures above for one task (a name of envs.metaworld.catalog.TASKS).
 
-    `on_step(phase, state)`, if given, sees the batched MJX state after every step ("random" or "expert")."""
+    `on_step(phase, state)`, if given, sees the batched MJX state after every step ("random" or "expert");
+    `options` are env options of `catalog.make_task` (e.g. {"cholesky": "lapack"})."""
     import jax
     import jax.numpy as jnp
     from metaworld.policies import ENV_POLICY_MAP
@@ -66,7 +69,7 @@ def measure(task_name: str, variations: int = 5, random_steps: int = 30, expert_
     from envs.metaworld import catalog
     from envs.metaworld.native import make_native_env
 
-    env = catalog.make_task(task_name, n_variations=variations)
+    env = catalog.make_task(task_name, n_variations=variations, **(options or {}))
     name = env.task.metaworld_name
     reset = jax.jit(jax.vmap(env.reset))
     step = jax.jit(jax.vmap(env.step))
@@ -155,6 +158,7 @@ def main(argv=None) -> int:
     p.add_argument("--random-steps", type=int, default=30)
     p.add_argument("--expert-steps", type=int, default=500)
     p.add_argument("--json", default=None, help="also write the figures here")
+    p.add_argument("--env-options", default="", help="env options for every task, e.g. cholesky=lapack,max_contacts=0 (default: none)")
     args = p.parse_args(argv)
     names = [n for n in args.tasks.split(",") if n]
     for n in names:
@@ -166,9 +170,19 @@ def main(argv=None) -> int:
     if not 1 <= args.variations <= catalog.MAX_VARIATIONS or not 1 <= args.random_steps <= MAX_PATH_LENGTH or not 1 <= args.expert_steps <= MAX_PATH_LENGTH:
         print(f"error: --variations must be in 1..{catalog.MAX_VARIATIONS}, steps in 1..{MAX_PATH_LENGTH} (one episode)", file=sys.stderr)
         return 2
+    from envs import registry
+
+    try:
+        options = {n: registry.parse_options(n, args.env_options) for n in names}
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if any("n_variations" in o for o in options.values()):
+        print("error: --env-options n_variations: the variations are set by --variations", file=sys.stderr)
+        return 2
     results = []
     for n in names:
-        results.append(measure(n, args.variations, args.random_steps, args.expert_steps))
+        results.append(measure(n, args.variations, args.random_steps, args.expert_steps, options=options[n]))
         print(json.dumps(asdict(results[-1])), flush=True)
     print(table(results))
     if args.json:

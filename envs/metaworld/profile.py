@@ -93,7 +93,7 @@ def stage_times(env, n_envs: int, repeats: int = 5, warm_steps: int = 5, lock: C
 
     model = env.mjx_model  # body_pos of the default placement: one variation's fixtures for all
     data = live_data(env, n_envs, warm_steps)
-    with jax.numpy_rank_promotion("allow"):  # MJX relies on implicit rank promotion
+    with jax.numpy_rank_promotion("allow"), env.mjx_swaps():  # MJX relies on implicit rank promotion
         # every stage maps Data to Data of the same shapes, so each compiles against `data`
         compiled = {name: jax.jit(jax.vmap(fn)).lower(data).compile() for name, fn in _stage_fns(model).items()}
         whole = jax.jit(jax.vmap(lambda x: mjx.step(model, x))).lower(data).compile()

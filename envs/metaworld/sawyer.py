@@ -7,6 +7,7 @@ a variation vector (metaworld's `rand_vec`), object pose readout and reward;
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from typing import Any, Protocol
@@ -19,6 +20,7 @@ from flax import struct
 
 from envs.base import EnvState, TaskSet
 from envs.metaworld.scene import CollisionPlan, make_mjx_ready
+from envs.metaworld.cholesky import factor_and_solves
 from envs.metaworld.solver_loop import fixed_iterations
 
 FRAME_SKIP = 5
@@ -205,6 +207,7 @@ class SawyerEnv:
     obs_size: int = 39
     action_size: int = 4
     solver_loop: str = "while"  # MJX's solver loop: while (as MJX has it) or scan (envs.metaworld.solver_loop)
+    cholesky: str = "auto"  # MJX's dense Cholesky: auto, lapack or unrolled (envs.metaworld.cholesky)
 
     # ---- host-side constants, built once
     @cached_property
@@ -314,6 +317,12 @@ class SawyerEnv:
             steps=jnp.zeros((), jnp.int32),
         )
 
+    @contextlib.contextmanager
+    def mjx_swaps(self):
+        """While tracing inside: MJX's solver loop and dense Cholesky as this env's options say."""
+        with fixed_iterations(self.solver_loop, self.model.opt.iterations), factor_and_solves(self.cholesky):
+            yield
+
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         from mujoco import mjx
 
@@ -324,7 +333,7 @@ class SawyerEnv:
         data = data.replace(mocap_pos=mocap[None], ctrl=jnp.stack([action[3], -action[3]]))
         model = self.mjx_model.replace(body_pos=sim.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
-            with fixed_iterations(self.solver_loop, self.model.opt.iterations):
+            with self.mjx_swaps():
                 data = jax.lax.fori_loop(0, FRAME_SKIP, lambda _, d: mjx.step(model, d), data)
             data = post_step_positions(model, data)
         r = self._readout(state.task_id, data, sim.prev_obs, sim.target_pos)

@@ -13,44 +13,21 @@ a trip count known at compile time, no host round trip. The numbers are the whil
 (`--envs push,push@solver_loop=scan`).
 
 MJX has no switch for this, so `scan` swaps the `jax` name seen by MJX's solver module for a view
-whose `lax.while_loop` is the scan, for the duration of a trace (`fixed_iterations`). Traces running
-meanwhile in other threads would see it too; ate-jax lowers its programs one at a time
-(`ate_jax.programs.compile_in_order`).
+whose `lax.while_loop` is the scan, for the duration of a trace (`fixed_iterations`, through
+`envs.metaworld.mjx_swap`).
 """
 from __future__ import annotations
 
 import contextlib
-import threading
-import types
+
+from envs.metaworld.mjx_swap import swapped_jax
 
 SOLVER_LOOPS = ("while", "scan")  # the env option's choices; while: MJX as it is
-
-_swap_lock = threading.RLock()
 
 
 def check_solver_loop(kind: str) -> None:
     if kind not in SOLVER_LOOPS:
         raise ValueError(f"solver_loop={kind!r}: expected one of {', '.join(SOLVER_LOOPS)}")
-
-
-def _jax_with_scan_while(jax_module, scan_while, iterations: int):
-    """A stand-in for the `jax` module: everything jax's, but `lax.while_loop` a scan of `iterations`."""
-
-    class LaxView(types.ModuleType):
-        def __getattr__(self, name):
-            return getattr(jax_module.lax, name)
-
-        @staticmethod
-        def while_loop(cond_fun, body_fun, init_val):
-            return scan_while(cond_fun, body_fun, init_val, iterations)
-
-    class JaxView(types.ModuleType):
-        lax = LaxView("jax.lax")
-
-        def __getattr__(self, name):
-            return getattr(jax_module, name)
-
-    return JaxView("jax")
 
 
 @contextlib.contextmanager
@@ -63,10 +40,8 @@ def fixed_iterations(kind: str, iterations: int):
         return
     from mujoco.mjx._src import solver
 
-    with _swap_lock:
-        original = solver.jax
-        solver.jax = _jax_with_scan_while(original, solver._while_loop_scan, iterations)
-        try:
-            yield
-        finally:
-            solver.jax = original
+    def scan_while(cond_fun, body_fun, init_val):
+        return solver._while_loop_scan(cond_fun, body_fun, init_val, iterations)
+
+    with swapped_jax(("solver",), lax={"while_loop": scan_while}):
+        yield

@@ -1,7 +1,10 @@
-# A hang seen on the 2-core CPU, jax 0.10.2 (2026-12-17): push-wall, 50 envs, a 25-step jitted scan of random steps never
-# returns (every XLA worker thread idle), while experiments.bench.env_throughput, nearly the same program, runs.
-# XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true" python results/cpu-2026-12-17b/cpu_hang_repro.py push-wall 50 25 reward
-# push and drawer-close at 8 envs run (0.6 / 0.8 s per call). Dumps the stack and exits after 150 s.
+# A hang on the 2-core CPU, jax 0.10.2 (2026-12-17): a jitted scan of random push-wall steps never returns. The cause
+# (gdb, `thread apply all bt`): both threads of XLA's intra-op pool wait in lapack_spotrf_ffi -> jax::ParallelBatchMap ->
+# BlockingCounter::Wait for batch chunks queued to that same pool. Here N is envs per goal variation (push-wall has 50):
+# N=4 (200 envs) runs, N=10 (500) and N=20 (1000) hang with CHOLESKY=lapack; the default (auto: unrolled on the CPU) runs.
+#   XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true" CHOLESKY=lapack \
+#     python results/cpu-2026-12-17c/cpu_hang_repro.py push-wall 10 2 reward
+# Dumps the Python stack and exits after 150 s.
 import sys, time, faulthandler
 faulthandler.dump_traceback_later(150, exit=True)
 from envs import xla_flags; xla_flags.set_mjx_cpu_flags()
@@ -14,7 +17,7 @@ from envs.metaworld import catalog
 from envs.metaworld.sawyer import SawyerEnv
 t = catalog.task(name)
 if os.environ.get("LS"): t = dataclasses.replace(t, plan=dataclasses.replace(t.plan, ls_iterations=int(os.environ["LS"])))
-batch = compose(SawyerEnv(t, n_variations=catalog.DEFAULT_VARIATIONS[name]), n, auto_reset=False)
+batch = compose(SawyerEnv(t, n_variations=catalog.DEFAULT_VARIATIONS[name], cholesky=os.environ.get("CHOLESKY", "auto")), n, auto_reset=False)
 @jax.jit
 def run(state, key):
     def body(s, k):
