@@ -141,3 +141,4 @@ def test_the_env_ab_call_is_accepted(capsys):
     assert bench.main(argv + ["--check"]) == 0
     planned = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"]
     assert "drawer-close@max_contacts=0:8192" in planned and "push@solver_loop=scan:1024" in planned
+    assert "push@cholesky=unrolled:8192" in planned
