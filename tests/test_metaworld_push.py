@@ -57,3 +57,15 @@ def test_scripted_expert_succeeds_in_mjx(mjx_push):
         state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs)), jnp.float32))
         successes.append(bool(state.success))
     assert any(successes)  # natively the expert first succeeds at step 62 on this variation
+
+
+def test_push_keeps_the_deepest_16_of_its_20_contact_slots():
+    """scene.py step 8: at most 12 of push's 20 slots touch in the parity run, so the plan caps them at 16."""
+    import dataclasses
+
+    from envs.metaworld import scene
+
+    plan = Push().plan
+    assert plan.max_contacts == 16
+    capped, every_slot = scene.make_mjx_ready(plan), scene.make_mjx_ready(dataclasses.replace(plan, max_contacts=None))
+    assert (scene.census(capped).mjx_constraint_rows, scene.census(every_slot).mjx_constraint_rows) == (63, 75)

@@ -28,7 +28,13 @@ class PushMetrics:
 class Push(MetaworldTask):
     name: str = "push"
     metaworld_name: str = "push-v3"
-    plan: CollisionPlan = CollisionPlan("sawyer_xyz/sawyer_push_v3.xml", touched=("objGeom",), support=(("objGeom", "body:tablelink"),))
+    # scene step 8: of the 20 slots the 5 box-box pairs allocate, at most 12 touch after any step of the
+    # 10-variation parity run (`python tools/diet_checks.py contact-count push 10`); at 16, 63 MJX rows instead
+    # of 75, mjx.step 1.06x / 1.55x faster in two rounds on the 2-core CPU (64 envs; solver stage 0.82x / 0.93x),
+    # expert first successes unchanged (`MAX_CONTACT_CHOICES=0,16 python tools/diet_checks.py contact-cap push 64 5`)
+    plan: CollisionPlan = CollisionPlan(
+        "sawyer_xyz/sawyer_push_v3.xml", touched=("objGeom",), support=(("objGeom", "body:tablelink"),), max_contacts=16
+    )
     hand_init_pos: tuple = (0.0, 0.6, 0.2)
     hand_low: tuple = (-0.5, 0.40, 0.05)
     hand_high: tuple = (0.5, 1.0, 0.5)
