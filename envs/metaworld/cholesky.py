@@ -1,8 +1,8 @@
 """MJX's dense Cholesky factor and solves, unrolled in jnp: the `cholesky` env option.
 
-A dense MJX model (ours: nv <= 16) factors a small SPD matrix twice per `mjx.step`, the mass matrix
-(`smooth.factor_m`) and each Newton iteration's Hessian (`solver._update_gradient`), through
-`jax.scipy.linalg.cho_factor` / `cho_solve`. On the CPU those are LAPACK custom calls, and jaxlib 0.10's
+A dense MJX model (ours: nv 10-16) factors a small SPD matrix through `jax.scipy.linalg.cho_factor` /
+`cho_solve`: the mass matrix once per `mjx.step` (`smooth.factor_m`) and the Hessian in each Newton
+iteration (`solver._update_gradient`). On the CPU those are LAPACK custom calls, and jaxlib 0.10's
 batched LAPACK kernels split their batch over XLA's intra-op thread pool and wait for it from a thread
 of that same pool (`ParallelBatchMap`): when every pool thread waits so, none is left to do the work,
 and the program never returns. On a 2-core machine two factorisations running at once are enough (a
@@ -10,9 +10,9 @@ jitted scan of push-wall steps hangs: gdb shows both pool threads in `lapack_spo
 `ParallelBatchMap` -> `BlockingCounter::Wait`; 200 push-wall envs run, 500 hang; a public report says
 jaxlib 0.11 runs those kernels inline, not checked here). `unrolled` writes the factor and the two
 triangular solves entry by entry in jnp: no custom call, no blocking wait, and under vmap each entry is
-one elementwise op over the batch. `lapack` leaves MJX as it is. `auto` (the default) picks `unrolled` where the step is traced for the CPU and `lapack` elsewhere,
-where cuSOLVER has no such wait; `experiments.bench` measures both on any backend
-(`--envs push,push@cholesky=unrolled`).
+one elementwise op over the batch. `lapack` leaves MJX as it is. `auto` (the default) picks `unrolled`
+where the step is traced for the CPU and `lapack` elsewhere, where cuSOLVER has no such wait;
+`experiments.bench` measures both on any backend (`--envs push,push@cholesky=unrolled`).
 
 Like `solver_loop`, MJX has no switch for this: `factor_and_solves` swaps the `jax` name seen by MJX's
 `smooth` and `solver` modules for a view whose `scipy.linalg.cho_factor` / `cho_solve` are these,
@@ -84,10 +84,9 @@ def _solve_factored(factor: jax.Array, rhs: jax.Array) -> jax.Array:
     """x with L L^T x = rhs, L (..., n, n) lower triangular, rhs (..., n, m): forward then back substitution."""
     l_ = _entries(factor)
     n = len(l_)
-    rows = [rhs[..., i, :] for i in range(n)]
     y: list[jax.Array] = []
     for i in range(n):
-        r = rows[i]
+        r = rhs[..., i, :]
         for k in range(i):
             r = r - l_[i][k][..., None] * y[k]
         y.append(r / l_[i][i][..., None])

@@ -18,15 +18,15 @@ from typing import Callable
 _swap_lock = threading.RLock()
 
 
-def _view(base, name: str, overrides: dict[str, object], children: dict[str, object] | None = None):
-    """A module-like object: `overrides` and `children` first, then whatever `base` has."""
+def _view(base, name: str, attrs: dict[str, object]):
+    """A module-like object: `attrs` first, then whatever `base` has."""
 
     class View(types.ModuleType):
         def __getattr__(self, attr):
             return getattr(base, attr)
 
     view = View(name)
-    for attr, value in {**overrides, **(children or {})}.items():
+    for attr, value in attrs.items():
         setattr(view, attr, value)
     return view
 
@@ -38,8 +38,8 @@ def jax_view(base, lax: dict[str, Callable] | None = None, scipy_linalg: dict[st
         children["lax"] = _view(base.lax, "jax.lax", lax)
     if scipy_linalg:
         linalg = _view(base.scipy.linalg, "jax.scipy.linalg", scipy_linalg)
-        children["scipy"] = _view(base.scipy, "jax.scipy", {}, {"linalg": linalg})
-    return _view(base, "jax", {}, children)
+        children["scipy"] = _view(base.scipy, "jax.scipy", {"linalg": linalg})
+    return _view(base, "jax", children)
 
 
 @contextlib.contextmanager

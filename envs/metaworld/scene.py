@@ -46,7 +46,7 @@ candidate pairs through high-vertex meshes. The surgery:
    fixed number of slots (box-box 4, capsule-box 2) and MJX solves the rows of
    all of them every step, touching or not; drawer-close's pairs allocate 32
    slots and at most 12 touch at once (`python tools/diet_checks.py
-   contact-count TASK 10`). The caps (16 or 20 on six scenes) sit above the
+   contact-count TASK 10`). The caps (16 or 20 on seven scenes) sit above the
    most seen touching, and their parity figures are the uncapped ones or
    within a step (`contact-cap TASK 64 5`; BENCHMARKS.md).
 """
