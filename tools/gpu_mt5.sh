@@ -9,13 +9,15 @@
 # parts, when it packs under 34 MB: with the 24 MB of slim wheels and the tree it must fit the 64 MiB a call carries); put them in .gpu-cache/ and carry that folder, and a call on the same card type
 # loads the program instead of compiling it (about 4 min of each call otherwise). Carrying both .whl and .gpu-cache
 # fits the 64 MiB only with the slimmed metaworld wheel (tools/slim_metaworld_wheel.py).
-#   usage (on the GPU machine, .whl and .gpu-cache carried): tools/gpu_mt5.sh MINUTES [SEEDS]
+# FRESH=1 ignores the warm folder and the committed checkpoints and starts afresh (the committed checkpoints' 2 iterations predate the contact diet).
+#   usage (on the GPU machine, .whl and .gpu-cache carried): [FRESH=1] tools/gpu_mt5.sh MINUTES [SEEDS]
 set -u
 minutes=${1:-5}
 seeds=${2:-3}
 source tools/gpu_setup.sh || exit 1
 saved=results/gpu/mt5-gpu-runs.tgz
-if [ ! -f runs/mt5-gpu/sweep.json ] && [ -f $saved ]; then tar xzf $saved; fi
+if [ "${FRESH:-0}" = 1 ]; then rm -rf runs/mt5-gpu; saved=; fi
+if [ ! -f runs/mt5-gpu/sweep.json ] && [ -n "$saved" ] && [ -f "$saved" ]; then tar xzf $saved; fi
 if ls .gpu-cache/jax-cache.tgz.* > /dev/null 2>&1 && [ ! -d runs/.jax-cache ]; then
   mkdir -p runs && cat .gpu-cache/jax-cache.tgz.* | tar xzf - -C runs && echo "compile cache carried in: $(du -sh runs/.jax-cache | cut -f1)"
 fi
