@@ -17,7 +17,7 @@ seeds=${2:-3}
 source tools/gpu_setup.sh || exit 1
 saved=results/gpu/mt5-gpu-runs.tgz
 if [ "${FRESH:-0}" = 1 ]; then rm -rf runs/mt5-gpu; saved=; fi
-if [ ! -f runs/mt5-gpu/sweep.json ] && [ -n "$saved" ] && [ -f "$saved" ]; then tar xzf $saved; fi
+if [ ! -f runs/mt5-gpu/sweep.json ] && [ -f "$saved" ]; then tar xzf "$saved"; fi
 if ls .gpu-cache/jax-cache.tgz.* > /dev/null 2>&1 && [ ! -d runs/.jax-cache ]; then
   mkdir -p runs && cat .gpu-cache/jax-cache.tgz.* | tar xzf - -C runs && echo "compile cache carried in: $(du -sh runs/.jax-cache | cut -f1)"
 fi
