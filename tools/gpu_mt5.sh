@@ -10,7 +10,9 @@
 # loads the program instead of compiling it (about 4 min of each call otherwise). Carrying both .whl and .gpu-cache
 # fits the 64 MiB only with the slimmed metaworld wheel (tools/slim_metaworld_wheel.py).
 # FRESH=1 ignores the warm folder and the committed checkpoints and starts afresh (the committed checkpoints' 2 iterations predate the contact diet).
-#   usage (on the GPU machine, .whl and .gpu-cache carried): [FRESH=1] tools/gpu_mt5.sh MINUTES [SEEDS]
+# ENV_OPTIONS (KEY=VALUE[,KEY=VALUE]) sets the env's options of a fresh sweep, e.g. solver_loop=scan; a resumed sweep
+# keeps those it was started with.
+#   usage (on the GPU machine, .whl and .gpu-cache carried): [FRESH=1] [ENV_OPTIONS=...] tools/gpu_mt5.sh MINUTES [SEEDS]
 set -u
 minutes=${1:-5}
 seeds=${2:-3}
@@ -25,7 +27,7 @@ hard=$(python3 -c "print(int($minutes * 60 + 240))")  # a chunk started just bef
 if [ -f runs/mt5-gpu/sweep.json ]; then
   timeout -k 10 -s TERM $hard python3 -m experiments.sweep --resume runs/mt5-gpu --fuse-algos --max-minutes $minutes > $OUT/train.log 2>&1
 else
-  timeout -k 10 -s TERM $hard python3 -m experiments.sweep --env mt5 --protocol gpu --algos te-ppo,ate-ppo --seeds $seeds --fuse-algos \
+  timeout -k 10 -s TERM $hard python3 -m experiments.sweep --env mt5 --protocol gpu --algos te-ppo,ate-ppo --seeds $seeds --fuse-algos ${ENV_OPTIONS:+--env-option $ENV_OPTIONS} \
     --no-analysis --set log_every=2 --checkpoint-every 2 --max-minutes $minutes --out runs/mt5-gpu > $OUT/train.log 2>&1
 fi
 echo "sweep exit $?"
