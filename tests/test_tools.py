@@ -21,6 +21,7 @@ def commands(script: Path) -> list[tuple[str, list[str]]]:
         if not match:
             continue
         rest = re.sub(r"\$\{(\w+):?-([^}]*)\}", lambda m: m.group(2), match.group(2))  # ${2:-all} -> all, ${P---profile} -> --profile
+        rest = re.sub(r"\$\{(\w+):\+[^}]*\}", "", rest)  # ${ENV_OPTIONS:+--env-option ...}: unset by default
         rest = re.sub(r"\$(\w+)", lambda m: VALUES[m.group(1)], rest)
         argv = shlex.split(rest.split(">")[0])
         found.append((match.group(1), argv))
@@ -33,7 +34,9 @@ def test_the_scripts_parse_and_call_the_entry_points():
     for script in scripts:
         assert subprocess.run(["bash", "-n", str(script)]).returncode == 0, script
         if script.read_text().startswith("#!"):  # a device script, not one it sources
-            assert commands(script), f"{script.name}: no experiments command found"
+            called = re.findall(r"bash (tools/\w+\.sh)", script.read_text())  # or one that chains other device scripts
+            assert commands(script) or called, f"{script.name}: no experiments command found"
+            assert all((ROOT / c).is_file() for c in called), (script.name, called)
 
 
 def test_the_bench_call_is_accepted(capsys):
@@ -61,6 +64,9 @@ def test_the_mt5_training_call_is_accepted(tmp_path):
         assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
     (batch,) = sweep_lib.fuse_groups(groups, trainers)  # one program for both algorithms
     assert len(batch[0]) == 2 and batch[2].use_adversary
+    # ENV_OPTIONS=solver_loop=scan (tools/gpu_mt5_start.sh, when the scan wins its A/B) reaches every group's env
+    _, scan_groups, _, _ = sweep.build_plan(sweep.parse_args(argv + ["--env-option", "solver_loop=scan"]))
+    assert {g.config.env_options for g in scan_groups} == {"solver_loop=scan"}
     # the later calls' resume line: the sweep's own settings come back from sweep.json, --fuse-algos from the line
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "sweep.json").write_text(json.dumps({"argv": [a for a in argv if a != "--fuse-algos"]}))
