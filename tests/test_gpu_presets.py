@@ -32,30 +32,40 @@ def param_sum(tree) -> float:
 
 # Recorded BEFORE rollouts_per_iteration existed (commit 05e98d2, whose Trainer.iteration did the rollout and the
 # update in one function), by this file's `_run` under tests/conftest.py's XLA flags, on x86_64 CPU, jax 0.10.2:
-# sha256 of the final params, of the whole final TrainState, of the stacked Metrics; the params' float64 sum.
-# A TrainState digest may come as a tuple: the same commit 05e98d2 gives different TrainState bits on different
-# hosts (on 2026-12-16, 05e98d2 itself gave navigation/ate-ppo's second digest on this project's CPU machine,
-# with the same params and metrics digests as recorded).
+# the params' float64 sum, then one (params, TrainState, stacked Metrics) sha256 triple per host recorded. XLA's CPU
+# code differs with the host's vector units, so the bits do too: the first host's triples (and a second TrainState
+# digest of navigation/ate-ppo, with the same params and metrics, from 05e98d2 itself on 2026-12-16), then those of
+# an AVX2-only AMD EPYC (05e98d2 and this trainer both gave them there, 2026-12-18). A host with other bits fails
+# here until its triple, from 05e98d2, is added.
 RECORDED_ON = ("0.10.2", "x86_64")
 RECORDED = {
-    "pointmass/ate-ppo": (
-        "7b18a328b6d7c1ec584efbc49dff6f5d1148e6fa6837b6eccb4e51616ac2aa18",
-        "1746fa18d43f5b219873bc6fcf2d647375239b483b29578309bf14dff1a374a1",
-        "e42982af892116f7108244010d66599b29ddf5d4c676db6c06a07351d7f1ce44",
-        -11.35571395867737,
-    ),
-    "pointmass/te-ppo": (
-        "55e08df8e11907203224c1de76176780cd92bab25c786010ca3f67d2aeede545",
-        "3226f483f4e6338ec37ac674589b22cdf833060eae95bcc233283cbe36478b97",
-        "114b28fa76c724bf74235b32311bc536876a9439a132256aef5618fdbb335ba2",
-        -5.063933236659068,
-    ),
-    "navigation/ate-ppo": (  # MLP critic and the rollout old policy: the other branches of the update
-        "cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
-        ("b1e6b74cc9251f52e69c5e23f2ce4473b1bb2ac2533f9b66c324ec35eb40cea5", "488376419fe546777ec1bc8481c0596e42302a744c0496a922d06420c853ce32"),
-        "c07a60ae76ab2109160339ad4fcd709f3ce826df4ebe51af39d6b219cec99e35",
-        -10.497891097715183,
-    ),
+    "pointmass/ate-ppo": (-11.35571395867737, [
+        ("7b18a328b6d7c1ec584efbc49dff6f5d1148e6fa6837b6eccb4e51616ac2aa18",
+         "1746fa18d43f5b219873bc6fcf2d647375239b483b29578309bf14dff1a374a1",
+         "e42982af892116f7108244010d66599b29ddf5d4c676db6c06a07351d7f1ce44"),
+        ("b2aff46762d21827768e20c39632d60dad5269a1aee9cdc3d1348702e84b5e45",
+         "2fe57feaac4ee117a3210d3ccfa678c7550b32a017812ccc9b288d1ad5efd70a",
+         "8442bf0f9db7a078c7e78e2cec7049bd7f2ab824afaf15aaf91764f324ee696d"),
+    ]),
+    "pointmass/te-ppo": (-5.063933236659068, [
+        ("55e08df8e11907203224c1de76176780cd92bab25c786010ca3f67d2aeede545",
+         "3226f483f4e6338ec37ac674589b22cdf833060eae95bcc233283cbe36478b97",
+         "114b28fa76c724bf74235b32311bc536876a9439a132256aef5618fdbb335ba2"),
+        ("fa14779378af697318813d7f2c003ada2466a9a3d0eb1a0b7c6df61b38a9d4f8",
+         "43234d6bbf019c1d090d1ccfd48865e65d1a7598673f7e035daa07d8ebfa043a",
+         "512637366dea64c1bce34da9b56c6b2c8230332dd4045543589f8b6b78eb4b96"),
+    ]),
+    "navigation/ate-ppo": (-10.497891097715183, [  # MLP critic and the rollout old policy: the other branches
+        ("cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
+         "b1e6b74cc9251f52e69c5e23f2ce4473b1bb2ac2533f9b66c324ec35eb40cea5",
+         "c07a60ae76ab2109160339ad4fcd709f3ce826df4ebe51af39d6b219cec99e35"),
+        ("cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
+         "488376419fe546777ec1bc8481c0596e42302a744c0496a922d06420c853ce32",
+         "c07a60ae76ab2109160339ad4fcd709f3ce826df4ebe51af39d6b219cec99e35"),
+        ("effdf7963cac200548e025a96fa45b25753913de16e7d44b0649aea9495cd35e",
+         "09009789b20eb699d246a365e9310eb8275e02687cb99d99eaeb86c045e55c65",
+         "883b720a5d8224e56e70e881fc4e2b66b85a0445a08626e766b48e3cbbce8b7e"),
+    ]),
 }
 EXTRA = {"navigation/ate-ppo": dict(batch_size=600, baseline="mlp", protagonist_old_policy="rollout")}
 
@@ -72,13 +82,11 @@ def _run(name, **changes):
 @pytest.mark.parametrize("name", sorted(RECORDED))
 def test_one_rollout_per_iteration_reproduces_the_single_rollout_trainer_bit_for_bit(name):
     state, metrics = _run(name)
-    params_hash, state_hash, metrics_hash, total = RECORDED[name]
+    total, recordings = RECORDED[name]
     np.testing.assert_allclose(param_sum(state.params), total, rtol=1e-5)  # anywhere
     if (jax.__version__, platform.machine()) != RECORDED_ON:
         pytest.skip(f"bitwise digests recorded on jax {RECORDED_ON[0]} / {RECORDED_ON[1]}")
-    assert digest(state.params) == params_hash
-    assert digest(state) in ((state_hash,) if isinstance(state_hash, str) else state_hash)
-    assert digest(metrics) == metrics_hash
+    assert (digest(state.params), digest(state), digest(metrics)) in recordings
 
 
 def test_two_rollouts_per_iteration_train_with_finite_metrics_and_count_every_slice():

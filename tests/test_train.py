@@ -119,7 +119,9 @@ def test_vmap_over_seeds_equals_separate_runs(name):
     for i in range(2):
         s, _ = single(keys[i])
         for a, b in zip(jax.tree.leaves(s.params), jax.tree.leaves(batched.params)):
-            np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=2e-6)
+            # float32 sums in another order under vmap, grown over the updates: 4e-6 on an AVX2-only EPYC; a seed
+            # mixed up between members differs by ~1e-2
+            np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=1e-5)
 
 
 def test_traced_hyperparameters_vmap_in_one_compile_and_match_separate_runs():
