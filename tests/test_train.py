@@ -119,8 +119,8 @@ def test_vmap_over_seeds_equals_separate_runs(name):
     for i in range(2):
         s, _ = single(keys[i])
         for a, b in zip(jax.tree.leaves(s.params), jax.tree.leaves(batched.params)):
-            # float32 sums in another order under vmap, grown over the updates: 4e-6 on an AVX2-only EPYC; a seed
-            # mixed up between members differs by ~1e-2
+            # float32 sums in another order under vmap, grown over the updates: 4e-6 on an AVX2-only EPYC; the two
+            # seeds' params differ by 9e-4 to 1.0 (largest difference per leaf), so a seed mixup still fails
             np.testing.assert_allclose(a, b[i], rtol=2e-5, atol=1e-5)
 
 
