@@ -62,3 +62,16 @@ def enable_compile_cache(results_root: Path) -> Path | None:
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
     return folder
+
+
+def enable_program_caches(results_root: Path):
+    """`enable_compile_cache`, and the exported programs (`ate_jax.exported`) in its folder's `exported/`,
+    so a resume skips tracing too. Returns the ProgramExports, or None where jax can't serialize them
+    (no `flatbuffers`). Only for trainers whose env is `experiments.train.build_env(config)`."""
+    import jax
+
+    from ate_jax import exported
+
+    enable_compile_cache(results_root)
+    folder = jax.config.jax_compilation_cache_dir
+    return exported.ProgramExports(Path(folder) / "exported") if folder and exported.available() else None

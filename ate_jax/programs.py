@@ -13,6 +13,9 @@ per part per iteration, which is nothing against an MT5 iteration.
 
 `auto` (the default): split where the batch has several parts and the env axis is not sharded over
 devices (`Trainer.env_sharding`), else fused.
+
+With `exports` (`ate_jax.exported.ProgramExports`), the split programs are lowered from modules
+exported by an earlier process with the same key, so a resume skips tracing them.
 """
 from __future__ import annotations
 
@@ -23,8 +26,10 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ate_jax.config import PROGRAMS
+from ate_jax.config import PROGRAMS, to_dict
+from ate_jax.exported import ProgramExports
 from ate_jax.rollout import concatenate
 from ate_jax.train import Metrics, Trainer, TrainState
 
@@ -89,9 +94,13 @@ class ChunkRunner:
     otherwise the first call compiles. The fused program is called through jit unless compiled ahead, so
     a state whose sharding moved between chunks is placed again rather than refused."""
 
-    def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None):
+    def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None,
+                 exports: ProgramExports | None = None):
         self.program = resolve_programs(trainer, programs)
         self._members = members
+        # what the exported programs' keys hold besides their inputs (ate_jax.exported)
+        self._exports = exports
+        self._identity = (to_dict(trainer.config), {} if adversary_on is None else {"adversary_on": np.asarray(adversary_on)})
         self.compile_seconds: dict[str, dict[str, float]] = {}  # split: filled by compile
         if self.program == "fused":
             self._run = jax.jit(lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s), static_argnums=1)
@@ -116,11 +125,32 @@ class ChunkRunner:
         if not _on_one_device(state):  # members spread over devices: jit places the rollouts' outputs; compiles serially
             self._split = (self._collect, self._update)
             return
-        lowerings = [(label, lambda done, c=c: c.lower(state)) for label, c in zip(self.part_labels, self._collect)]
+        lower = self._lower if self._exports is not None else lambda name, program, *args: program.lower(*args)
+        lowerings = [(label, lambda done, i=i, c=c, label=label: lower(f"collect-{i}-{label}", c, state)) for i, (label, c) in enumerate(zip(self.part_labels, self._collect))]
         # the update is lowered from the parts' output shapes (it would trace them again from the state)
-        lowerings.append(("update", lambda done: self._update.lower(state, [lowered.out_info for lowered in done])))
+        lowerings.append(("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done])))
         compiled, self.compile_seconds = compile_in_order(lowerings)
         self._split = (compiled[:-1], compiled[-1])
+
+    def compile_ahead(self, state: TrainState) -> str | None:
+        """Split: compiles the programs now and returns the line that says how long that took (the
+        first chunk of a long run would otherwise sit silent through it). Fused: None (its first call
+        compiles: a state placed anew between chunks must go through jit)."""
+        if self.program != "split" or self._split is not None:
+            return None
+        loaded_before = len(self._exports.hits) if self._exports is not None else 0
+        t0 = time.perf_counter()
+        self.compile(state, 1)
+        seconds = time.perf_counter() - t0
+        if not self.compile_seconds:  # members over several devices: compiled on first call
+            return None
+        trace_s = sum(t["trace_s"] for t in self.compile_seconds.values())
+        loaded = f", {len(self._exports.hits) - loaded_before} loaded from exported traces" if self._exports is not None else ""
+        return f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded})"
+
+    def _lower(self, name: str, program: Callable, *args):
+        config, constants = self._identity
+        return self._exports.lower(f"{name}{'-members' if self._members else ''}", program, args, config, constants)
 
     def __call__(self, state: TrainState, n: int, timed: bool = False) -> tuple[TrainState, Metrics]:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`

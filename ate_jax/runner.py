@@ -134,12 +134,14 @@ def run_training(
     stop: StopControl | None = None,
     shard: bool = False,
     programs: str = "auto",
+    exports=None,
 ) -> dict:
     """Trains `trainer.config.n_epochs` iterations from `seed`, writing the run folder `out`; or,
     given `initial` = (state, metric rows) from `resume_rows`, continues that run. Stops early when
     `stop` asks. With `shard` (and several devices where the rollout's episodes divide evenly), the
     episodes are spread over all devices (`distributed.env_sharding`), the state replicated.
-    `programs`: how a chunk compiles (`ate_jax.programs`: auto, fused or split). Only
+    `programs`: how a chunk compiles (`ate_jax.programs`: auto, fused or split); `exports`: the
+    ProgramExports its split programs load from and save to (`ate_jax.exported`). Only
     process 0 writes files. Returns the summary (also summary.json)."""
     c = trainer.config
     out = Path(out)
@@ -156,7 +158,7 @@ def run_training(
         trainer = dataclasses.replace(trainer, env_sharding=distributed.env_sharding(trainer.env.n_envs))
     if trainer.env_sharding is not None:
         state = distributed.place(state, distributed.replicated(trainer.env_sharding))
-    run = ChunkRunner(trainer, programs)
+    run = ChunkRunner(trainer, programs, exports=exports)
     csv_sink, tb_sink = CsvSink(out / "metrics.csv"), TensorBoardSink(out / "tb")
     progress = Progress(c.n_epochs, c.env_steps_per_iteration)
     failure: list[str] = []
@@ -179,6 +181,9 @@ def run_training(
         checkpoint.save(out / "checkpoints", done, state, meta, rows[:done])  # process 0 writes
 
     t_start = time.perf_counter()
+    note = run.compile_ahead(state) if len(rows) < c.n_epochs else None
+    if note:
+        print(note, flush=True)
     try:
         end = train_in_chunks(run, state, len(rows), c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
     finally:

@@ -265,6 +265,7 @@ def run_groups(
     shard: bool = True,
     until_now: bool = False,
     programs: str = "auto",
+    exports=None,
 ) -> tuple[list[dict] | None, str | None]:
     """Trains all members of `groups` as one vmapped call of `program` in chunks (one group, or a
     `fuse_groups` batch, `program` the trainer whose program they share; `trainers` each group's own,
@@ -274,7 +275,8 @@ def run_groups(
     source run's weights in). With `resume`, continues from the members' checkpoints. With
     `shard`, the members are spread over all local devices (`place_members`). With `until_now` (and
     `resume`), trains no further: the members are evaluated where their checkpoints stand. `programs`:
-    how a chunk compiles (`ate_jax.programs`). Returns (the members' summaries, with
+    how a chunk compiles (`ate_jax.programs`), `exports` where the split programs are exported
+    (`ate_jax.exported`). Returns (the members' summaries, with
     `label`, `point` and the trained `params` kept out of the JSON; None when `stop` interrupted the
     group) and the stop reason (None when the group finished).
     """
@@ -292,7 +294,7 @@ def run_groups(
         raise ValueError("run_groups: an ATE-PPO member needs a program with the adversary step")
     # a fused batch: TE-PPO members drop the adversary's results
     flags = jnp.asarray(adversary_on) if program.use_adversary and not all(adversary_on) else None
-    run = ChunkRunner(program, programs, members=True, adversary_on=flags)
+    run = ChunkRunner(program, programs, members=True, adversary_on=flags, exports=exports)
 
     dirs = [root / g.label / m.label for (g, _), m in zip(owners, members)]
     metas = [{"env": c.env, "algo": mc.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)]
@@ -344,6 +346,9 @@ def run_groups(
             if failures[i] is None:  # a member that went non-finite keeps its last good checkpoint
                 checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i], rows[i][:done])
 
+    note = run.compile_ahead(state) if start < end_epoch else None
+    if note:
+        print(prefix + note, flush=True)
     try:
         end = train_in_chunks(run, state, start, end_epoch, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
     finally:

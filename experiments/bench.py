@@ -60,7 +60,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
-from ate_jax.cli import OneLineParser, enable_compile_cache  # noqa: E402
+from ate_jax.cli import OneLineParser, enable_program_caches  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
 from envs.metaworld import profile as stage_profile  # noqa: E402
@@ -227,7 +227,7 @@ def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int
     return targets
 
 
-def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1, programs: str = "auto") -> dict:
+def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None) -> dict:
     """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
     warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
     the median call's seconds; every call's in `wall_s_all`). Mirrors `sweep.run_group`'s setup."""
@@ -241,7 +241,8 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     init_s = time.perf_counter() - t0
     if shard:
         state = place_members(state, len(members))
-    runner = ChunkRunner(trainer, programs, members=True)
+    runner = ChunkRunner(trainer, programs, members=True, exports=exports)
+    loaded_before = len(exports.hits) if exports is not None else 0
     t0 = time.perf_counter()
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
@@ -263,6 +264,8 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "init_s": init_s,
         "compile_s": compile_s,
         "compile_s_per_program": per_program,
+        # split programs lowered from an exported module of an earlier run (--compile-cache), not traced
+        "programs_loaded": exports.hits[loaded_before:] if exports is not None else [],
         "programs": runner.program,
         "repeats": repeats,
     }
@@ -322,12 +325,12 @@ def peer_row(config: cfg.Config, iterations: int) -> dict:
 
 
 def run_train_suite(
-    targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1, programs: str = "auto"
+    targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None
 ) -> list[dict]:
     rows = []
     for t in targets:
         try:
-            rows.append(train_throughput(t, iterations, shard, repeats, programs))
+            rows.append(train_throughput(t, iterations, shard, repeats, programs, exports))
         except Exception as e:  # e.g. out of device memory: that row fails, the others run
             c = t.trainer.config
             rows.append({"preset": t.preset, "env": c.env, "algo": c.algo, "members": len(t.group.members),
@@ -408,7 +411,8 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
     ]
     for r in rows:
         algo = r["algo"] + (f" {r['brax']}" if r.get("brax") else "")
-        split = " (split)" if r.get("programs") == "split" else ""
+        loaded = f", {len(r['programs_loaded'])} loaded" if r.get("programs_loaded") else ""
+        split = f" (split{loaded})" if r.get("programs") == "split" else ""
         if "error" in r:
             lines.append(f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |")
             continue
@@ -424,7 +428,8 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         "One compiled chunk of the iterations (rollout, reward augmentation, GAE, every update, baseline refit), members "
         "(seeds) vmapped, called once to warm up, then timed (the median of --train-repeats calls); env-steps/s = members x batch x iterations / seconds. "
         "compile s: XLA compilation of that chunk (state init apart, in the JSON); (split): its programs, one per physics batch "
-        "and the update, compiled in parallel threads (ate_jax.programs). batch per member: env steps per iteration "
+        "and the update, compiled in parallel threads (ate_jax.programs); N loaded: N of them lowered from the exported traces "
+        "of an earlier run with the same --compile-cache instead of traced (ate_jax.exported). batch per member: env steps per iteration "
         "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
     ]
     for r in rows:  # split rows: each program's trace and compile seconds, and the timed calls' seconds by program
@@ -473,7 +478,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
     p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="train suite: how the chunk compiles (ate_jax.programs: fused, split, auto = split for MT5)")
-    p.add_argument("--compile-cache", default=None, metavar="DIR", help="train suite: keep compiled programs in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)")
+    p.add_argument("--compile-cache", default=None, metavar="DIR", help="train suite: keep compiled programs, and the split programs' traces (ate_jax.exported), in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)")
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
     p.add_argument("--check", action="store_true", help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)")
     p.add_argument("--worker", help=argparse.SUPPRESS)  # NAME:N_ENVS, one benchmark in this process
@@ -526,8 +531,7 @@ def main(argv=None) -> int:
         print(json.dumps(plan))
         return 0
 
-    if args.compile_cache:
-        enable_compile_cache(Path(args.compile_cache))
+    exports = enable_program_caches(Path(args.compile_cache)) if args.compile_cache else None
     if args.jobs > 1 and do_envs:  # several processes share the device: none may grab most of its memory
         os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
     info = machine()
@@ -558,7 +562,7 @@ def main(argv=None) -> int:
         sections[-1] = envs_section(info, command, rows, native)
         write()
     if do_train:
-        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats, programs=args.programs)
+        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats, programs=args.programs, exports=exports)
         result["train"] = rows
         sections.append(train_section(info, command, rows))
         write()

@@ -41,7 +41,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
+from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, report  # noqa: E402
 from ate_jax.config import PROGRAMS  # noqa: E402
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args, is_writer  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
@@ -233,7 +233,7 @@ def native_eval(summaries: list[dict], groups, trainers, episodes: int, workers:
         s["native"] = evaluate_run(Path(s["run_dir"]), trainer_of[s["group"].label], s["params"], s["seed"], "native", episodes, workers)
 
 
-def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: StopControl) -> int:
+def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: StopControl, exports=None) -> int:
     from ate_jax import sweep
 
     if args.resume is None and is_writer():  # several hosts: process 0 writes the files
@@ -252,7 +252,7 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
         prefix = f"[{i + 1}/{len(batches)} {label} x{sum(len(g.members) for g in batch_groups)}] "
         group_summaries, stopped = sweep.run_groups(
             batch_groups, batch_trainers, program, out, prefix, args.checkpoint_every,
-            resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now, programs=args.programs,
+            resume=args.resume is not None, stop=stop, shard=not args.no_shard, until_now=args.until_now, programs=args.programs, exports=exports,
         )
         if stopped is not None:
             print(f"stopped ({stopped}) in group {label}, checkpointed; resume with: python -m experiments.sweep --resume {out}", file=sys.stderr)
@@ -287,11 +287,10 @@ def main(argv=None) -> int:
     except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     argv = json.loads((out / "sweep.json").read_text())["argv"] if args.resume else list(sys.argv[1:] if argv is None else argv)
-    if not args.no_compile_cache:
-        enable_compile_cache(out.absolute().parent)
+    exports = None if args.no_compile_cache else enable_program_caches(out.absolute().parent)
     stop = StopControl(args.max_minutes)
     try:
-        return run_interruptible(lambda: run_sweep(args, env, groups, trainers, out, argv, stop), stop)
+        return run_interruptible(lambda: run_sweep(args, env, groups, trainers, out, argv, stop, exports), stop)
     except ValueError as e:  # found while running: a member without a checkpoint (--until-now), native envs unlike the run's
         return report(e, args.debug)
 

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from ate_jax import config as cfg
-from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report
+from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, report
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
@@ -169,10 +169,11 @@ def main(argv=None) -> int:
         return report(e, args.debug)
     from ate_jax.runner import run_training
 
-    if not args.no_compile_cache:
-        enable_compile_cache(out.absolute().parent)
+    exports = None if args.no_compile_cache else enable_program_caches(out.absolute().parent)
     stop = StopControl(args.max_minutes)
-    summary = run_interruptible(lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop, shard=not args.no_shard, programs=args.programs), stop)
+    summary = run_interruptible(
+        lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop, shard=not args.no_shard, programs=args.programs, exports=exports), stop
+    )
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "iterations", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))
     if summary["status"] == "failed":
         print(f"error: training stopped, {summary['stopped']}; the last good checkpoint is kept in {out / 'checkpoints'}", file=sys.stderr)

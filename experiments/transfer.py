@@ -26,7 +26,7 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
-from ate_jax.cli import OneLineParser, UsageError, enable_compile_cache, number, report  # noqa: E402
+from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, report  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from envs import registry  # noqa: E402
 
@@ -129,7 +129,7 @@ def table_markdown(t: dict, command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_transfer(args, source, trainer, group, out: Path, command: str, stop: StopControl) -> int:
+def run_transfer(args, source, trainer, group, out: Path, command: str, stop: StopControl, exports=None) -> int:
     import jax
 
     from ate_jax import sweep
@@ -147,7 +147,7 @@ def run_transfer(args, source, trainer, group, out: Path, command: str, stop: St
         reports.append(rep)
         return state.replace(params=params)
 
-    summaries, stopped = sweep.run_group(group, trainer, out, f"[transfer {args.task}] ", stop=stop, prepare=prepare)
+    summaries, stopped = sweep.run_group(group, trainer, out, f"[transfer {args.task}] ", stop=stop, prepare=prepare, exports=exports)
     if stopped is not None:
         print(f"stopped ({stopped}); the transfer experiment has no --resume: run it again", file=sys.stderr)
         return stop.exit_code()
@@ -176,9 +176,9 @@ def main(argv=None) -> int:
     except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     command = "python -m experiments.transfer " + " ".join(sys.argv[1:] if argv is None else argv)
-    enable_compile_cache(out.absolute().parent)
+    exports = enable_program_caches(out.absolute().parent)
     stop = StopControl()
-    return run_interruptible(lambda: run_transfer(args, source, trainer, group, out, command, stop), stop)
+    return run_interruptible(lambda: run_transfer(args, source, trainer, group, out, command, stop, exports), stop)
 
 
 if __name__ == "__main__":

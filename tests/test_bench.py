@@ -133,3 +133,5 @@ def test_split_rows_say_where_compile_and_iteration_go():
     assert "| mt5/ate-ppo | ate-ppo | 2 | 2,500 | 1 | 120.0 (split) | 25 | 200 | 100 |" in text
     assert "mt5/ate-ppo, trace (one program after another) + compile (in parallel threads) seconds by program: push 7.5 + 60.2, update 2 + 30." in text
     assert "seconds per iteration by program (the timed calls, each program waited for): push 4.79, update 0.1." in text
+    loaded = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [{**row, "programs_loaded": ["collect-0-push", "update"]}]))
+    assert "| 120.0 (split, 2 loaded) |" in loaded

@@ -1,0 +1,130 @@
+"""Exported split programs (ate_jax.exported): the traced programs' numbers, loaded by a later runner
+without tracing, keyed by what decides the trace, and traced again over an unreadable entry."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ate_jax import exported, train as train_mod
+from ate_jax.config import to_dict
+from ate_jax.programs import ChunkRunner
+from ate_jax.sweep import _stack
+from tests.test_programs import _trainer
+
+
+def _equal(got, want):
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
+def _collect_names(runner) -> list[str]:
+    return [f"collect-{i}-{label}" for i, label in enumerate(runner.part_labels)]
+
+
+def test_serialization_is_available():
+    assert exported.available()  # flatbuffers, a dependency of ours: without it no entry is written
+
+
+def test_a_second_runner_loads_the_programs_without_tracing_and_gives_the_same_numbers(tmp_path):
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    want = ChunkRunner(trainer, "split")(state, 2)
+    first = exported.ProgramExports(tmp_path)
+    _equal(ChunkRunner(trainer, "split", exports=first)(state, 2), want)
+    assert first.hits == [] and len(list(tmp_path.glob("*.exported"))) == 3  # two parts and the update
+
+    traces = train_mod.TRACE_COUNT["iteration"]
+    second = exported.ProgramExports(tmp_path)
+    runner = ChunkRunner(trainer, "split", exports=second)
+    note = runner.compile_ahead(state)
+    assert note.startswith("compiled 3 programs in ") and note.endswith(", 3 loaded from exported traces)"), note
+    assert runner.compile_ahead(state) is None  # compiled once
+    _equal(runner(state, 2), want)
+    assert second.hits == [*_collect_names(runner), "update"]
+    assert train_mod.TRACE_COUNT["iteration"] == traces  # the update was not traced again
+    assert int(runner(want[0], 1)[0].iteration) == 3  # and the loaded programs go on from their own output
+
+
+def test_sweep_members_with_adversary_flags_load_their_own_programs(tmp_path):
+    trainer = _trainer(n_epochs=2)
+    state = _stack([jax.jit(trainer.init)(jax.random.PRNGKey(s)) for s in (0, 1)])
+    for flags in ([True, False], [False, True]):
+        on = jnp.asarray(flags)
+        want = ChunkRunner(trainer, "split", members=True, adversary_on=on)(state, 1)
+        for _ in range(2):  # written, then loaded
+            _equal(ChunkRunner(trainer, "split", members=True, adversary_on=on, exports=exported.ProgramExports(tmp_path))(state, 1), want)
+    assert len(list(tmp_path.glob("update-members-*.exported"))) == 2  # the flags are closed over: a program each
+
+
+def test_the_key_follows_config_constants_and_input_shapes(tmp_path):
+    exports = exported.ProgramExports(tmp_path)
+    config = to_dict(_trainer().config)
+    args = (jnp.zeros((3, 2)), {"a": jnp.zeros(4, jnp.int32)})
+    key = exports.key("update", config, {}, args)
+    assert key == exported.ProgramExports(tmp_path).key("update", dict(config), {}, args)
+    others = [
+        exports.key("collect-0", config, {}, args),
+        exports.key("update", {**config, "latent_length": config["latent_length"] + 1}, {}, args),
+        exports.key("update", {**config, "env_options": "n_variations=50"}, {}, args),
+        exports.key("update", config, {"adversary_on": np.asarray([True, False])}, args),
+        exports.key("update", config, {}, (jnp.zeros((3, 3)), {"a": jnp.zeros(4, jnp.int32)})),
+        exports.key("update", config, {}, (jnp.zeros((3, 2)), {"a": jnp.zeros(4, jnp.float32)})),
+        exports.key("update", config, {}, (jnp.zeros((3, 2)), {"b": jnp.zeros(4, jnp.int32)})),
+    ]
+    assert len({key, *others}) == 1 + len(others)
+    exports.source = "edited"
+    assert exports.key("update", config, {}, args) != key
+
+
+def test_an_unreadable_entry_is_traced_again_and_replaced(tmp_path):
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    want = ChunkRunner(trainer, "split", exports=exported.ProgramExports(tmp_path))(state, 1)
+    update = next(tmp_path.glob("update-*.exported"))
+    update.write_bytes(b"truncated")
+    again = exported.ProgramExports(tmp_path)
+    _equal(ChunkRunner(trainer, "split", exports=again)(state, 1), want)
+    runner = ChunkRunner(trainer, "split", exports=exported.ProgramExports(tmp_path))
+    assert again.hits == _collect_names(runner)
+    runner.compile(state, 1)
+    assert runner._exports.hits == [*_collect_names(runner), "update"]
+
+
+def test_a_program_jax_cannot_export_is_lowered_as_it_is(tmp_path, monkeypatch):
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    want = ChunkRunner(trainer, "split")(state, 1)
+
+    def refuse(*args, **kwargs):
+        raise ValueError("Cannot serialize code with custom calls whose targets have no compatibility guarantees: some_kernel")
+
+    monkeypatch.setattr(jax.export, "export", refuse)
+    exports = exported.ProgramExports(tmp_path)
+    with pytest.warns(UserWarning, match="not exported"):
+        got = ChunkRunner(trainer, "split", exports=exports)(state, 1)
+    _equal(got, want)
+    assert sorted(exports.failures) == sorted([*_collect_names(ChunkRunner(trainer, "split")), "update"])
+    assert list(tmp_path.glob("*.exported")) == []
+
+
+def test_an_entry_that_would_run_code_is_refused_and_traced_again(tmp_path):
+    import os
+    import pickle
+
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    ChunkRunner(trainer, "split", exports=exported.ProgramExports(tmp_path)).compile(state, 1)
+    update = next(tmp_path.glob("update-*.exported"))
+
+    class Payload:
+        def __reduce__(self):
+            return os.system, ("touch " + str(tmp_path / "ran"),)
+
+    update.write_bytes(pickle.dumps({"module": b"", "out_tree": Payload()}))
+    again = exported.ProgramExports(tmp_path)
+    ChunkRunner(trainer, "split", exports=again).compile(state, 1)
+    assert not (tmp_path / "ran").exists()
+    assert "update" not in again.hits  # refused, traced again and rewritten
+    last = exported.ProgramExports(tmp_path)
+    ChunkRunner(trainer, "split", exports=last).compile(state, 1)
+    assert "update" in last.hits
