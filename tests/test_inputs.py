@@ -142,8 +142,13 @@ def test_debug_shows_the_traceback(run_dir, tmp_path, capsys):
 
 def test_no_user_file_is_unpickled():
     """Run folders, checkpoints and configs are read as JSON, CSV, orbax arrays and .npz without
-    pickles (only envs.metaworld unpickles metaworld's own packaged task data)."""
+    pickles (only envs.metaworld unpickles metaworld's own packaged task data). The one exception,
+    the exported traces' tree structures in the compile cache, is read by an unpickler that resolves
+    pytree node classes alone (tests/test_exported.py feeds it a payload)."""
     root = Path(__file__).resolve().parents[1]
     for path in [p for d in ("ate_jax", "experiments") for p in (root / d).rglob("*.py")]:
         text = path.read_text()
+        if path.name == "exported.py":
+            assert "pickle.load(" not in text and "pickle.loads(" not in text and "_TreeUnpickler(f).load()" in text
+            continue
         assert "import pickle" not in text and "allow_pickle=True" not in text and "cloudpickle" not in text, path
