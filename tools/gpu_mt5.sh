@@ -5,9 +5,9 @@
 # It resumes runs/mt5-gpu where that holds a sweep (a warm machine), else the checkpoints committed in
 # results/gpu/mt5-gpu-runs.tgz, else starts afresh. The sweep folder comes back as $OUT/mt5-gpu-runs.tgz: copy it over
 # results/gpu/mt5-gpu-runs.tgz and commit it, so the next call, on any machine, goes on from there.
-# The persistent compilation cache (runs/.jax-cache) travels too: it comes back as $OUT/jax-cache.tgz.NN (15 MB
+# The persistent compilation cache (runs/.jax-cache, with the programs' exported traces in exported/) travels too: it comes back as $OUT/jax-cache.tgz.NN (15 MB
 # parts, when it packs under 34 MB: with the 24 MB of slim wheels and the tree it must fit the 64 MiB a call carries); put them in .gpu-cache/ and carry that folder, and a call on the same card type
-# loads the program instead of compiling it (about 4 min of each call otherwise). Carrying both .whl and .gpu-cache
+# loads the programs instead of tracing and compiling them (about 2 min of each call otherwise). Carrying both .whl and .gpu-cache
 # fits the 64 MiB only with the slimmed metaworld wheel (tools/slim_metaworld_wheel.py).
 # FRESH=1 ignores the warm folder and the committed checkpoints and starts afresh (the committed checkpoints' 2 iterations predate the contact diet).
 # ENV_OPTIONS (KEY=VALUE[,KEY=VALUE]) sets the env's options of a fresh sweep, e.g. solver_loop=scan; a resumed sweep
