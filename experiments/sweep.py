@@ -67,7 +67,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default every 10 chunks)")
     p.add_argument("--resume", default=None, metavar="OUT", help="continue the sweep in folder OUT (its own command, from sweep.json)")
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with checkpoints (exit code 3)")
-    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache")
+    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs and exported traces in <out's parent>/.jax-cache")
     p.add_argument("--no-shard", action="store_true", help="keep all members on the first device (default: spread over all local devices where the member count divides evenly)")
     p.add_argument(
         "--fuse-algos",

@@ -57,7 +57,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default: every 10 chunks); one is always written at the end")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in folder DIR from its last checkpoint, with its own config")
     p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
-    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs in <out's parent>/.jax-cache (jax's persistent compilation cache)")
+    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs and exported traces in <out's parent>/.jax-cache (jax's persistent compilation cache, ate_jax.exported)")
     p.add_argument("--no-shard", action="store_true", help="keep the run on the first device (default: the rollout's episodes spread over all devices where they divide evenly, params replicated)")
     p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)")
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")

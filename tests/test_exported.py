@@ -1,5 +1,7 @@
 """Exported split programs (ate_jax.exported): the traced programs' numbers, loaded by a later runner
 without tracing, keyed by what decides the trace, and traced again over an unreadable entry."""
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -128,3 +130,20 @@ def test_an_entry_that_would_run_code_is_refused_and_traced_again(tmp_path):
     last = exported.ProgramExports(tmp_path)
     ChunkRunner(trainer, "split", exports=last).compile(state, 1)
     assert "update" in last.hits
+
+
+def test_a_second_training_run_beside_the_first_loads_its_traces(tmp_path, capsys):
+    """The train CLI keeps the traces in <out's parent>/.jax-cache/exported and says what it loaded."""
+    from experiments import train as cli
+    from tests.test_cli import TINY
+
+    argv = ["--env", "pointmass", "--programs", "split", *TINY]
+    assert cli.main([*argv, "--out", str(tmp_path / "a")]) == 0
+    first = capsys.readouterr().out
+    assert cli.main([*argv, "--out", str(tmp_path / "b")]) == 0
+    second = capsys.readouterr().out
+    assert "compiled 2 programs in " in first and ", 0 loaded from exported traces)" in first, first
+    assert ", 2 loaded from exported traces)" in second, second
+    assert len(list((tmp_path / ".jax-cache" / "exported").glob("*.exported"))) == 2  # the one part and the update
+    summaries = [json.loads((tmp_path / run / "summary.json").read_text()) for run in ("a", "b")]
+    assert summaries[0]["eval_return_mean"] == summaries[1]["eval_return_mean"]
