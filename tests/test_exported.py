@@ -50,12 +50,14 @@ def test_a_second_runner_loads_the_programs_without_tracing_and_gives_the_same_n
 def test_sweep_members_with_adversary_flags_load_their_own_programs(tmp_path):
     trainer = _trainer(n_epochs=2)
     state = _stack([jax.jit(trainer.init)(jax.random.PRNGKey(s)) for s in (0, 1)])
+    results = []
     for flags in ([True, False], [False, True]):
-        on = jnp.asarray(flags)
-        want = ChunkRunner(trainer, "split", members=True, adversary_on=on)(state, 1)
-        for _ in range(2):  # written, then loaded
-            _equal(ChunkRunner(trainer, "split", members=True, adversary_on=on, exports=exported.ProgramExports(tmp_path))(state, 1), want)
+        run = lambda: ChunkRunner(trainer, "split", members=True, adversary_on=jnp.asarray(flags), exports=exported.ProgramExports(tmp_path))(state, 1)
+        results.append(run())  # written
+        _equal(run(), results[-1])  # loaded
     assert len(list(tmp_path.glob("update-members-*.exported"))) == 2  # the flags are closed over: a program each
+    dropped = [np.abs(np.asarray(metrics.adversary.loss)).max(axis=-1) == 0 for _, metrics in results]
+    assert dropped[0].tolist() == [False, True] and dropped[1].tolist() == [True, False]  # each its own flags
 
 
 def test_the_key_follows_config_constants_and_input_shapes(tmp_path):
