@@ -94,8 +94,8 @@ class _TreeUnpickler(pickle.Unpickler):
         raise pickle.UnpicklingError(f"{module}.{name}: not a pytree node type")
 
 
-def _avals(leaves) -> list:
-    return [[list(np.shape(x)), str(jax.dtypes.result_type(x)), bool(getattr(x, "weak_type", False))] for x in leaves]
+def _abstract(leaves) -> list[jax.ShapeDtypeStruct]:
+    return [jax.ShapeDtypeStruct(np.shape(x), jax.dtypes.result_type(x), weak_type=bool(getattr(x, "weak_type", False))) for x in leaves]
 
 
 @dataclasses.dataclass
@@ -132,7 +132,7 @@ class ProgramExports:
             "config": config,
             "constants": {k: [str(v.dtype), list(v.shape), hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest()] for k, v in sorted(constants.items())},
             "in_tree": str(tree),
-            "in_avals": _avals(leaves),
+            "in_avals": [[list(a.shape), str(a.dtype), a.weak_type] for a in _abstract(leaves)],
             "environment": self.environment,
             "source": self.source,
         }
@@ -167,7 +167,7 @@ class ProgramExports:
             out_trees.append(out_tree)
             return out_leaves
 
-        exported = jax.export.export(jax.jit(flat))(*[jax.ShapeDtypeStruct(np.shape(x), jax.dtypes.result_type(x), weak_type=getattr(x, "weak_type", False)) for x in leaves])
+        exported = jax.export.export(jax.jit(flat))(*_abstract(leaves))
         return exported, out_trees[0]
 
     @staticmethod
@@ -176,9 +176,7 @@ class ProgramExports:
             with open(path, "rb") as f:
                 stored = _TreeUnpickler(f).load()
             return jax.export.deserialize(bytearray(stored["module"])), stored["out_tree"]
-        except FileNotFoundError:
-            return None
-        except Exception:  # truncated or from another jax: trace again, and _write replaces it
+        except Exception:  # absent, truncated, refused or from another jax: trace again, and _write replaces it
             return None
 
     def _write(self, path: Path, entry: tuple) -> None:

@@ -102,6 +102,7 @@ class ChunkRunner:
         self._exports = exports
         self._identity = (to_dict(trainer.config), {} if adversary_on is None else {"adversary_on": np.asarray(adversary_on)})
         self.compile_seconds: dict[str, dict[str, float]] = {}  # split: filled by compile
+        self.loaded: list[str] = []  # split with exports: the programs compile lowered from exported traces
         if self.program == "fused":
             self._run = jax.jit(lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s), static_argnums=1)
             self._fused: dict[int, Callable] = {}
@@ -129,7 +130,9 @@ class ChunkRunner:
         lowerings = [(label, lambda done, i=i, c=c, label=label: lower(f"collect-{i}-{label}", c, state)) for i, (label, c) in enumerate(zip(self.part_labels, self._collect))]
         # the update is lowered from the parts' output shapes (it would trace them again from the state)
         lowerings.append(("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done])))
+        loaded_before = len(self._exports.hits) if self._exports is not None else 0
         compiled, self.compile_seconds = compile_in_order(lowerings)
+        self.loaded = self._exports.hits[loaded_before:] if self._exports is not None else []
         self._split = (compiled[:-1], compiled[-1])
 
     def compile_ahead(self, state: TrainState) -> str | None:
@@ -138,14 +141,13 @@ class ChunkRunner:
         compiles: a state placed anew between chunks must go through jit)."""
         if self.program != "split" or self._split is not None:
             return None
-        loaded_before = len(self._exports.hits) if self._exports is not None else 0
         t0 = time.perf_counter()
         self.compile(state, 1)
         seconds = time.perf_counter() - t0
         if not self.compile_seconds:  # members over several devices: compiled on first call
             return None
         trace_s = sum(t["trace_s"] for t in self.compile_seconds.values())
-        loaded = f", {len(self._exports.hits) - loaded_before} loaded from exported traces" if self._exports is not None else ""
+        loaded = f", {len(self.loaded)} loaded from exported traces" if self._exports is not None else ""
         return f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded})"
 
     def _lower(self, name: str, program: Callable, *args):

@@ -242,7 +242,6 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     if shard:
         state = place_members(state, len(members))
     runner = ChunkRunner(trainer, programs, members=True, exports=exports)
-    loaded_before = len(exports.hits) if exports is not None else 0
     t0 = time.perf_counter()
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
@@ -265,7 +264,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "compile_s": compile_s,
         "compile_s_per_program": per_program,
         # split programs lowered from an exported module of an earlier run (--compile-cache), not traced
-        "programs_loaded": exports.hits[loaded_before:] if exports is not None else [],
+        "programs_loaded": runner.loaded,
         "programs": runner.program,
         "repeats": repeats,
     }
