@@ -36,16 +36,6 @@ def test_batch_is_task_major_and_steps_every_scene(two_scenes):
     assert np.all(hand_x > 0.01)  # every scene moved its hand along +x
 
 
-def test_one_training_iteration_on_two_scenes(two_scenes):
-    config = preset("mt5/ate-ppo").replace(batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1)
-    trainer = make_trainer(config, two_scenes)
-    state, metrics = jax.jit(trainer.run, static_argnums=1)(trainer.init(jax.random.PRNGKey(0)), 1)
-    assert bool(metrics.all_finite.all())
-    assert metrics.train_return.shape == (1, 2)
-    assert float(metrics.episode_length[0]) == SHORT
-    assert int(state.env_steps) == SHORT * 2
-
-
 def test_physics_batches_group_consecutive_tasks_of_one_plan_or_scene():
     from envs.metaworld.catalog import MT5, make_mt5
     from envs.metaworld.multitask import physics_batches
@@ -111,11 +101,13 @@ def test_shared_physics_batch_equals_one_batch_per_task():
     assert not np.allclose(obs[0, 4:7], obs[2, 4:7])  # the two tasks observe different handle sites
 
 
-@pytest.mark.parametrize("members", [False, True])
-def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes, members):
+def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes):
     """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on
-    two push scenes kept in two batches; one iteration equals the fused program's. With members (a
-    sweep's), the split rollouts step both members' envs as one MJX batch, the fused program vmaps."""
+    two push scenes kept in two batches, for two members (a sweep's: the split rollouts step both
+    members' envs as one MJX batch, the fused program vmaps); one training iteration through the
+    trainer equals the fused program's. tests/test_programs.py runs the split without members, and
+    both forms on PointMass, where they compile in seconds: one MJX form here keeps this file's
+    compiles to the fused and the split program of one layout."""
     from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import _stack
 
@@ -124,14 +116,19 @@ def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes
     trainer = make_trainer(config, apart)
     assert len(trainer.env.parts) == 2
     init = jax.jit(trainer.init)
-    state = _stack([init(jax.random.PRNGKey(0)), init(jax.random.PRNGKey(1))]) if members else init(jax.random.PRNGKey(0))
-    split = ChunkRunner(trainer, members=members)
+    state = _stack([init(jax.random.PRNGKey(0)), init(jax.random.PRNGKey(1))])
+    split = ChunkRunner(trainer, members=True)
     assert split.program == "split"
-    got, want = split(state, 1), ChunkRunner(trainer, "fused", members=members)(state, 1)
-    assert got[1].train_return.shape == ((2, 1, 2) if members else (1, 2))  # [members,] iterations, tasks
-    np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(want[1].train_return), rtol=1e-5, atol=1e-5)
+    got, want = split(state, 1), ChunkRunner(trainer, "fused", members=True)(state, 1)
+    metrics = want[1]
+    assert bool(metrics.all_finite.all()) and bool(got[1].all_finite.all())
+    assert metrics.train_return.shape == got[1].train_return.shape == (2, 1, 2)  # members, iterations, tasks
+    np.testing.assert_array_equal(np.asarray(metrics.episode_length), SHORT)
+    np.testing.assert_array_equal(np.asarray(want[0].env_steps), SHORT * 2)
+    np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(metrics.train_return), rtol=1e-5, atol=1e-5)
     for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)
+    assert not np.allclose(np.asarray(got[1].train_return[0]), np.asarray(got[1].train_return[1]))  # two seeds, two rollouts
 
 
 def test_variation_tables_built_in_parallel_threads_are_metaworlds():

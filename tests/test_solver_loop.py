@@ -29,6 +29,13 @@ def _replay(env):
     return jax.jit(run)(jax.random.PRNGKey(3))
 
 
+@pytest.fixture(scope="module")
+def default_replay():
+    """push as registered (solver_loop while, cholesky unrolled on the CPU): the baseline of both swaps'
+    replays, compiled once (an MJX replay compiles for about 40 s on the 2-core CPU)."""
+    return _replay(registry.make("push", solver_loop="while", cholesky="unrolled"))
+
+
 def _primitives(env) -> set[str]:
     batch = compose(env, 1)
     state = jax.eval_shape(batch.reset, jax.random.PRNGKey(0))
@@ -52,8 +59,8 @@ def _subjaxprs(params):
                 yield v
 
 
-def test_scan_solver_loop_replays_the_while_loop():
-    want, got = _replay(registry.make("push", solver_loop="while")), _replay(registry.make("push", solver_loop="scan"))
+def test_scan_solver_loop_replays_the_while_loop(default_replay):
+    want, got = default_replay, _replay(registry.make("push", solver_loop="scan", cholesky="unrolled"))
     for w, g in zip(want, got):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-5, atol=1e-5)
     assert float(jnp.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
@@ -116,8 +123,8 @@ def test_cpu_step_holds_no_lapack_call_by_default():
     assert not {"cholesky", "triangular_solve", "while"} & both
 
 
-def test_unrolled_cholesky_replays_lapack():
-    want, got = _replay(registry.make("push", cholesky="lapack")), _replay(registry.make("push", cholesky="unrolled"))
+def test_unrolled_cholesky_replays_lapack(default_replay):
+    want, got = _replay(registry.make("push", solver_loop="while", cholesky="lapack")), default_replay
     for w, g in zip(want, got):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-4)
 
