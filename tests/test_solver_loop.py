@@ -71,6 +71,43 @@ def test_scan_solver_loop_leaves_no_while_loop_in_the_step():
     assert "while" not in _primitives(registry.make("push", solver_loop="scan"))
 
 
+def _loops(jaxpr, path=()):
+    """Every while / cond / scan of a jaxpr, nested ones included: (enclosing loops, primitive, scan length)."""
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        inner = path
+        if name in ("while", "cond", "scan"):
+            yield path, name, eqn.params.get("length")
+            inner = path + (name,)
+        for sub in _subjaxprs(eqn.params):
+            yield from _loops(sub, inner)
+
+
+@pytest.mark.parametrize("solver_loop", ["while", "scan"])
+def test_push_rollout_program_loops_only_where_expected(solver_loop):
+    """On a GPU each iteration of a data-dependent while and each cond reads a flag back to the host (jax issue
+    2491): the training rollout of a scene (the program ate_jax.programs compiles per physics batch) holds the
+    episode's scan, the frame skip's, MJX's Newton loop as its one while (a scan with solver_loop=scan) and the
+    line search's scan, and no cond."""
+    from ate_jax.config import preset
+    from ate_jax.train import make_trainer
+    from envs.metaworld.sawyer import FRAME_SKIP
+
+    env = registry.make("push", solver_loop=solver_loop)
+    trainer = make_trainer(preset("push/ate-ppo").replace(batch_size=env.max_episode_steps, opt_epochs=1), env)
+    state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    (part,) = trainer.env.parts
+    jaxpr = jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
+    options = env.model.opt  # the scene plan's Newton and line-search iterations
+    newton = ("scan", options.iterations) if solver_loop == "scan" else ("while", None)
+    assert sorted(_loops(jaxpr), key=len) == sorted([
+        ((), "scan", env.max_episode_steps),
+        (("scan",), "scan", FRAME_SKIP),
+        (("scan", "scan"), *newton),
+        (("scan", "scan", newton[0]), "scan", options.ls_iterations),  # MJX's line search
+    ], key=len)
+
+
 def test_swap_is_undone_and_bad_kinds_are_refused():
     from mujoco.mjx._src import solver
 
