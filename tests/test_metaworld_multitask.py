@@ -105,9 +105,8 @@ def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes
     """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on
     two push scenes kept in two batches, for two members (a sweep's: the split rollouts step both
     members' envs as one MJX batch, the fused program vmaps); one training iteration through the
-    trainer equals the fused program's. tests/test_programs.py runs the split without members, and
-    both forms on PointMass, where they compile in seconds: one MJX form here keeps this file's
-    compiles to the fused and the split program of one layout."""
+    trainer equals the fused program's. Only the sweep's form here: each form costs an MJX compile of
+    both programs, and tests/test_programs.py checks both forms on PointMass, where they compile in seconds."""
     from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import _stack
 
