@@ -17,12 +17,11 @@ sets=("" "--xla_gpu_autotune_level=0" "--xla_gpu_experimental_enable_fusion_auto
   "--xla_gpu_autotune_level=0 --xla_gpu_experimental_enable_fusion_autotuner=false"
   "--xla_gpu_enable_command_buffer=" "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
   "--xla_gpu_enable_llvm_module_compilation_parallelism=true --xla_gpu_force_compilation_parallelism=16")
+jobs=$(echo "${1:-drawer-close}" | tr ',' '\n' | wc -l)  # every env of the list compiles at once
 for i in "${!sets[@]}"; do
   case ",${2:-0,1,2,3,4,5,6}," in *",$i,"*) ;; *) continue ;; esac
-  envs=${1:-drawer-close}
-  jobs=$(echo "$envs" | tr ',' '\n' | wc -l)
-  XLA_FLAGS="${sets[$i]}" timeout -k 5 ${FLAG_TIMEOUT:-200} python3 -m experiments.bench --suite envs --envs $envs --batch-sizes ${3:-8192} --steps 20 \
-    --native-steps 0 --jobs $jobs --out $OUT/flags-$i.md > $OUT/flags-$i.log 2>&1
+  XLA_FLAGS="${sets[$i]}" timeout -k 5 ${FLAG_TIMEOUT:-200} python3 -m experiments.bench --suite envs --envs ${1:-drawer-close} --batch-sizes ${3:-8192} --steps 20 \
+    --native-steps 0 --jobs ${jobs:-1} --out $OUT/flags-$i.md > $OUT/flags-$i.log 2>&1
   echo "XLA_FLAGS='${sets[$i]}' exit $?" | tee -a $OUT/flags.log
   grep -h '^| ' $OUT/flags-$i.md 2>/dev/null | tail -n +3 | tee -a $OUT/flags.log
 done
