@@ -100,12 +100,12 @@ def test_push_rollout_program_loops_only_where_expected(solver_loop):
     jaxpr = jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
     options = env.model.opt  # the scene plan's Newton and line-search iterations
     newton = ("scan", options.iterations) if solver_loop == "scan" else ("while", None)
-    assert sorted(_loops(jaxpr), key=len) == sorted([
+    assert list(_loops(jaxpr)) == [  # outermost first
         ((), "scan", env.max_episode_steps),
         (("scan",), "scan", FRAME_SKIP),
         (("scan", "scan"), *newton),
         (("scan", "scan", newton[0]), "scan", options.ls_iterations),  # MJX's line search
-    ], key=len)
+    ]
 
 
 def test_swap_is_undone_and_bad_kinds_are_refused():
