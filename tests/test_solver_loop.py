@@ -40,14 +40,19 @@ def _primitives(env) -> set[str]:
     batch = compose(env, 1)
     state = jax.eval_shape(batch.reset, jax.random.PRNGKey(0))
     jaxpr = jax.make_jaxpr(batch.step)(state, jnp.zeros((batch.n_envs, env.action_size)))
+    return {eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr)}
 
-    def names(j):
-        for eqn in j.eqns:
-            yield eqn.primitive.name
-            for sub in _subjaxprs(eqn.params):
-                yield from names(sub)
 
-    return set(names(jaxpr.jaxpr))
+CONTROL_FLOW = ("while", "cond", "scan")
+
+
+def _equations(jaxpr, path=()):
+    """Every equation of a jaxpr, nested ones included, with the while / cond / scan enclosing it."""
+    for eqn in jaxpr.eqns:
+        yield path, eqn
+        inner = path + (eqn.primitive.name,) if eqn.primitive.name in CONTROL_FLOW else path
+        for sub in _subjaxprs(eqn.params):
+            yield from _equations(sub, inner)
 
 
 def _subjaxprs(params):
@@ -71,16 +76,9 @@ def test_scan_solver_loop_leaves_no_while_loop_in_the_step():
     assert "while" not in _primitives(registry.make("push", solver_loop="scan"))
 
 
-def _loops(jaxpr, path=()):
-    """Every while / cond / scan of a jaxpr, nested ones included: (enclosing loops, primitive, scan length)."""
-    for eqn in jaxpr.eqns:
-        name = eqn.primitive.name
-        inner = path
-        if name in ("while", "cond", "scan"):
-            yield path, name, eqn.params.get("length")
-            inner = path + (name,)
-        for sub in _subjaxprs(eqn.params):
-            yield from _loops(sub, inner)
+def _loops(jaxpr) -> list[tuple[tuple[str, ...], str, int | None]]:
+    """Every while / cond / scan of a jaxpr, outermost first: (enclosing loops, primitive, scan length)."""
+    return [(path, eqn.primitive.name, eqn.params.get("length")) for path, eqn in _equations(jaxpr) if eqn.primitive.name in CONTROL_FLOW]
 
 
 @pytest.mark.parametrize("solver_loop", ["while", "scan"])
@@ -100,7 +98,7 @@ def test_push_rollout_program_loops_only_where_expected(solver_loop):
     jaxpr = jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
     options = env.model.opt  # the scene plan's Newton and line-search iterations
     newton = ("scan", options.iterations) if solver_loop == "scan" else ("while", None)
-    assert list(_loops(jaxpr)) == [  # outermost first
+    assert _loops(jaxpr) == [
         ((), "scan", env.max_episode_steps),
         (("scan",), "scan", FRAME_SKIP),
         (("scan", "scan"), *newton),
