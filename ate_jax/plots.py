@@ -19,6 +19,11 @@ def learning_curve(rows: list[dict[str, float]], task_names, path: Path, title: 
         ax_succ.plot(steps, [r[f"train_success/{task}"] for r in rows], lw=0.8, alpha=0.7, label=task)
     ax_ret.plot(steps, [r["train_return/mean"] for r in rows], lw=2.0, color="k", label="mean")
     ax_succ.plot(steps, [r["train_success/mean"] for r in rows], lw=2.0, color="k", label="mean")
+    _save_curves(fig, ax_ret, ax_succ, title, path)
+
+
+def _save_curves(fig, ax_ret, ax_succ, title: str, path: Path) -> None:
+    """Label the return / success pair of axes and write the figure."""
     ax_ret.set(xlabel="env steps", ylabel="training-batch return", title=title)
     ax_succ.set(xlabel="env steps", ylabel="training-batch success", ylim=(-0.02, 1.02))
     ax_ret.legend(fontsize=8)
@@ -39,12 +44,7 @@ def learning_curves_band(curves: dict[str, dict[str, np.ndarray]], path: Path, t
     for label, c in curves.items():
         _band(ax_ret, c["env_steps"], c["return"], f"{label} ({len(c['return'])} seeds)")
         _band(ax_succ, c["env_steps"], c["success"], label)
-    ax_ret.set(xlabel="env steps", ylabel="training-batch return", title=title)
-    ax_succ.set(xlabel="env steps", ylabel="training-batch success", ylim=(-0.02, 1.02))
-    ax_ret.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save_curves(fig, ax_ret, ax_succ, title, path)
 
 
 def trajectories(panels: dict[str, dict], goals: np.ndarray, goal_radius: float, task_names, path: Path, title: str) -> None:

@@ -100,20 +100,8 @@ class AutoReset(Wrapper):
         )
 
 
-@dataclass(frozen=True)
-class BatchedEnv:
-    """`env` vmapped over n_tasks * episodes_per_task instances, task-major."""
-
-    env: Env
-    episodes_per_task: int
-
-    @property
-    def tasks(self) -> TaskSet:
-        return self.env.tasks
-
-    @property
-    def max_episode_steps(self) -> int:
-        return self.env.max_episode_steps
+class TaskMajor:
+    """The env layout of a batch that holds `episodes_per_task` envs of each of its `tasks`, task-major."""
 
     @property
     def n_envs(self) -> int:
@@ -126,8 +114,24 @@ class BatchedEnv:
 
     @property
     def span(self) -> tuple[int, int]:
-        """(first env, envs of the whole batch): this batch is all of it (see `parts`)."""
+        """(first env, envs of the whole batch): the batch is all of it (a part of one narrows this)."""
         return 0, self.n_envs
+
+
+@dataclass(frozen=True)
+class BatchedEnv(TaskMajor):
+    """`env` vmapped over n_tasks * episodes_per_task instances, task-major."""
+
+    env: Env
+    episodes_per_task: int
+
+    @property
+    def tasks(self) -> TaskSet:
+        return self.env.tasks
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.env.max_episode_steps
 
     @property
     def parts(self) -> tuple["BatchedEnv", ...]:

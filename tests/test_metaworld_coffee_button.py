@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 import jax
-import jax.numpy as jnp
 
-from envs.metaworld.native import make_native_env
-from envs.metaworld.sawyer import Readout, SawyerEnv
+from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks import coffee_button as cb
 from envs.metaworld.tasks.coffee_button import CoffeeButton
+from tests.side_by_side import compiled_env, expert_side_by_side, native_env, random_replay, reward_on_native_states
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -27,20 +26,7 @@ SLACK = 3
 
 @pytest.fixture(scope="module")
 def mjx_coffee():
-    env = SawyerEnv(CoffeeButton(), n_variations=N_VARIATIONS)
-    return env, jax.jit(env.reset), jax.jit(env.step)
-
-
-def native_coffee(variation: int):
-    env = make_native_env(NAME, variation)
-    obs, _ = env.reset()
-    return env, obs
-
-
-def expert():
-    from metaworld.policies import SawyerCoffeeButtonV3Policy
-
-    return SawyerCoffeeButtonV3Policy()
+    return compiled_env(CoffeeButton(), N_VARIATIONS)
 
 
 def test_scene_facts_the_port_relies_on():
@@ -79,7 +65,7 @@ def test_reset_matches_native(mjx_coffee):
     env, reset, _ = mjx_coffee
     ids = env.ids
     for v in range(N_VARIATIONS):
-        native, obs = native_coffee(v)
+        native, obs = native_env(NAME, v)
         u = native.unwrapped
         state = reset(jax.random.PRNGKey(0), v)
         assert state.obs.shape == (39,)
@@ -99,22 +85,11 @@ def test_reset_matches_native(mjx_coffee):
 
 
 def test_random_replay_matches_native(mjx_coffee):
-    env, reset, step = mjx_coffee
-    native, _ = native_coffee(1)
-    state = reset(jax.random.PRNGKey(0), 1)
-    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
-    for a in actions:
-        obs, reward, terminated, truncated, info = native.step(a)
-        state = step(state, jnp.asarray(a))
-        # metaworld's reset zeroes qvel[9:15] (arm joints 3-6, fingers) and so does the port
-        # (reset_zero_qvel); without that the gap was 1.1e-3 (reward 1.8e-3)
-        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=5e-4)
-        assert abs(float(state.reward) - reward) < 2e-3
-        assert 0.0 <= float(state.reward) <= 10.0
-        assert bool(state.success) == bool(info["success"])
+    # metaworld's reset zeroes qvel[9:15] (arm joints 3-6, fingers) and so does the port
+    # (reset_zero_qvel); without that the gap was 1.1e-3 (reward 1.8e-3)
+    for state, _, info in random_replay(mjx_coffee, NAME, obs_atol=5e-4, reward_atol=2e-3):
         assert abs(float(state.metrics.obj_to_target) - info["obj_to_target"]) < 2e-3
-        assert not bool(state.terminated)
-        assert np.isfinite(np.asarray(state.sim.data.qpos)).all() and np.isfinite(np.asarray(state.sim.data.qvel)).all()
+        assert np.isfinite(np.asarray(state.sim.data.qvel)).all()
 
 
 def test_reward_on_native_states_is_exact(mjx_coffee):
@@ -122,48 +97,19 @@ def test_reward_on_native_states_is_exact(mjx_coffee):
 
     Driven by the expert, so the success and pressed branches are exercised.
     """
-    env, reset, _ = mjx_coffee
-    native, obs = native_coffee(0)
-    u = native.unwrapped
-    sim = reset(jax.random.PRNGKey(0), 0).sim
-    sim = sim.replace(
-        target_pos=jnp.asarray(u._target_pos, jnp.float32),
-        obj_init_pos=jnp.asarray(u.obj_init_pos, jnp.float32),
-        init_tcp=jnp.asarray(u.init_tcp, jnp.float32),
-    )
-    reward_fn = jax.jit(env.task.reward)
-    policy = expert()
-    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
     successes = []
-    for _ in range(100):
-        a = policy.get_action(obs)
-        obs, reward, _, _, info = native.step(a)
-        pads = f32(u.get_body_com("leftpad")), f32(u.get_body_com("rightpad"))
-        r = Readout(f32(obs[:3]), f32(u.tcp_center), *pads, f32(obs[:18]), f32(obs))
-        got, success, metrics = reward_fn(jnp.asarray(a, jnp.float32), r, sim)
-        assert abs(float(got) - reward) < 1e-4
-        assert bool(success) == bool(info["success"])
-        assert abs(float(metrics.near_button) - info["grasp_reward"]) < 1e-5
-        assert abs(float(metrics.button_pressed) - info["in_place_reward"]) < 1e-5
-        successes.append(info["success"])
+    for st in reward_on_native_states(mjx_coffee, NAME, steps=100):
+        assert abs(float(st.metrics.near_button) - st.info["grasp_reward"]) < 1e-5
+        assert abs(float(st.metrics.button_pressed) - st.info["in_place_reward"]) < 1e-5
+        successes.append(st.info["success"])
     assert any(successes) and not all(successes)  # both branches of success were compared
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_coffee):
-    env, reset, step = mjx_coffee
-    native, native_obs = native_coffee(0)
-    native_policy, policy = expert(), expert()
-    state = reset(jax.random.PRNGKey(0), 0)
-    native_first = mjx_first = None
-    obs_err, flag_mismatch = [], 0
-    for t in range(1, 101):
-        native_obs, _, _, _, info = native.step(native_policy.get_action(native_obs))
-        state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs, np.float64)), jnp.float32))
-        obs_err.append(np.abs(np.asarray(state.obs) - native_obs).max())
-        flag_mismatch += bool(state.success) != bool(info["success"])
-        native_first = native_first or (t if info["success"] else None)
-        mjx_first = mjx_first or (t if bool(state.success) else None)
-        assert 0.0 <= float(state.reward) <= 10.0
+    env, _, _ = mjx_coffee
+    run = expert_side_by_side(mjx_coffee, NAME, steps=100)
+    native_first, mjx_first, state = run.native_first, run.mjx_first, run.state
+    obs_err = run.obs_error.max(axis=1)
     assert native_first == NATIVE_FIRST_SUCCESS
     assert mjx_first is not None and mjx_first <= native_first + SLACK
     assert max(obs_err[:native_first]) < 5e-3  # measured 9e-4 up to the first success
@@ -172,7 +118,7 @@ def test_scripted_expert_succeeds_in_mjx(mjx_coffee):
     # here the hand's cylinder, collided as a box, stands in for the mesh and stops at slide 0.050, so the
     # button reads up to 0.055 off (measured) and the success flag differs on 5 steps (measured).
     assert max(obs_err) < 0.08
-    assert flag_mismatch <= 8
+    assert run.success_mismatches <= 8
     slide = float(state.sim.data.qpos[env.ids.joint_qpos(cb.BUTTON_JOINT)])
-    native_slide = native.unwrapped.data.qpos[env.ids.joint_qpos(cb.BUTTON_JOINT)]
+    native_slide = run.native.data.qpos[env.ids.joint_qpos(cb.BUTTON_JOINT)]
     assert 0.045 < slide < 0.065 and native_slide > 0.06  # measured 0.0503 / 0.0624

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 
 import jax
-import jax.numpy as jnp
 
-from envs.metaworld.native import make_native_env
-from envs.metaworld.sawyer import Readout, SawyerEnv
+from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks import drawer
 from envs.metaworld.tasks.drawer import DrawerClose, DrawerOpen
+from tests.side_by_side import compiled_env, expert_side_by_side, native_env, random_replay, reward_on_native_states
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -32,20 +31,7 @@ REPLAY_TOL = {"drawer-open-v3": (1e-3, 1e-2), "drawer-close-v3": (1e-2, 0.2)}
 
 @pytest.fixture(scope="module", params=list(TASKS))
 def mjx_env(request):
-    env = SawyerEnv(TASKS[request.param](), n_variations=N_VARIATIONS)
-    return request.param, env, jax.jit(env.reset), jax.jit(env.step)
-
-
-def native_env(name: str, variation: int):
-    env = make_native_env(name, variation)
-    obs, _ = env.reset()
-    return env, obs
-
-
-def expert(name: str):
-    from metaworld.policies import SawyerDrawerCloseV3Policy, SawyerDrawerOpenV3Policy
-
-    return {"drawer-open-v3": SawyerDrawerOpenV3Policy, "drawer-close-v3": SawyerDrawerCloseV3Policy}[name]()
+    return request.param, *compiled_env(TASKS[request.param](), N_VARIATIONS)
 
 
 def test_scene_facts_the_port_relies_on():
@@ -90,73 +76,32 @@ def test_reset_matches_native(mjx_env):
 
 
 def test_random_replay_matches_native(mjx_env):
-    name, env, reset, step = mjx_env
+    name, *env_fns = mjx_env
     obs_tol, reward_tol = REPLAY_TOL[name]
-    native, _ = native_env(name, 1)
-    state = reset(jax.random.PRNGKey(0), 1)
-    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
-    for a in actions:
-        obs, reward, terminated, truncated, info = native.step(a)
-        state = step(state, jnp.asarray(a))
-        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=obs_tol)
-        assert abs(float(state.reward) - reward) < reward_tol
-        assert 0.0 <= float(state.reward) <= 10.0
-        assert bool(state.success) == bool(info["success"])
-        assert not bool(state.terminated)
+    assert len(list(random_replay(env_fns, name, obs_atol=obs_tol, reward_atol=reward_tol))) == 25
 
 
 def test_reward_on_native_states_is_exact(mjx_env):
-    """The reward port alone: fed native observations and positions, it gives native reward and success.
+    """The reward port alone: fed native observations and positions, it gives native reward and success
+    (within 1e-4: measured 4e-6, float32).
 
     Driven by the expert, so the success / opening branches are exercised.
     """
-    name, env, reset, _ = mjx_env
-    native, obs = native_env(name, 0)
-    sim = reset(jax.random.PRNGKey(0), 0).sim
-    sim = sim.replace(
-        target_pos=jnp.asarray(native._target_pos, jnp.float32),
-        obj_init_pos=jnp.asarray(native.obj_init_pos, jnp.float32),
-        init_tcp=jnp.asarray(native.init_tcp, jnp.float32),
-    )
-    reward_fn = jax.jit(env.task.reward)
-    policy = expert(name)
-    rewards, successes = [], []
-    for _ in range(100):
-        a = policy.get_action(obs)
-        obs, reward, _, _, info = native.step(a)
-        f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
-        r = Readout(
-            f32(obs[:3]), f32(native.tcp_center), f32(native.get_body_com("leftpad")), f32(native.get_body_com("rightpad")), f32(obs[:18]), f32(obs)
-        )
-        got, success, metrics = reward_fn(jnp.asarray(a, jnp.float32), r, sim)
-        assert abs(float(got) - reward) < 1e-4  # measured 4e-6 (float32)
-        assert bool(success) == bool(info["success"])
-        rewards.append(reward)
-        successes.append(info["success"])
-    assert any(successes) and max(rewards) > 8.0  # the high-reward branch was compared too
+    name, *env_fns = mjx_env
+    steps = list(reward_on_native_states(env_fns, name, steps=100))
+    assert any(st.info["success"] for st in steps) and max(st.reward for st in steps) > 8.0  # the high-reward branch too
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_env):
     """Natively the expert first succeeds at step 87 (open) / 79 (close) on variation 0; MJX: 86 / 78."""
-    name, env, reset, step = mjx_env
-    native, native_obs = native_env(name, 0)
-    native_policy, policy = expert(name), expert(name)
-    state = reset(jax.random.PRNGKey(0), 0)
-    native_first = mjx_first = None
-    obs_err = []
-    for t in range(1, 111):
-        native_obs, _, _, _, info = native.step(native_policy.get_action(native_obs))
-        state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs)), jnp.float32))
-        obs_err.append(np.abs(np.asarray(state.obs) - native_obs).max())
-        native_first = native_first or (t if info["success"] else None)
-        mjx_first = mjx_first or (t if bool(state.success) else None)
-        assert 0.0 <= float(state.reward) <= 10.0
-    assert native_first is not None and mjx_first is not None
-    assert mjx_first <= native_first + 3
+    name, *env_fns = mjx_env
+    run = expert_side_by_side(env_fns, name, steps=110)
+    assert run.native_first is not None and run.mjx_first is not None
+    assert run.mjx_first <= run.native_first + 3
     # measured: 0.019 (open: the hand mesh, not collided in MJX, grazes the handle natively), 0.007 (close)
-    assert max(obs_err) < 0.03
+    assert run.obs_error.max() < 0.03
     # where the expert left the drawer (open: pulled past the joint range; close: shut against the wall)
-    np.testing.assert_allclose(float(state.sim.data.qpos[9]), native.data.qpos[9], atol=1e-3)
+    np.testing.assert_allclose(float(run.state.sim.data.qpos[9]), run.native.data.qpos[9], atol=1e-3)
 
 
 def test_pairs_are_capped_at_condim_3_and_mjx_solves_fewer_rows():

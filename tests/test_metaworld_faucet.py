@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 
 import jax
-import jax.numpy as jnp
 
-from envs.metaworld.native import make_native_env
-from envs.metaworld.sawyer import Readout, SawyerEnv
+from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.scene import GRIPPER_GEOMS, load_native
 from envs.metaworld.tasks import faucet
 from envs.metaworld.tasks.faucet import FaucetOpen
+from tests.side_by_side import compiled_env, expert_side_by_side, native_env, random_replay, reward_on_native_states
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -27,20 +26,7 @@ SLACK = 2  # with the finger margin folded MJX succeeds at the native step on va
 
 @pytest.fixture(scope="module")
 def mjx_faucet():
-    env = SawyerEnv(FaucetOpen(), n_variations=N_VARIATIONS)
-    return env, jax.jit(env.reset), jax.jit(env.step)
-
-
-def native_faucet(variation: int):
-    env = make_native_env(NAME, variation)
-    obs, _ = env.reset()
-    return env, obs
-
-
-def expert():
-    from metaworld.policies import SawyerFaucetOpenV3Policy
-
-    return SawyerFaucetOpenV3Policy()
+    return compiled_env(FaucetOpen(), N_VARIATIONS)
 
 
 def test_scene_facts_the_port_relies_on():
@@ -84,7 +70,7 @@ def test_scene_facts_the_port_relies_on():
 def test_reset_matches_native(mjx_faucet):
     env, reset, _ = mjx_faucet
     for v in range(N_VARIATIONS):
-        native, obs = native_faucet(v)
+        native, obs = native_env(NAME, v)
         state = reset(jax.random.PRNGKey(0), v)
         assert state.obs.shape == (39,)
         # natively the hand is read one substep stale after the hand reset: measured 6.0e-5
@@ -103,20 +89,8 @@ def test_reset_matches_native(mjx_faucet):
 def test_random_replay_matches_native(mjx_faucet):
     """25 random steps from the reset: the hand does not reach the handle; measured obs 1.1e-4, reward 1.4e-3
     (the reach term is a gaussian of the tcp-handle distance), identical success."""
-    env, reset, step = mjx_faucet
-    native, _ = native_faucet(1)
-    state = reset(jax.random.PRNGKey(0), 1)
-    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
-    for a in actions:
-        obs, reward, terminated, truncated, info = native.step(a)
-        state = step(state, jnp.asarray(a))
-        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=1e-3)
-        assert abs(float(state.reward) - reward) < 1e-2
-        assert 0.0 <= float(state.reward) <= 10.0
-        assert bool(state.success) == bool(info["success"])
+    for state, _, info in random_replay(mjx_faucet, NAME, obs_atol=1e-3, reward_atol=1e-2):
         assert abs(float(state.metrics.target_to_obj) - info["obj_to_target"]) < 1e-3
-        assert not bool(state.terminated)
-        assert np.isfinite(np.asarray(state.sim.data.qpos)).all()
 
 
 def test_reward_on_native_states_is_exact(mjx_faucet):
@@ -124,30 +98,13 @@ def test_reward_on_native_states_is_exact(mjx_faucet):
 
     Driven by the expert, so the success branch (reward 10) is exercised too.
     """
-    env, reset, _ = mjx_faucet
-    native, obs = native_faucet(0)
-    sim = reset(jax.random.PRNGKey(0), 0).sim
-    sim = sim.replace(
-        target_pos=jnp.asarray(native._target_pos, jnp.float32),
-        obj_init_pos=jnp.asarray(native.obj_init_pos, jnp.float32),
-        init_tcp=jnp.asarray(native.init_tcp, jnp.float32),
-    )
-    reward_fn = jax.jit(env.task.reward)
-    policy = expert()
-    rewards, successes = [], []
-    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
-    for _ in range(100):
-        a = policy.get_action(obs)
-        obs, reward, _, _, info = native.step(a)
-        r = Readout(f32(obs[:3]), f32(native.tcp_center), f32(native.get_body_com("leftpad")), f32(native.get_body_com("rightpad")), f32(obs[:18]), f32(obs))
-        got, success, metrics = reward_fn(jnp.asarray(a, jnp.float32), r, sim)
-        assert abs(float(got) - reward) < 1e-4  # float32
-        assert bool(success) == bool(info["success"])
-        assert abs(float(metrics.target_to_obj) - info["obj_to_target"]) < 1e-5
-        assert abs(float(metrics.object_grasped) - info["grasp_reward"]) < 1e-4
-        assert abs(float(metrics.in_place) - info["in_place_reward"]) < 1e-4
-        assert float(metrics.near_object) == info["near_object"]
-        rewards.append(reward)
+    successes = []
+    for st in reward_on_native_states(mjx_faucet, NAME, steps=100):
+        m, info = st.metrics, st.info
+        assert abs(float(m.target_to_obj) - info["obj_to_target"]) < 1e-5
+        assert abs(float(m.object_grasped) - info["grasp_reward"]) < 1e-4
+        assert abs(float(m.in_place) - info["in_place_reward"]) < 1e-4
+        assert float(m.near_object) == info["near_object"]
         successes.append(info["success"])
     assert any(successes) and not all(successes)  # both branches were compared
 
@@ -159,20 +116,8 @@ def test_scripted_expert_succeeds_in_mjx(mjx_faucet):
     62/62, 57/59, 58/62). MJX's capsule-box contacts ignore the fingers' 1 mm margin (see faucet.py), so
     the handle turns a little later; SLACK allows for that.
     """
-    env, reset, step = mjx_faucet
-    native, native_obs = native_faucet(0)
-    native_policy, policy = expert(), expert()
-    state = reset(jax.random.PRNGKey(0), 0)
-    native_first = mjx_first = None
-    obs_err = []
-    for t in range(1, 101):
-        native_obs, _, _, _, info = native.step(native_policy.get_action(native_obs))
-        state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs, np.float64)), jnp.float32))
-        obs_err.append(np.abs(np.asarray(state.obs) - native_obs).max())
-        native_first = native_first or (t if info["success"] else None)
-        mjx_first = mjx_first or (t if bool(state.success) else None)
-        assert 0.0 <= float(state.reward) <= 10.0
-    assert native_first == NATIVE_FIRST_SUCCESS
-    assert mjx_first is not None and mjx_first <= native_first + SLACK
-    assert max(obs_err) < 0.03  # measured 0.012 over variations 0-4 with the margin folded (0.036-0.064 without)
-    assert np.isfinite(np.asarray(state.sim.data.qpos)).all()
+    run = expert_side_by_side(mjx_faucet, NAME, steps=100)
+    assert run.native_first == NATIVE_FIRST_SUCCESS
+    assert run.mjx_first is not None and run.mjx_first <= run.native_first + SLACK
+    assert run.obs_error.max() < 0.03  # measured 0.012 over variations 0-4 with the margin folded (0.036-0.064 without)
+    assert np.isfinite(np.asarray(run.state.sim.data.qpos)).all()

@@ -8,42 +8,27 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.metaworld.native import make_native_env
-from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks.push import Push
+from tests.side_by_side import compiled_env, native_env, random_replay
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
+NAME = "push-v3"
 N_VARIATIONS = 3
 
 
 @pytest.fixture(scope="module")
 def mjx_push():
-    env = SawyerEnv(Push(), n_variations=N_VARIATIONS)
-    return env, jax.jit(env.reset), jax.jit(env.step)
-
-
-def native_push(variation: int):
-    env = make_native_env("push-v3", variation)
-    obs, _ = env.reset()
-    return env, obs
+    return compiled_env(Push(), N_VARIATIONS)
 
 
 def test_reset_and_random_replay_match_native(mjx_push):
-    env, reset, step = mjx_push
-    native, obs = native_push(1)
+    _, reset, _ = mjx_push
+    _, obs = native_env(NAME, 1)
     state = reset(jax.random.PRNGKey(0), 1)
     assert state.obs.shape == (39,)
     np.testing.assert_allclose(np.asarray(state.obs), obs, atol=2e-4)
-    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
-    for a in actions:
-        obs, reward, terminated, truncated, info = native.step(a)
-        state = step(state, jnp.asarray(a))
-        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=2e-3)
-        assert abs(float(state.reward) - reward) < 1e-2
-        assert 0.0 <= float(state.reward) <= 10.0
-        assert bool(state.success) == bool(info["success"])
-        assert not bool(state.terminated)
+    assert len(list(random_replay(mjx_push, NAME, obs_atol=2e-3, reward_atol=1e-2))) == 25
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_push):

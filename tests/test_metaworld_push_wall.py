@@ -11,10 +11,9 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.metaworld.native import make_native_env
-from envs.metaworld.sawyer import Readout, SawyerEnv
-from envs.metaworld.sawyer import mat_to_quat_scipy
+from envs.metaworld.sawyer import SawyerEnv, mat_to_quat_scipy
 from envs.metaworld.tasks.push_wall import PushWall
+from tests.side_by_side import compiled_env, expert_side_by_side, native_env, random_replay, reward_on_native_states
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -27,20 +26,7 @@ POSITIONS = np.r_[0:3, 4:7, 18:21, 22:25]  # hand and puck
 
 @pytest.fixture(scope="module")
 def mjx_env():
-    env = SawyerEnv(PushWall(), n_variations=N_VARIATIONS)
-    return env, jax.jit(env.reset), jax.jit(env.step)
-
-
-def native_env(variation: int):
-    env = make_native_env(NAME, variation)
-    obs, _ = env.reset()
-    return env, obs
-
-
-def expert():
-    from metaworld.policies import SawyerPushWallV3Policy
-
-    return SawyerPushWallV3Policy()
+    return compiled_env(PushWall(), N_VARIATIONS)
 
 
 def test_scene_facts_the_port_relies_on():
@@ -78,7 +64,7 @@ def test_quaternion_is_scipys():
 def test_reset_matches_native(mjx_env):
     env, reset, _ = mjx_env
     for v in range(N_VARIATIONS):
-        native, obs = native_env(v)
+        native, obs = native_env(NAME, v)
         state = reset(jax.random.PRNGKey(0), v)
         assert state.obs.shape == (39,)
         # measured 7.4e-5: the hand read one substep stale natively, the stock cylinder's 1e-4 tilt
@@ -91,49 +77,18 @@ def test_reset_matches_native(mjx_env):
 
 
 def test_random_replay_matches_native(mjx_env):
-    env, reset, step = mjx_env
-    native, _ = native_env(1)
-    state = reset(jax.random.PRNGKey(0), 1)
-    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
-    for a in actions:
-        obs, reward, terminated, truncated, info = native.step(a)
-        state = step(state, jnp.asarray(a))
-        # measured (variations 0-2): obs 1.2e-4, reward 7e-5 (nothing touches the puck or the wall)
-        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=1e-3)
-        assert abs(float(state.reward) - reward) < 1e-3
-        assert 0.0 <= float(state.reward) <= 10.0
-        assert bool(state.success) == bool(info["success"])
-        assert not bool(state.terminated)
-        assert np.isfinite(np.asarray(state.sim.data.qpos)).all()
+    # measured (variations 0-2): obs 1.2e-4, reward 7e-5 (nothing touches the puck or the wall)
+    assert len(list(random_replay(mjx_env, NAME, obs_atol=1e-3, reward_atol=1e-3))) == 25
 
 
 def test_reward_on_native_states_is_exact(mjx_env):
     """The reward port alone, fed native observations and positions, driven by the expert (all branches)."""
-    env, reset, _ = mjx_env
-    native, obs = native_env(0)
-    sim = reset(jax.random.PRNGKey(0), 0).sim
-    sim = sim.replace(
-        target_pos=jnp.asarray(native._target_pos, jnp.float32),
-        obj_init_pos=jnp.asarray(native.obj_init_pos, jnp.float32),
-        init_tcp=jnp.asarray(native.init_tcp, jnp.float32),
-    )
-    reward_fn = jax.jit(env.task.reward)
-    policy = expert()
     rewards, successes = [], []
-    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
-    for _ in range(120):
-        a = policy.get_action(obs)
-        obs, reward, _, _, info = native.step(a)
-        r = Readout(
-            f32(obs[:3]), f32(native.tcp_center), f32(native.get_body_com("leftpad")), f32(native.get_body_com("rightpad")), f32(obs[:18]), f32(obs)
-        )
-        got, success, metrics = reward_fn(jnp.asarray(a, jnp.float32), r, sim)
-        assert abs(float(got) - reward) < 1e-4  # measured 2.4e-6 (float32)
-        assert bool(success) == bool(info["success"])
-        assert abs(float(metrics.object_grasped) - info["grasp_reward"]) < 1e-5
-        assert abs(float(metrics.in_place) - info["in_place_reward"]) < 1e-5
-        rewards.append(reward)
-        successes.append(info["success"])
+    for st in reward_on_native_states(mjx_env, NAME, steps=120):  # reward within 1e-4: measured 2.4e-6 (float32)
+        assert abs(float(st.metrics.object_grasped) - st.info["grasp_reward"]) < 1e-5
+        assert abs(float(st.metrics.in_place) - st.info["in_place_reward"]) < 1e-5
+        rewards.append(st.reward)
+        successes.append(st.info["success"])
     # the midpoint branch (1 + 4 part1, puck before the wall), the goal branch (5 + 3 part2) and 10 were all compared
     assert any(successes) and max(rewards) == 10.0 and any(5.0 < r < 10.0 for r in rewards) and any(1.0 < r < 5.0 for r in rewards)
 
@@ -155,7 +110,7 @@ def _drive(step_fn, get_obs, waypoints, push, n=40):
 def test_wall_blocks_puck_and_fingers(mjx_env, probe):
     """Pushed at the wall (+y), the puck / the open fingers stop where they stop natively (y 0.721 both)."""
     env, reset, step = mjx_env
-    native, obs = native_env(0)
+    native, obs = native_env(NAME, 0)
     px, py = native.obj_init_pos[:2]
     waypoints = {
         "puck": [[px, py - 0.08, 0.25], [px, py - 0.08, 0.05]],  # behind the puck, low: push it into the wall
@@ -182,22 +137,10 @@ def test_wall_blocks_puck_and_fingers(mjx_env, probe):
 
 def test_scripted_expert_succeeds_in_mjx(mjx_env):
     """Natively the expert first succeeds at step 82 on variation 0; MJX: 81."""
-    env, reset, step = mjx_env
-    native, native_obs = native_env(0)
-    native_policy, policy = expert(), expert()
-    state = reset(jax.random.PRNGKey(0), 0)
-    native_first = mjx_first = None
-    err = []
-    for t in range(1, 101):
-        native_obs, _, _, _, info = native.step(native_policy.get_action(native_obs))
-        state = step(state, jnp.asarray(policy.get_action(np.asarray(state.obs)), jnp.float32))
-        err.append(np.abs(np.asarray(state.obs) - native_obs))
-        native_first = native_first or (t if info["success"] else None)
-        mjx_first = mjx_first or (t if bool(state.success) else None)
-        assert 0.0 <= float(state.reward) <= 10.0
-    assert native_first is not None and mjx_first is not None
-    assert abs(mjx_first - native_first) <= 3
-    err = np.max(err, axis=0)
+    run = expert_side_by_side(mjx_env, NAME, steps=100)
+    assert run.native_first is not None and run.mjx_first is not None
+    assert abs(run.mjx_first - run.native_first) <= 3
+    err = run.obs_error.max(axis=0)
     # measured (variations 0-4, here variation 0): hand and puck 1.3e-3-1.7e-2 (9.6e-3); the gripper
     # opening 0.029-0.032 (0.030): MJX's box-box contact of the pads on the squeezed puck leaves the
     # claws ~3 mm further apart (also open loop, with native's actions); the gripped puck's yaw

@@ -9,9 +9,8 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.metaworld.native import make_native_env
-from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
+from tests.side_by_side import compiled_env, native_env, random_replay
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -24,20 +23,13 @@ SLACK = 5
 
 @pytest.fixture(scope="module", params=[WindowOpen, WindowClose], ids=["open", "close"])
 def mjx_window(request):
-    env = SawyerEnv(request.param(), n_variations=N_VARIATIONS)
-    return env, jax.jit(env.reset), jax.jit(env.step)
-
-
-def native_window(name: str, variation: int):
-    env = make_native_env(name, variation)
-    obs, _ = env.reset()
-    return env, obs
+    return compiled_env(request.param(), N_VARIATIONS)
 
 
 def test_reset_and_random_replay_match_native(mjx_window):
-    env, reset, step = mjx_window
+    env, reset, _ = mjx_window
     name = env.task.metaworld_name
-    native, obs = native_window(name, 1)
+    native, obs = native_env(name, 1)
     state = reset(jax.random.PRNGKey(0), 1)
     assert state.obs.shape == (39,)
     # metaworld's reset frame is read before the last hand-reset substep is integrated (the hand moves
@@ -52,16 +44,8 @@ def test_reset_and_random_replay_match_native(mjx_window):
     np.testing.assert_allclose(np.asarray(state.sim.target_pos), u._target_pos, atol=1e-6)
     np.testing.assert_allclose(np.asarray(state.sim.body_pos[env.ids.body("window")]), u.model.body("window").pos, atol=1e-6)
     assert float(state.sim.data.qpos[env.ids.joint_qpos(SLIDE_JOINT)]) == pytest.approx(u.data.joint(SLIDE_JOINT).qpos[0])
-    actions = np.random.default_rng(0).uniform(-1, 1, (25, 4)).astype(np.float32)
-    for a in actions:
-        obs, reward, terminated, truncated, info = native.step(a)
-        state = step(state, jnp.asarray(a))
-        np.testing.assert_allclose(np.asarray(state.obs), obs, atol=2e-3)
-        assert abs(float(state.reward) - reward) < 1e-2
-        assert 0.0 <= float(state.reward) <= 10.0
-        assert bool(state.success) == bool(info["success"])
+    for state, _, info in random_replay(mjx_window, name, obs_atol=2e-3, reward_atol=1e-2):
         assert abs(float(state.metrics.target_to_obj) - info["obj_to_target"]) < 2e-3
-        assert not bool(state.terminated)
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_window):

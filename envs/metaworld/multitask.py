@@ -21,7 +21,7 @@ from envs.base import Env, EnvState, TaskSet
 from envs.metaworld.catalog import PHYSICS_BATCHES  # which consecutive tasks share a physics batch: same plan, same XML, none
 from envs.metaworld.sawyer import MAX_PATH_LENGTH, SawyerEnv, SharedModelScenes
 from envs.metaworld.scene import union_plan
-from envs.wrappers import AutoReset, EpisodeLimit
+from envs.wrappers import AutoReset, EpisodeLimit, TaskMajor
 
 
 @struct.dataclass
@@ -55,7 +55,7 @@ class SceneBatchState:
 
 
 @dataclass(frozen=True)
-class SceneBatch:
+class SceneBatch(TaskMajor):
     """The batched form of `MultiSceneTasks` (same interface as wrappers.BatchedEnv)."""
 
     scenes: tuple[Env, ...]  # one per physics batch: AutoReset(EpisodeLimit(SawyerEnv or SharedModelScenes))
@@ -64,18 +64,6 @@ class SceneBatch:
     tasks: TaskSet
     episodes_per_task: int
     max_episode_steps: int
-
-    @property
-    def n_envs(self) -> int:
-        return self.tasks.n_tasks * self.episodes_per_task
-
-    @property
-    def task_ids(self) -> jax.Array:
-        return jnp.repeat(jnp.arange(self.tasks.n_tasks, dtype=jnp.int32), self.episodes_per_task)
-
-    @property
-    def span(self) -> tuple[int, int]:
-        return 0, self.n_envs
 
     @property
     def parts(self) -> tuple["SceneBatchPart", ...]:

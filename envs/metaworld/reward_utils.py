@@ -186,6 +186,12 @@ def tolerance(
     return jnp.where(in_bounds, 1.0, value)
 
 
+def radius_tolerance(distance: Array, start_distance: Array, radius: float, sigmoid: SIGMOID_TYPE) -> jnp.ndarray:
+    """`tolerance` as drawer-close, faucet-open and the windows use it for their in-place and reach terms: 1 within
+    `radius` of 0, falling off over what the start distance exceeded the radius by (margin |start - radius|)."""
+    return tolerance(distance, bounds=(0.0, radius), margin=jnp.abs(start_distance - radius), sigmoid=sigmoid)
+
+
 def inverse_tolerance(
     x: Array,
     bounds: tuple[float | Array, float | Array] = (0.0, 0.0),

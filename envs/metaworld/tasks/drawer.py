@@ -220,21 +220,11 @@ class DrawerClose(_Drawer):
         obj = r.obs[4:7]
         target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
         target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
-        in_place = reward_utils.tolerance(
-            target_to_obj,
-            bounds=(0.0, CLOSE_TARGET_RADIUS),
-            margin=jnp.abs(target_to_obj_init - CLOSE_TARGET_RADIUS),
-            sigmoid="long_tail",
-        )
+        in_place = reward_utils.radius_tolerance(target_to_obj, target_to_obj_init, CLOSE_TARGET_RADIUS, "long_tail")
         handle_reach_radius = 0.005
         tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
         tcp_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.init_tcp)
-        reach = reward_utils.tolerance(
-            tcp_to_obj,
-            bounds=(0.0, handle_reach_radius),
-            margin=jnp.abs(tcp_to_obj_init - handle_reach_radius),
-            sigmoid="gaussian",
-        )
+        reach = reward_utils.radius_tolerance(tcp_to_obj, tcp_to_obj_init, handle_reach_radius, "gaussian")
         gripper_closed = jnp.clip(action[-1], 0.0, 1.0)
         reach = reward_utils.hamacher_product(reach, gripper_closed)
         success = target_to_obj <= CLOSE_TARGET_RADIUS + 0.015

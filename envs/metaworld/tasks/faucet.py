@@ -166,20 +166,10 @@ class FaucetOpen(MetaworldTask):
         obj = r.obs[4:7] + jnp.asarray(OBJ_OFFSET)
         target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
         target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
-        in_place = reward_utils.tolerance(
-            target_to_obj,
-            bounds=(0.0, TARGET_RADIUS),
-            margin=jnp.abs(target_to_obj_init - TARGET_RADIUS),
-            sigmoid="long_tail",
-        )
+        in_place = reward_utils.radius_tolerance(target_to_obj, target_to_obj_init, TARGET_RADIUS, "long_tail")
         tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
         tcp_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.init_tcp)
-        reach = reward_utils.tolerance(
-            tcp_to_obj,
-            bounds=(0.0, REACH_RADIUS),
-            margin=jnp.abs(tcp_to_obj_init - REACH_RADIUS),
-            sigmoid="gaussian",
-        )
+        reach = reward_utils.radius_tolerance(tcp_to_obj, tcp_to_obj_init, REACH_RADIUS, "gaussian")
         success = target_to_obj <= TARGET_RADIUS
         reward = jnp.where(success, 10.0, 2.0 * (2.0 * reach + 3.0 * in_place))
         metrics = FaucetMetrics(tcp_to_obj, target_to_obj, in_place, reach, (tcp_to_obj <= REACH_RADIUS).astype(jnp.float32))

@@ -24,6 +24,13 @@ class PushMetrics:
     near_object: jax.Array
 
 
+def objgeom_pose(ids: SceneIds, data) -> jax.Array:
+    """[14]: objGeom's position and quaternion in scipy's (x, y, z, w) convention, then zeros (push-wall's and
+    push-back's readout; push-v3 reads the body's position)."""
+    g = ids.geom("objGeom")
+    return jnp.concatenate([data.geom_xpos[g], mat_to_quat_scipy(data.geom_xmat[g].reshape(3, 3)), jnp.zeros(7)])
+
+
 @dataclass(frozen=True)
 class Push(MetaworldTask):
     name: str = "push"
@@ -50,19 +57,22 @@ class Push(MetaworldTask):
         return Placement(qpos.at[adr : adr + 3].set(obj_init_pos), obj_init_pos, target, body_pos)
 
     def objects(self, ids: SceneIds, data) -> jax.Array:
-        """[14]: puck position and quaternion as scipy gives it ((x, y, z, w), w's sign kept), then zeros."""
+        """[14]: the puck body's position, objGeom's quaternion as scipy gives it ((x, y, z, w), w's sign kept), zeros."""
         q = mat_to_quat_scipy(data.geom_xmat[ids.geom("objGeom")].reshape(3, 3))
         pos = data.xpos[ids.body("obj")]
         return jnp.concatenate([pos, q, jnp.zeros(7)])
 
-    def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
-        obj = r.obs[4:7]
-        tcp_opened = r.obs[3]
-        tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
+    def _goal_tolerance(self, obj: jax.Array, sim: SawyerSim) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """The object's distance to the goal, that distance at reset, and push-v3's long-tail tolerance of the goal
+        (push-wall and push-back share it)."""
         target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
         target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
         in_place = reward_utils.tolerance(target_to_obj, bounds=(0.0, TARGET_RADIUS), margin=target_to_obj_init, sigmoid="long_tail")
-        grasped = reward_utils.gripper_caging_reward(
+        return target_to_obj, target_to_obj_init, in_place
+
+    def _caging(self, action: jax.Array, obj: jax.Array, r: Readout, sim: SawyerSim) -> jax.Array:
+        """push-v3's gripper caging term (push-wall's too)."""
+        return reward_utils.gripper_caging_reward(
             action,
             obj,
             obj_radius=0.015,
@@ -76,6 +86,13 @@ class Push(MetaworldTask):
             init_tcp=sim.init_tcp,
             obj_init_pos=sim.obj_init_pos,
         )
+
+    def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
+        obj = r.obs[4:7]
+        tcp_opened = r.obs[3]
+        tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
+        target_to_obj, _, in_place = self._goal_tolerance(obj, sim)
+        grasped = self._caging(action, obj, r, sim)
         reward = 2.0 * grasped
         reward = jnp.where((tcp_to_obj < 0.02) & (tcp_opened > 0), 1.0 + 2.0 * reward + 5.0 * in_place, reward)
         reward = jnp.where(target_to_obj < TARGET_RADIUS, 10.0, reward)

@@ -59,9 +59,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.metaworld import reward_utils
-from envs.metaworld.sawyer import Readout, SawyerSim, SceneIds, mat_to_quat_scipy
+from envs.metaworld.sawyer import Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.push import Push
+from envs.metaworld.tasks.push import Push, objgeom_pose
 
 XML = "sawyer_xyz/sawyer_push_back_v3.xml"
 OBJ_RADIUS = 0.007  # SawyerPushBackEnvV3.OBJ_RADIUS (the caging reward's lower pad bound)
@@ -92,17 +92,13 @@ class PushBack(Push):
     goal_high: tuple = (0.1, 0.7, 0.0201)
 
     def objects(self, ids: SceneIds, data) -> jax.Array:
-        """[14]: objGeom's position and quaternion in scipy's (x, y, z, w) convention, then zeros."""
-        g = ids.geom("objGeom")
-        return jnp.concatenate([data.geom_xpos[g], mat_to_quat_scipy(data.geom_xmat[g].reshape(3, 3)), jnp.zeros(7)])
+        return objgeom_pose(ids, data)
 
     def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
         obj = r.obs[4:7]
         tcp_opened = r.obs[3]
         tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
-        target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
-        target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
-        in_place = reward_utils.tolerance(target_to_obj, bounds=(0.0, TARGET_RADIUS), margin=target_to_obj_init, sigmoid="long_tail")
+        target_to_obj, target_to_obj_init, in_place = self._goal_tolerance(obj, sim)
         # metaworld's init_left_pad / init_right_pad are views of data.xpos (SawyerXYZEnv.__init__),
         # so they always read the current pads: pass those.
         grasped = reward_utils.push_back_gripper_caging_reward(

@@ -80,9 +80,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.metaworld import reward_utils
-from envs.metaworld.sawyer import Readout, SawyerSim, SceneIds, mat_to_quat_scipy
+from envs.metaworld.sawyer import Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.push import Push
+from envs.metaworld.tasks.push import Push, objgeom_pose
 
 XML = "sawyer_xyz/sawyer_push_wall_v3.xml"
 WALL_GEOM = "geom38"  # the wall's `wall_col` box (geom37, the brick box, is the same box again)
@@ -126,9 +126,7 @@ class PushWall(Push):
     goal_high: tuple = (0.05, 0.9, 0.02)
 
     def objects(self, ids: SceneIds, data) -> jax.Array:
-        """[14]: objGeom's position and quaternion in scipy's (x, y, z, w) convention, then zeros."""
-        g = ids.geom("objGeom")
-        return jnp.concatenate([data.geom_xpos[g], mat_to_quat_scipy(data.geom_xmat[g].reshape(3, 3)), jnp.zeros(7)])
+        return objgeom_pose(ids, data)
 
     def reward(self, action: jax.Array, r: Readout, sim: SawyerSim):
         obj = r.obs[4:7]
@@ -138,24 +136,9 @@ class PushWall(Push):
         tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
         obj_to_midpoint = jnp.linalg.norm((obj - midpoint) * scaling)
         obj_to_midpoint_init = jnp.linalg.norm((sim.obj_init_pos - midpoint) * scaling)  # midpoint z: the current obj z
-        target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
-        target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
         part1 = reward_utils.tolerance(obj_to_midpoint, bounds=(0.0, TARGET_RADIUS), margin=obj_to_midpoint_init, sigmoid="long_tail")
-        part2 = reward_utils.tolerance(target_to_obj, bounds=(0.0, TARGET_RADIUS), margin=target_to_obj_init, sigmoid="long_tail")
-        grasped = reward_utils.gripper_caging_reward(
-            action,
-            obj,
-            obj_radius=0.015,
-            pad_success_thresh=0.05,
-            object_reach_radius=0.01,
-            xz_thresh=0.005,
-            high_density=True,
-            tcp_center=r.tcp_center,
-            left_pad=r.left_pad,
-            right_pad=r.right_pad,
-            init_tcp=sim.init_tcp,
-            obj_init_pos=sim.obj_init_pos,
-        )
+        target_to_obj, _, part2 = self._goal_tolerance(obj, sim)
+        grasped = self._caging(action, obj, r, sim)
         near = (tcp_to_obj < 0.02) & (tcp_opened > 0)
         reward = jnp.where(
             near,

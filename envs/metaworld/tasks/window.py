@@ -219,20 +219,10 @@ class Window(MetaworldTask):
         st: WindowState = sim.task_state
         obj = r.obs[4:7]
         target_to_obj = jnp.abs(obj[0] - sim.target_pos[0])
-        in_place = reward_utils.tolerance(
-            target_to_obj,
-            bounds=(0.0, TARGET_RADIUS),
-            margin=jnp.abs(st.target_to_obj_init - TARGET_RADIUS),
-            sigmoid="long_tail",
-        )
+        in_place = reward_utils.radius_tolerance(target_to_obj, st.target_to_obj_init, TARGET_RADIUS, "long_tail")
         tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
         tcp_to_obj_init = jnp.linalg.norm(st.handle_init - sim.init_tcp)
-        reach = reward_utils.tolerance(
-            tcp_to_obj,
-            bounds=(0.0, HANDLE_RADIUS),
-            margin=jnp.abs(tcp_to_obj_init - HANDLE_RADIUS),
-            sigmoid=self.reach_sigmoid,
-        )
+        reach = reward_utils.radius_tolerance(tcp_to_obj, tcp_to_obj_init, HANDLE_RADIUS, self.reach_sigmoid)
         reward = 10.0 * reward_utils.hamacher_product(reach, in_place)
         success = target_to_obj <= TARGET_RADIUS
         metrics = WindowMetrics(tcp_to_obj, target_to_obj, in_place, reach, (tcp_to_obj <= 0.05).astype(jnp.float32))
