@@ -41,12 +41,6 @@ def _float32(x) -> jax.Array:
     return jnp.asarray(np.asarray(x), jnp.float32)
 
 
-def _assert_step_is_sane(state) -> None:
-    assert 0.0 <= float(state.reward) <= 10.0
-    assert not bool(state.terminated)
-    assert np.isfinite(np.asarray(state.sim.data.qpos)).all()
-
-
 def random_replay(env_fns, metaworld_name: str, obs_atol: float, reward_atol: float, variation: int = 1, steps: int = 25):
     """The same uniform random actions natively and in MJX from the same reset. Asserts obs and reward within the
     tolerances and the same success flag at every step; yields (MJX state, native obs, native info) for more checks."""
@@ -59,7 +53,8 @@ def random_replay(env_fns, metaworld_name: str, obs_atol: float, reward_atol: fl
         np.testing.assert_allclose(np.asarray(state.obs), obs, atol=obs_atol)
         assert abs(float(state.reward) - reward) < reward_atol
         assert bool(state.success) == bool(info["success"])
-        _assert_step_is_sane(state)
+        assert 0.0 <= float(state.reward) <= 10.0 and not bool(state.terminated)
+        assert np.isfinite(np.asarray(state.sim.data.qpos)).all()
         yield state, obs, info
 
 

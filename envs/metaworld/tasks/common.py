@@ -49,3 +49,16 @@ class MetaworldTask:
 
     def variations(self, n: int, seed: int) -> np.ndarray:
         return metaworld_rand_vecs(self.metaworld_name, n, seed)
+
+
+class HandSpaceGoals(MetaworldTask):
+    """A task whose goal space is its hand space (metaworld: goal_low = self.hand_low): the drawers, faucet-open,
+    the windows."""
+
+    @property
+    def goal_low(self):
+        return self.hand_low
+
+    @property
+    def goal_high(self):
+        return self.hand_high

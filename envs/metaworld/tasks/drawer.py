@@ -61,7 +61,7 @@ from flax import struct
 from envs.metaworld import reward_utils
 from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.common import MetaworldTask
+from envs.metaworld.tasks.common import HandSpaceGoals
 
 XML = "sawyer_xyz/sawyer_drawer.xml"
 HANDLE_GEOMS = ("geom49", "geom50", "geom51")  # the U handle: arm, bar, arm (capsules on drawer_link)
@@ -132,14 +132,12 @@ class DrawerCloseMetrics:
 
 
 @dataclass(frozen=True)
-class _Drawer(MetaworldTask):
+class _Drawer(HandSpaceGoals):
     """What both drawer tasks share: the scene, bounds, variations and the drawer body's move."""
 
     hand_init_pos: tuple = (0.0, 0.6, 0.2)
     hand_low: tuple = (-0.5, 0.40, 0.05)
     hand_high: tuple = (0.5, 1.0, 0.5)
-    goal_low: tuple = (-0.5, 0.40, 0.05)  # metaworld: goal space = hand space
-    goal_high: tuple = (0.5, 1.0, 0.5)
 
     def _handle(self, ids: SceneIds, data, lift: float) -> jax.Array:
         return data.xpos[ids.body("drawer_link")] + jnp.asarray(HANDLE_OFFSET) + jnp.asarray([0.0, 0.0, lift])

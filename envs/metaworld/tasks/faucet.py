@@ -84,7 +84,7 @@ from flax import struct
 from envs.metaworld import reward_utils
 from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import GRIPPER_GEOMS, CollisionPlan
-from envs.metaworld.tasks.common import MetaworldTask
+from envs.metaworld.tasks.common import HandSpaceGoals
 
 XML = "sawyer_xyz/sawyer_faucet.xml"
 HANDLE_GEOM = "geom43"  # the handle capsule (r 0.017, half-length 0.055, along the handle) on faucet_link2
@@ -127,21 +127,13 @@ class FaucetMetrics:
 
 
 @dataclass(frozen=True)
-class FaucetOpen(MetaworldTask):
+class FaucetOpen(HandSpaceGoals):
     name: str = "faucet-open"
     metaworld_name: str = "faucet-open-v3"
     plan: CollisionPlan = PLAN
     hand_init_pos: tuple = (0.0, 0.4, 0.2)
     hand_low: tuple = (-0.5, 0.40, -0.15)  # lower than most tasks: the fingers reach the table
     hand_high: tuple = (0.5, 1.0, 0.5)
-
-    @property
-    def goal_low(self):
-        return self.hand_low  # metaworld: goal_low = self.hand_low
-
-    @property
-    def goal_high(self):
-        return self.hand_high
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
         """reset_model: faucetBase to rand_vec, goal HANDLE_LENGTH to its right and 0.125 up; the knob

@@ -80,7 +80,7 @@ from flax import struct
 from envs.metaworld import reward_utils
 from envs.metaworld.sawyer import Placement, Readout, SawyerSim, SceneIds
 from envs.metaworld.scene import CollisionPlan
-from envs.metaworld.tasks.common import MetaworldTask
+from envs.metaworld.tasks.common import HandSpaceGoals
 
 TARGET_RADIUS = 0.05
 HANDLE_RADIUS = 0.02
@@ -162,7 +162,7 @@ def _site_in_window(model: mujoco.MjModel, site: str) -> tuple[np.ndarray, np.nd
 
 
 @dataclass(frozen=True)
-class Window(MetaworldTask):
+class Window(HandSpaceGoals):
     """Either window task; WindowOpen / WindowClose fix the constants (defaults: window-open)."""
 
     name: str = "window-open"
@@ -177,14 +177,6 @@ class Window(MetaworldTask):
     hand_init_pos: tuple = (0.0, 0.4, 0.2)
     hand_low: tuple = (-0.5, 0.40, 0.05)
     hand_high: tuple = (0.5, 1.0, 0.5)
-
-    @property
-    def goal_low(self):
-        return self.hand_low  # metaworld: goal_low = self.hand_low
-
-    @property
-    def goal_high(self):
-        return self.hand_high
 
     def _handle(self, ids: SceneIds, window_pos: jax.Array, slide: jax.Array) -> jax.Array:
         offset, axis = _site_in_window(ids.model, self.site)
