@@ -31,10 +31,10 @@ def native_env(metaworld_name: str, variation: int):
 
 
 def expert(metaworld_name: str):
-    """metaworld's scripted policy for the task ("push-wall-v3" -> SawyerPushWallV3Policy)."""
-    from metaworld import policies
+    """metaworld's scripted policy for the task, from its own map (as envs.metaworld.parity takes it)."""
+    from metaworld.policies import ENV_POLICY_MAP
 
-    return getattr(policies, "Sawyer" + "".join(w.capitalize() for w in metaworld_name.split("-")) + "Policy")()
+    return ENV_POLICY_MAP[metaworld_name]()
 
 
 def _float32(x) -> jax.Array:

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.metaworld.tasks.push import Push
-from tests.side_by_side import compiled_env, native_env, random_replay
+from tests.side_by_side import compiled_env, expert, native_env, random_replay
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -32,10 +32,8 @@ def test_reset_and_random_replay_match_native(mjx_push):
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_push):
-    from metaworld.policies import SawyerPushV3Policy
-
     env, reset, step = mjx_push
-    policy = SawyerPushV3Policy()
+    policy = expert(NAME)
     state = reset(jax.random.PRNGKey(0), 0)
     successes = []
     for _ in range(90):

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
-from tests.side_by_side import compiled_env, native_env, random_replay
+from tests.side_by_side import compiled_env, expert, native_env, random_replay
 
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
@@ -49,11 +49,9 @@ def test_reset_and_random_replay_match_native(mjx_window):
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_window):
-    from metaworld.policies import SawyerWindowCloseV3Policy, SawyerWindowOpenV3Policy
-
     env, reset, step = mjx_window
     name = env.task.metaworld_name
-    policy = {"window-open-v3": SawyerWindowOpenV3Policy, "window-close-v3": SawyerWindowCloseV3Policy}[name]()
+    policy = expert(name)
     state = reset(jax.random.PRNGKey(0), 0)
     first = None
     for t in range(NATIVE_FIRST_SUCCESS[name] + SLACK):
