@@ -18,7 +18,7 @@ set_mjx_cpu_flags()  # before jax starts (MJX on CPU)
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="push-wall")
+    p.add_argument("--env", default="push-wall", help="one Meta-World task (its task ids are its goal variations)")
     p.add_argument("--algo", default="te-ppo", choices=("te-ppo", "ate-ppo"))
     p.add_argument("--variations", type=int, default=None, help="goal variations (task ids); default: the env's")
     p.add_argument("--episode-steps", default="20,100,500")
