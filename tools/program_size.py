@@ -1,6 +1,6 @@
-"""The size of one Meta-World task's training program (its TE-PPO preset, one iteration, one rollout per
-iteration, every goal variation once) at several episode lengths: lowering time and StableHLO size, and with
---compile the XLA compile time. Asks whether a slow compile grows with the episode length.
+"""The size of a Meta-World env's training program (its preset, one iteration, one rollout per iteration, every
+task id once) at several episode lengths: lowering time and StableHLO size, and with --compile the XLA compile time.
+Asks whether a slow compile grows with the episode length, the task count (--variations) or the baseline.
 
     python tools/program_size.py [--env push-wall] [--variations N] [--episode-steps 20,100,500] [--algo te-ppo] [--baseline linear|mlp] [--compile]
 """
@@ -18,9 +18,9 @@ set_mjx_cpu_flags()  # before jax starts (MJX on CPU)
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="push-wall", help="one Meta-World task (its task ids are its goal variations)")
+    p.add_argument("--env", default="push-wall", help="a Meta-World task or mt5")
     p.add_argument("--algo", default="te-ppo", choices=("te-ppo", "ate-ppo"))
-    p.add_argument("--variations", type=int, default=None, help="goal variations (task ids); default: the env's")
+    p.add_argument("--variations", type=int, default=None, help="goal variations per task; default: the env's")
     p.add_argument("--episode-steps", default="20,100,500")
     p.add_argument("--baseline", choices=("linear", "mlp"), default=None, help="default: the preset's")
     p.add_argument("--compile", action="store_true")
@@ -35,13 +35,13 @@ def main(argv=None) -> int:
     for steps in (int(s) for s in args.episode_steps.split(",")):
         env = dataclasses.replace(registry.make(args.env, **({} if args.variations is None else {"n_variations": args.variations})), max_episode_steps=steps)
         config = preset(f"{args.env}/{args.algo}").replace(
-            batch_size=steps * env.n_variations, rollouts_per_iteration=1, eval_episodes=1, opt_epochs=1, n_epochs=1,
+            batch_size=steps * env.tasks.n_tasks, rollouts_per_iteration=1, eval_episodes=1, opt_epochs=1, n_epochs=1,
             **({} if args.baseline is None else {"baseline": args.baseline}))
         start = time.perf_counter()
         lowered = jax.jit(make_train(config, env)).lower(jax.random.PRNGKey(0))
         lowered_s = time.perf_counter() - start
         text = lowered.as_text()
-        line = (f"{args.env} {args.algo}, {config.baseline} baseline, {env.n_variations} variations, {steps} steps per episode: lowered in {lowered_s:.1f} s, StableHLO "
+        line = (f"{args.env} {args.algo}, {config.baseline} baseline, {env.tasks.n_tasks} task ids, {steps} steps per episode: lowered in {lowered_s:.1f} s, StableHLO "
                 f"{len(text) / 1e6:.2f} MB, {text.count(chr(10))} lines, {text.count('stablehlo.while')} while loops")
         if args.compile:
             start = time.perf_counter()
