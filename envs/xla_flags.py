@@ -3,22 +3,34 @@ import glob
 import os
 
 MJX_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
+# LLVM's loop vectorizer, as bundled with jaxlib 0.10.2, recurses without end in VPlan's isSingleScalar on MJX's fused
+# kernels once the env batch is wider than one: a 50-env push step did not compile in 15 min on 2 CPU cores, with this
+# flag it compiles in 66 s and steps 2.1x faster than at LLVM -O0 (BENCHMARKS: "The CPU compile and LLVM's loop
+# vectorizer"). XLA hands xla_backend_extra_options to LLVM's command line.
+NO_LOOP_VECTORIZER_FLAG = "--xla_backend_extra_options=-vectorize-loops=false"
 
 
 def _gpu_present() -> bool:
     return os.path.exists("/dev/nvidiactl") or bool(glob.glob("/dev/nvidia[0-9]*"))
 
 
+def cpu_flags_to_add(flags: str) -> list[str]:
+    """The flags of set_mjx_cpu_flags that XLA_FLAGS=flags does not already choose a value for."""
+    chosen = {flag.split("=", 1)[0] for flag in flags.split()}
+    return [flag for flag in (MJX_CPU_FLAG, NO_LOOP_VECTORIZER_FLAG) if flag.split("=", 1)[0] not in chosen]
+
+
 def set_mjx_cpu_flags() -> None:
     """MJX on CPU with jax >= 0.7.2 runs ~200x slower unless XLA's CPU fusion
-    emitters are off (../shared/MJX-NOTES.md; google-deepmind/mujoco#2957).
-    XLA reads XLA_FLAGS when the backend starts, so call this before the first
-    jax computation. Set only where jax will run on the CPU (JAX_PLATFORMS=cpu,
-    or no NVIDIA device): the CUDA build of jaxlib 0.11.2 rejects the flag as
-    unknown and aborts. Recheck on jax upgrades."""
+    emitters are off (../shared/MJX-NOTES.md; google-deepmind/mujoco#2957), and
+    its batched programs do not finish compiling unless LLVM's loop vectorizer is
+    off (NO_LOOP_VECTORIZER_FLAG). XLA reads XLA_FLAGS when the backend starts,
+    so call this before the first jax computation. Set only where jax will run on
+    the CPU (JAX_PLATFORMS=cpu, or no NVIDIA device): the CUDA build of jaxlib
+    0.11.2 rejects the first flag as unknown and aborts. A value the user already
+    set in XLA_FLAGS is kept. Recheck on jax upgrades."""
     platforms = os.environ.get("JAX_PLATFORMS", "")
     if platforms != "cpu" and (platforms or _gpu_present()):
         return
     flags = os.environ.get("XLA_FLAGS", "")
-    if "--xla_cpu_use_fusion_emitters" not in flags:
-        os.environ["XLA_FLAGS"] = (flags + " " + MJX_CPU_FLAG).strip()
+    os.environ["XLA_FLAGS"] = " ".join([flags, *cpu_flags_to_add(flags)]).strip()
