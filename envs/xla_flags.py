@@ -14,10 +14,14 @@ def _gpu_present() -> bool:
     return os.path.exists("/dev/nvidiactl") or bool(glob.glob("/dev/nvidia[0-9]*"))
 
 
+def _flag_name(flag: str) -> str:
+    return flag.split("=", 1)[0]
+
+
 def cpu_flags_to_add(flags: str) -> list[str]:
     """The flags of set_mjx_cpu_flags that XLA_FLAGS=flags does not already choose a value for."""
-    chosen = {flag.split("=", 1)[0] for flag in flags.split()}
-    return [flag for flag in (MJX_CPU_FLAG, NO_LOOP_VECTORIZER_FLAG) if flag.split("=", 1)[0] not in chosen]
+    chosen = {_flag_name(flag) for flag in flags.split()}
+    return [flag for flag in (MJX_CPU_FLAG, NO_LOOP_VECTORIZER_FLAG) if _flag_name(flag) not in chosen]
 
 
 def set_mjx_cpu_flags() -> None:

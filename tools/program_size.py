@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ate_jax.config import ALGOS  # noqa: E402  (no jax import: the flags below still come first)
 from envs.xla_flags import set_mjx_cpu_flags  # noqa: E402
 
 set_mjx_cpu_flags()  # before jax starts (MJX on CPU)
@@ -19,7 +20,7 @@ set_mjx_cpu_flags()  # before jax starts (MJX on CPU)
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="push-wall", help="a Meta-World task or mt5")
-    p.add_argument("--algo", default="te-ppo", choices=("te-ppo", "ate-ppo"))
+    p.add_argument("--algo", default="te-ppo", choices=ALGOS)
     p.add_argument("--variations", type=int, default=None, help="goal variations per task; default: the env's")
     p.add_argument("--episode-steps", default="20,100,500")
     p.add_argument("--baseline", choices=("linear", "mlp"), default=None, help="default: the preset's")
