@@ -26,6 +26,7 @@ import os
 import pickle
 import re
 import tempfile
+import time
 import warnings
 from pathlib import Path
 from typing import Any, Callable
@@ -115,6 +116,32 @@ class FlatLowered:
         return lambda *args: jax.tree.unflatten(out_tree, compiled(*jax.tree.leaves(args)))
 
 
+@dataclasses.dataclass(frozen=True)
+class ApartJob:
+    """A program for `ProgramExports.export_apart`: `build()` (picklable, e.g. a functools.partial of a
+    module-level function) makes in a worker process the jitted program that the caller would lower
+    as `lower(name, program, args, config, constants)`."""
+
+    name: str
+    build: Callable[[], Callable]
+    args: tuple
+    config: dict
+    constants: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+
+def _init_worker(settings: dict[str, Any]) -> None:
+    # a worker only traces: the parent holds the accelerator's memory, so take none ahead
+    os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+    for name, value in settings.items():
+        jax.config.update(name, value)
+
+
+def _export_in_worker(build: Callable[[], Callable], in_tree, avals: list, path: str) -> float:
+    t0 = time.perf_counter()
+    ProgramExports._write(Path(path), ProgramExports._export(build(), in_tree, avals))
+    return time.perf_counter() - t0
+
+
 class ProgramExports:
     """Exported programs in `folder`, one file per key; `lower` is the entry point."""
 
@@ -122,7 +149,8 @@ class ProgramExports:
         self.folder = Path(folder)
         self.environment = environment()
         self.source = source_digest()
-        self.hits: list[str] = []  # names of the programs loaded rather than traced, in order
+        self.hits: list[str] = []  # names of the programs loaded rather than traced, in order (those traced apart aside)
+        self.traced_apart: set[str] = set()  # names of the programs `export_apart` traced
         self.failures: dict[str, str] = {}  # programs that could not be exported: why
 
     def key(self, name: str, config: dict, constants: dict[str, np.ndarray], args: tuple) -> str:
@@ -138,12 +166,16 @@ class ProgramExports:
         }
         return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:32]
 
+    def path(self, name: str, args: tuple, config: dict, constants: dict[str, np.ndarray] | None = None) -> Path:
+        """Where the entry of `name` with these inputs, config and constants is kept."""
+        return self.folder / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}-{self.key(name, config, constants or {}, args)}.exported"
+
     def lower(self, name: str, program: Callable, args: tuple, config: dict, constants: dict[str, np.ndarray] | None = None):
         """`program(*args)` (a jitted function; args: arrays or ShapeDtypeStructs) lowered from its
         exported module: read from the folder under its key, else traced, exported and written there.
         A program jax cannot export (a custom call it does not vouch for) is lowered as it is."""
         leaves, in_tree = jax.tree.flatten(args)
-        path = self.folder / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}-{self.key(name, config, constants or {}, args)}.exported"
+        path = self.path(name, args, config, constants)
         entry = self._read(path)
         if entry is None:
             try:
@@ -153,10 +185,38 @@ class ProgramExports:
                 warnings.warn(f"ate_jax.exported: {name} not exported ({self.failures[name]}); it is traced in every process")
                 return program.lower(*args)
             self._write(path, entry)
-        else:
+        elif name not in self.traced_apart:
             self.hits.append(name)
         exported, out_tree = entry
         return FlatLowered(jax.jit(exported.call).lower(*leaves), out_tree)
+
+    def export_apart(self, jobs: list[ApartJob], processes: int) -> dict[str, float]:
+        """Traces and writes at once, in up to `processes` spawned worker processes, the entries of `jobs`
+        the folder lacks, so that `lower` then finds them. Tracing holds the GIL, so threads would trace
+        one program at a time; processes trace one each. Returns each traced program's seconds in its
+        worker (start-up aside), by name. A job whose worker fails is left to `lower`, with a warning."""
+        todo = [(job, self.path(job.name, job.args, job.config, job.constants)) for job in jobs]
+        todo = [(job, path) for job, path in todo if not path.exists()]  # an unreadable entry: lower traces it again
+        if not todo or processes < 1:
+            return {}
+        import concurrent.futures
+        import multiprocessing
+
+        settings = {name: getattr(jax.config, name) for name in (*_JAX_SETTINGS, "jax_platforms") if getattr(jax.config, name, None) is not None}
+        seconds = {}
+        context = multiprocessing.get_context("spawn")  # jax's threads make a fork unsafe
+        with concurrent.futures.ProcessPoolExecutor(min(processes, len(todo)), mp_context=context, initializer=_init_worker, initargs=(settings,)) as pool:
+            futures = {}
+            for job, path in todo:
+                leaves, in_tree = jax.tree.flatten(job.args)
+                futures[job.name] = pool.submit(_export_in_worker, job.build, in_tree, _abstract(leaves), str(path))
+            for name, future in futures.items():
+                try:
+                    seconds[name] = future.result()
+                    self.traced_apart.add(name)
+                except Exception as e:  # noqa: BLE001 - lower traces it here instead
+                    warnings.warn(f"ate_jax.exported: {name} not traced apart ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); traced here")
+        return seconds
 
     @staticmethod
     def _export(program: Callable, in_tree, leaves) -> tuple:
@@ -179,9 +239,10 @@ class ProgramExports:
         except Exception:  # absent, truncated, refused or from another jax: trace again, and _write replaces it
             return None
 
-    def _write(self, path: Path, entry: tuple) -> None:
+    @staticmethod
+    def _write(path: Path, entry: tuple) -> None:
         exported, out_tree = entry
-        self.folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile("wb", dir=self.folder, delete=False, suffix=".tmp") as f:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("wb", dir=path.parent, delete=False, suffix=".tmp") as f:
             pickle.dump({"module": bytes(exported.serialize()), "out_tree": out_tree}, f)
         os.replace(f.name, path)  # atomic: a crash leaves no half-written entry

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
+import os
 import time
 from typing import Callable
 
@@ -29,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ate_jax.config import PROGRAMS, to_dict
-from ate_jax.exported import ProgramExports
+from ate_jax.exported import ApartJob, ProgramExports
 from ate_jax.rollout import concatenate
 from ate_jax.train import Metrics, Trainer, TrainState
 
@@ -54,6 +55,25 @@ def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> C
     if adversary_on is None:
         return jax.vmap(lambda state, *args: f(state, *args, None))
     return lambda state, *args: jax.vmap(lambda s, on, *a: f(s, *a, on))(state, adversary_on, *args)
+
+
+def collect_program(trainer: Trainer, part: int, members: bool) -> Callable:
+    """The jitted rollout of `trainer.env.parts[part]`: a split chunk's program for that part."""
+    return jax.jit(functools.partial(trainer.collect, part=trainer.env.parts[part], members=members))
+
+
+def trace_processes(n_programs: int, setting: int | None = None) -> int:
+    """How many worker processes trace a split chunk's programs (`setting`: that many; None: auto).
+    Auto: one per program where the programs run on an accelerator and the host has at least 8 cores
+    (the H100 host: 16 cores, 49 s of MT5 tracing in turn before the last compile could start,
+    2026-12-17), else none. On the CPU backend the compiles that overlap the tracing here already
+    keep the cores busy (MT5 on 2 cores: 123 s of tracing and 228 s of compiling in a 164 s start,
+    2026-12-18), and MJX on a CPU is for tests."""
+    if setting is not None:
+        if setting < 0:
+            raise ValueError(f"trace processes {setting}: must be >= 0")
+        return setting
+    return n_programs if jax.default_backend() != "cpu" and (os.cpu_count() or 1) >= 8 else 0
 
 
 def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[str, dict[str, float]]]:
@@ -95,21 +115,26 @@ class ChunkRunner:
     a state whose sharding moved between chunks is placed again rather than refused."""
 
     def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None,
-                 exports: ProgramExports | None = None):
+                 exports: ProgramExports | None = None, trace_workers: int | None = None):
         self.program = resolve_programs(trainer, programs)
-        self._members = members
+        self._trainer, self._members = trainer, members
         # what the exported programs' keys hold besides their inputs (ate_jax.exported)
         self._exports = exports
         self._identity = (to_dict(trainer.config), {} if adversary_on is None else {"adversary_on": np.asarray(adversary_on)})
         self.compile_seconds: dict[str, dict[str, float]] = {}  # split: filled by compile
         self.loaded: list[str] = []  # split with exports: the programs compile lowered from exported traces
+        # split with exports: the parts traced in worker processes (`trace_processes(parts, trace_workers)` of
+        # them at once), each one's seconds there, and the wall seconds of that
+        self._trace_workers = trace_workers
+        self.traced_apart: dict[str, float] = {}
+        self.apart_s = 0.0
         if self.program == "fused":
             self._run = jax.jit(lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s), static_argnums=1)
             self._fused: dict[int, Callable] = {}
         else:
             parts = trainer.env.parts
             # members: the env steps every member's envs as one batch (Trainer.collect), not vmapped
-            self._collect = [jax.jit(functools.partial(trainer.collect, part=p, members=members)) for p in parts]
+            self._collect = [collect_program(trainer, i, members) for i in range(len(parts))]
             self._update = jax.jit(_per_member(lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on))
             self._split: tuple[list[Callable], Callable] | None = None
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
@@ -126,8 +151,11 @@ class ChunkRunner:
         if not _on_one_device(state):  # members spread over devices: jit places the rollouts' outputs; compiles serially
             self._split = (self._collect, self._update)
             return
+        names = [f"collect-{i}-{label}" for i, label in enumerate(self.part_labels)]
+        if self._exports is not None:
+            self._trace_apart(names, state)
         lower = self._lower if self._exports is not None else lambda name, program, *args: program.lower(*args)
-        lowerings = [(label, lambda done, i=i, c=c, label=label: lower(f"collect-{i}-{label}", c, state)) for i, (label, c) in enumerate(zip(self.part_labels, self._collect))]
+        lowerings = [(label, lambda done, c=c, name=name: lower(name, c, state)) for label, c, name in zip(self.part_labels, self._collect, names)]
         # the update is lowered from the parts' output shapes (it would trace them again from the state)
         lowerings.append(("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done])))
         loaded_before = len(self._exports.hits) if self._exports is not None else 0
@@ -148,11 +176,29 @@ class ChunkRunner:
             return None
         trace_s = sum(t["trace_s"] for t in self.compile_seconds.values())
         loaded = f", {len(self.loaded)} loaded from exported traces" if self._exports is not None else ""
-        return f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded})"
+        apart = f", {len(self.traced_apart)} traced in worker processes in {self.apart_s:.1f} s" if self.traced_apart else ""
+        return f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded}{apart})"
+
+    def _export_name(self, name: str) -> str:
+        return f"{name}{'-members' if self._members else ''}"
 
     def _lower(self, name: str, program: Callable, *args):
         config, constants = self._identity
-        return self._exports.lower(f"{name}{'-members' if self._members else ''}", program, args, config, constants)
+        return self._exports.lower(self._export_name(name), program, args, config, constants)
+
+    def _trace_apart(self, names: list[str], state: TrainState) -> None:
+        """The parts' exported traces that the folder lacks, made in worker processes at once
+        (`trace_processes`), so that lowering here loads them; the update is cheap to trace and is
+        traced here, from the parts' output shapes."""
+        processes = trace_processes(len(names), self._trace_workers)
+        if processes == 0:
+            return
+        config, constants = self._identity
+        jobs = [ApartJob(self._export_name(name), functools.partial(collect_program, self._trainer, i, self._members), (state,), config, constants)
+                for i, name in enumerate(names)]
+        t0 = time.perf_counter()
+        self.traced_apart = self._exports.export_apart(jobs, processes)
+        self.apart_s = time.perf_counter() - t0 if self.traced_apart else 0.0
 
     def __call__(self, state: TrainState, n: int, timed: bool = False) -> tuple[TrainState, Metrics]:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`

@@ -227,7 +227,8 @@ def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int
     return targets
 
 
-def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None) -> dict:
+def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None,
+                     trace_processes: int | None = None) -> dict:
     """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
     warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
     the median call's seconds; every call's in `wall_s_all`). Mirrors `sweep.run_group`'s setup."""
@@ -241,7 +242,7 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     init_s = time.perf_counter() - t0
     if shard:
         state = place_members(state, len(members))
-    runner = ChunkRunner(trainer, programs, members=True, exports=exports)
+    runner = ChunkRunner(trainer, programs, members=True, exports=exports, trace_workers=trace_processes)
     t0 = time.perf_counter()
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
@@ -265,6 +266,9 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
         "compile_s_per_program": per_program,
         # split programs lowered from an exported module of an earlier run (--compile-cache), not traced
         "programs_loaded": runner.loaded,
+        # split with --compile-cache: the parts traced in worker processes, each one's seconds there, and their wall seconds
+        "programs_traced_apart": runner.traced_apart,
+        "trace_apart_s": runner.apart_s,
         "programs": runner.program,
         "repeats": repeats,
     }
@@ -324,12 +328,13 @@ def peer_row(config: cfg.Config, iterations: int) -> dict:
 
 
 def run_train_suite(
-    targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None
+    targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None,
+    trace_processes: int | None = None,
 ) -> list[dict]:
     rows = []
     for t in targets:
         try:
-            rows.append(train_throughput(t, iterations, shard, repeats, programs, exports))
+            rows.append(train_throughput(t, iterations, shard, repeats, programs, exports, trace_processes))
         except Exception as e:  # e.g. out of device memory: that row fails, the others run
             c = t.trainer.config
             rows.append({"preset": t.preset, "env": c.env, "algo": c.algo, "members": len(t.group.members),
@@ -477,6 +482,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
     p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="train suite: how the chunk compiles (ate_jax.programs: fused, split, auto = split for MT5)")
+    p.add_argument("--trace-processes", type=int, default=None, metavar="N", help="train suite, with --compile-cache: trace the split programs in N worker processes at once (0: all in this process; default: one per program on hosts of 8+ cores, else 0; ate_jax.programs.trace_processes)")
     p.add_argument("--compile-cache", default=None, metavar="DIR", help="train suite: keep compiled programs, and the split programs' traces (ate_jax.exported), in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)")
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
     p.add_argument("--check", action="store_true", help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)")
@@ -507,6 +513,8 @@ def main(argv=None) -> int:
         _check_positive(p, (("--seeds", args.seeds), ("--train-iterations", args.train_iterations)))
         if args.train_repeats < 0:
             p.error(f"--train-repeats must be >= 0, got {args.train_repeats}")
+        if args.trace_processes is not None and args.trace_processes < 0:
+            p.error(f"--trace-processes must be >= 0, got {args.trace_processes}")
         train_envs, algos, presets = _names(args.train_envs), _names(args.train_algos), _names(args.train_presets)
         if not train_envs and not presets:
             p.error("--train-envs / --train-presets: give at least one env or preset")
@@ -561,7 +569,8 @@ def main(argv=None) -> int:
         sections[-1] = envs_section(info, command, rows, native)
         write()
     if do_train:
-        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats, programs=args.programs, exports=exports)
+        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats, programs=args.programs, exports=exports,
+                               trace_processes=args.trace_processes)
         result["train"] = rows
         sections.append(train_section(info, command, rows))
         write()

@@ -47,6 +47,49 @@ def test_a_second_runner_loads_the_programs_without_tracing_and_gives_the_same_n
     assert int(runner(want[0], 1)[0].iteration) == 3  # and the loaded programs go on from their own output
 
 
+def test_parts_traced_in_worker_processes_are_lowered_here_with_the_same_numbers(tmp_path):
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    want = ChunkRunner(trainer, "split")(state, 2)
+    exports = exported.ProgramExports(tmp_path)
+    runner = ChunkRunner(trainer, "split", exports=exports, trace_workers=2)
+    note = runner.compile_ahead(state)
+    names = _collect_names(runner)
+    assert sorted(runner.traced_apart) == sorted(names) and exports.traced_apart == set(names)
+    assert runner.loaded == [] and ", 0 loaded from exported traces, 2 traced in worker processes in " in note, note
+    assert len(list(tmp_path.glob("*.exported"))) == 3  # the update is traced here, from the parts' output shapes
+    _equal(runner(state, 2), want)
+    again = ChunkRunner(trainer, "split", exports=exported.ProgramExports(tmp_path), trace_workers=2)
+    again.compile(state, 2)
+    assert again.traced_apart == {} and again.loaded == [*names, "update"]  # every entry there: no worker started
+
+
+def _no_program():
+    raise RuntimeError("no program here")
+
+
+def test_a_program_its_worker_cannot_trace_is_left_to_lower(tmp_path):
+    exports = exported.ProgramExports(tmp_path)
+    job = exported.ApartJob("broken", _no_program, (jnp.zeros(3),), {})
+    with pytest.warns(UserWarning, match="broken not traced apart .RuntimeError: no program here.; traced here"):
+        assert exports.export_apart([job], 1) == {}
+    assert exports.traced_apart == set() and list(tmp_path.glob("*")) == []
+
+
+def test_trace_processes_auto_only_on_an_accelerator_host_of_8_cores(monkeypatch):
+    from ate_jax import programs
+
+    assert programs.trace_processes(4, 2) == 2 and programs.trace_processes(4, 0) == 0
+    with pytest.raises(ValueError, match="trace processes -1: must be >= 0"):
+        programs.trace_processes(4, -1)
+    monkeypatch.setattr(programs.os, "cpu_count", lambda: 16)
+    assert programs.trace_processes(4) == 0  # the tests' CPU backend
+    monkeypatch.setattr(programs.jax, "default_backend", lambda: "gpu")
+    assert programs.trace_processes(4) == 4
+    monkeypatch.setattr(programs.os, "cpu_count", lambda: 2)
+    assert programs.trace_processes(4) == 0
+
+
 def test_sweep_members_with_adversary_flags_load_their_own_programs(tmp_path):
     trainer = _trainer(n_epochs=2)
     state = _stack([jax.jit(trainer.init)(jax.random.PRNGKey(s)) for s in (0, 1)])
