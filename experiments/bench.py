@@ -416,7 +416,8 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
     for r in rows:
         algo = r["algo"] + (f" {r['brax']}" if r.get("brax") else "")
         loaded = f", {len(r['programs_loaded'])} loaded" if r.get("programs_loaded") else ""
-        split = f" (split{loaded})" if r.get("programs") == "split" else ""
+        apart = f", {len(r['programs_traced_apart'])} traced apart" if r.get("programs_traced_apart") else ""
+        split = f" (split{loaded}{apart})" if r.get("programs") == "split" else ""
         if "error" in r:
             lines.append(f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |")
             continue
@@ -433,13 +434,17 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         "(seeds) vmapped, called once to warm up, then timed (the median of --train-repeats calls); env-steps/s = members x batch x iterations / seconds. "
         "compile s: XLA compilation of that chunk (state init apart, in the JSON); (split): its programs, one per physics batch "
         "and the update, compiled in parallel threads (ate_jax.programs); N loaded: N of them lowered from the exported traces "
-        "of an earlier run with the same --compile-cache instead of traced (ate_jax.exported). batch per member: env steps per iteration "
+        "of an earlier run with the same --compile-cache instead of traced (ate_jax.exported); N traced apart: N of them traced at once in "
+        "worker processes, then lowered from their exported traces (--trace-processes). batch per member: env steps per iteration "
         "(batch_size, times rollouts_per_iteration where a preset collects several batches per rollout).",
     ]
     for r in rows:  # split rows: each program's trace and compile seconds, and the timed calls' seconds by program
         if r.get("compile_s_per_program"):
             parts = ", ".join(f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items())
             lines.append(f"{r['preset']}, trace (one program after another) + compile (in parallel threads) seconds by program: {parts}.")
+        if r.get("programs_traced_apart"):
+            parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["programs_traced_apart"].items())
+            lines.append(f"{r['preset']}, traced in worker processes at once, {r['trace_apart_s']:.3g} s in all, seconds in each worker: {parts}.")
         if r.get("program_s_per_iteration"):
             parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["program_s_per_iteration"].items())
             lines.append(f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}.")

@@ -63,6 +63,7 @@ def test_envs_suite_keeps_its_table_and_json(tmp_path):
         (["--train-iterations", "0"], "--train-iterations must be >= 1, got 0"),
         (["--seeds", "-1"], "--seeds must be >= 1, got -1"),
         (["--train-repeats", "-1"], "--train-repeats must be >= 0, got -1"),
+        (["--trace-processes", "-2"], "--trace-processes must be >= 0, got -2"),
         (["--train-envs", "nowhere"], "unknown env 'nowhere'"),
         (["--train-algos", "sac"], "unknown algo 'sac'"),
         (["--set", "batch_size=450"], "batch_size=450: must be a multiple of the episode length 100"),
@@ -135,3 +136,7 @@ def test_split_rows_say_where_compile_and_iteration_go():
     assert "seconds per iteration by program (the timed calls, each program waited for): push 4.79, update 0.1." in text
     loaded = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [{**row, "programs_loaded": ["collect-0-push", "update"]}]))
     assert "| 120.0 (split, 2 loaded) |" in loaded
+    apart = {**row, "programs_traced_apart": {"collect-0-push-members": 40.5}, "trace_apart_s": 47.25}
+    apart = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [apart]))
+    assert "| 120.0 (split, 1 traced apart) |" in apart
+    assert "mt5/ate-ppo, traced in worker processes at once, 47.2 s in all, seconds in each worker: collect-0-push-members 40.5." in apart

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "limit": "330", "i": "0"}
+VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "limit": "330", "i": "0",
+          "cache": "/tmp/cc0", "processes": "--trace-processes 0"}
 
 
 def commands(script: Path) -> list[tuple[str, list[str]]]:
@@ -96,6 +97,7 @@ def test_the_mt5_bench_call_is_accepted(capsys):
 
     (module, argv), = commands(ROOT / "tools" / "gpu_mt5_bench.sh")
     assert module == "experiments.bench" and "--compile-cache" in argv and argv[argv.index("--train-repeats") + 1] == "0"
+    assert argv[argv.index("--trace-processes") + 1] == "0"  # r0, the A/B's side traced in one process
     assert bench.main(argv + ["--check"]) == 0
     plan = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert plan["train"] == ["mt5/ate-ppo/gpu"] and not plan["peer"]
