@@ -66,9 +66,9 @@ def trace_processes(n_programs: int, setting: int | None = None) -> int:
     """How many worker processes trace a split chunk's programs (`setting`: that many; None: auto).
     Auto: one per program where the programs run on an accelerator and the host has at least 8 cores
     (the H100 host: 16 cores, 49 s of MT5 tracing in turn before the last compile could start,
-    2026-12-17), else none. On the CPU backend the compiles that overlap the tracing here already
-    keep the cores busy (MT5 on 2 cores: 123 s of tracing and 228 s of compiling in a 164 s start,
-    2026-12-18), and MJX on a CPU is for tests."""
+    2026-12-17), else none. Off on the CPU backend, where MJX is for tests: their small programs
+    trace in less than a worker takes to start, and each worker holds its own copy of the env. For
+    MT5 on 2 cores, 4 workers did pay: a cold start of 187.8 s against 220.9 s (BENCHMARKS.md)."""
     if setting is not None:
         if setting < 0:
             raise ValueError(f"trace processes {setting}: must be >= 0")
