@@ -39,6 +39,9 @@ _PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "metaworld", "flax", "opta
 # jax settings that change what a trace produces
 _JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_threefry_partitionable", "jax_default_prng_impl")
 _SOURCE_PACKAGES = ("ate_jax", "envs")
+# how long `ProgramExports.export_apart` waits for its workers: an MT5 part traces in 10-14 s on the H100 host and in
+# 42-46 s with four at once on two CPU cores (BENCHMARKS.md)
+APART_TIMEOUT_S = 300.0
 
 
 def available() -> bool:
@@ -190,30 +193,34 @@ class ProgramExports:
         exported, out_tree = entry
         return FlatLowered(jax.jit(exported.call).lower(*leaves), out_tree)
 
-    def export_apart(self, jobs: list[ApartJob], processes: int) -> dict[str, float]:
+    def export_apart(self, jobs: list[ApartJob], processes: int, timeout_s: float = APART_TIMEOUT_S) -> dict[str, float]:
         """Traces and writes at once, in up to `processes` spawned worker processes, the entries of `jobs`
         the folder lacks, so that `lower` then finds them. Tracing holds the GIL, so threads would trace
         one program at a time; processes trace one each. Returns each traced program's seconds in its
-        worker (start-up aside), by name. A job whose worker fails is left to `lower`, with a warning."""
+        worker (start-up aside), by name. A job whose worker fails, or gives no result within `timeout_s`
+        of the start (a crashed worker gives none), is left to `lower`, with a warning; the workers are
+        killed on the way out."""
         todo = [(job, self.path(job.name, job.args, job.config, job.constants)) for job in jobs]
         todo = [(job, path) for job, path in todo if not path.exists()]  # an unreadable entry: lower traces it again
         if not todo or processes < 1:
             return {}
-        import concurrent.futures
         import multiprocessing
 
         settings = {name: getattr(jax.config, name) for name in (*_JAX_SETTINGS, "jax_platforms") if getattr(jax.config, name, None) is not None}
         seconds = {}
+        deadline = time.monotonic() + timeout_s
         context = multiprocessing.get_context("spawn")  # jax's threads make a fork unsafe
-        with concurrent.futures.ProcessPoolExecutor(min(processes, len(todo)), mp_context=context, initializer=_init_worker, initargs=(settings,)) as pool:
-            futures = {}
+        with context.Pool(min(processes, len(todo)), _init_worker, (settings,)) as pool:  # leaving it terminates the workers
+            results = {}
             for job, path in todo:
                 leaves, in_tree = jax.tree.flatten(job.args)
-                futures[job.name] = pool.submit(_export_in_worker, job.build, in_tree, _abstract(leaves), str(path))
-            for name, future in futures.items():
+                results[job.name] = pool.apply_async(_export_in_worker, (job.build, in_tree, _abstract(leaves), str(path)))
+            for name, result in results.items():
                 try:
-                    seconds[name] = future.result()
+                    seconds[name] = result.get(max(0.0, deadline - time.monotonic()))
                     self.traced_apart.add(name)
+                except multiprocessing.TimeoutError:
+                    warnings.warn(f"ate_jax.exported: {name} not traced apart (no result in {timeout_s:.0f} s); traced here")
                 except Exception as e:  # noqa: BLE001 - lower traces it here instead
                     warnings.warn(f"ate_jax.exported: {name} not traced apart ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); traced here")
         return seconds

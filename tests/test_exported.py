@@ -76,6 +76,20 @@ def test_a_program_its_worker_cannot_trace_is_left_to_lower(tmp_path):
     assert exports.traced_apart == set() and list(tmp_path.glob("*")) == []
 
 
+def _slow_program():
+    import time
+
+    time.sleep(60)
+
+
+def test_a_worker_without_a_result_in_time_is_given_up_and_killed(tmp_path):
+    exports = exported.ProgramExports(tmp_path)
+    job = exported.ApartJob("slow", _slow_program, (jnp.zeros(3),), {})
+    with pytest.warns(UserWarning, match=r"slow not traced apart \(no result in 2 s\); traced here"):
+        assert exports.export_apart([job], 1, timeout_s=2.0) == {}
+    assert exports.traced_apart == set()
+
+
 def test_trace_processes_auto_only_on_an_accelerator_host_of_8_cores(monkeypatch):
     from ate_jax import programs
 
