@@ -154,6 +154,7 @@ class ProgramExports:
         self.source = source_digest()
         self.hits: list[str] = []  # names of the programs loaded rather than traced, in order (those traced apart aside)
         self.traced_apart: set[str] = set()  # names of the programs `export_apart` traced
+        self._apart_unread: set[Path] = set()  # their entries not lowered yet: the first lowering of each is no hit
         self.failures: dict[str, str] = {}  # programs that could not be exported: why
 
     def key(self, name: str, config: dict, constants: dict[str, np.ndarray], args: tuple) -> str:
@@ -188,7 +189,9 @@ class ProgramExports:
                 warnings.warn(f"ate_jax.exported: {name} not exported ({self.failures[name]}); it is traced in every process")
                 return program.lower(*args)
             self._write(path, entry)
-        elif name not in self.traced_apart:
+        elif path in self._apart_unread:
+            self._apart_unread.discard(path)
+        else:
             self.hits.append(name)
         exported, out_tree = entry
         return FlatLowered(jax.jit(exported.call).lower(*leaves), out_tree)
@@ -211,7 +214,7 @@ class ProgramExports:
         deadline = time.monotonic() + timeout_s
         context = multiprocessing.get_context("spawn")  # jax's threads make a fork unsafe
         with context.Pool(min(processes, len(todo)), _init_worker, (settings,)) as pool:  # leaving it terminates the workers
-            results = {}
+            results, paths = {}, {job.name: path for job, path in todo}
             for job, path in todo:
                 leaves, in_tree = jax.tree.flatten(job.args)
                 results[job.name] = pool.apply_async(_export_in_worker, (job.build, in_tree, _abstract(leaves), str(path)))
@@ -219,6 +222,7 @@ class ProgramExports:
                 try:
                     seconds[name] = result.get(max(0.0, deadline - time.monotonic()))
                     self.traced_apart.add(name)
+                    self._apart_unread.add(paths[name])
                 except multiprocessing.TimeoutError:
                     warnings.warn(f"ate_jax.exported: {name} not traced apart (no result in {timeout_s:.0f} s); traced here")
                 except Exception as e:  # noqa: BLE001 - lower traces it here instead

@@ -62,6 +62,9 @@ def test_parts_traced_in_worker_processes_are_lowered_here_with_the_same_numbers
     again = ChunkRunner(trainer, "split", exports=exported.ProgramExports(tmp_path), trace_workers=2)
     again.compile(state, 2)
     assert again.traced_apart == {} and again.loaded == [*names, "update"]  # every entry there: no worker started
+    beside = ChunkRunner(trainer, "split", exports=exports, trace_workers=2)  # the same exports: a later load is a hit
+    beside.compile(state, 2)
+    assert beside.traced_apart == {} and beside.loaded == [*names, "update"]
 
 
 def _no_program():
