@@ -141,6 +141,23 @@ def test_trace_parts_lowers_each_part(capsys, monkeypatch):
     assert row["total_s"] == pytest.approx(sum(row["lower_s"].values())) and row["total_s"] > 0
 
 
+def test_apart_check_finds_the_worker_traced_results_equal(tmp_path):
+    """tools/apart_check.py on PointMass, one worker: both sides run, the worker side's part is traced apart,
+    the results are compared leaf by leaf, and the worker's memory is sampled."""
+    import os
+    import sys
+
+    out = tmp_path / "apart.json"
+    done = subprocess.run([sys.executable, "tools/apart_check.py", "pointmass", "--processes", "1", "--out", str(out)], cwd=ROOT,
+                          env={**os.environ, "JAX_PLATFORMS": "cpu"}, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads(out.read_text())
+    here, apart = report["sides"]["0"], report["sides"]["1"]
+    assert here["traced_apart"] == {} and here["child_processes"] == 0
+    assert len(apart["traced_apart"]) == 1 and apart["child_processes"] >= 1 and apart["max_rss_gb_largest_child"] > 0
+    assert report["leaves"] > 10 and report["bit_equal"] and report["max_abs_difference"] == 0.0
+
+
 def test_the_env_ab_call_is_accepted(capsys):
     from experiments import bench
 
