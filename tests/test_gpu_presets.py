@@ -35,7 +35,8 @@ def param_sum(tree) -> float:
 # the params' float64 sum, then one (params, TrainState, stacked Metrics) sha256 triple per host recorded. XLA's CPU
 # code differs with the host's vector units, so the bits do too: the first host's triples (and a second TrainState
 # digest of navigation/ate-ppo, with the same params and metrics, from 05e98d2 itself on 2026-12-16), then those of
-# an AVX2-only AMD EPYC (05e98d2 and this trainer both gave them there, 2026-12-18). A host with other bits fails
+# an AVX2-only AMD EPYC (05e98d2 and this trainer both gave them there, 2026-12-18), then those of an AVX-512 AMD EPYC
+# (family 25 model 17; 05e98d2 and this trainer both gave them there under this conftest's flags, 2026-12-21). A host with other bits fails
 # here until its triple, from 05e98d2, is added.
 RECORDED_ON = ("0.10.2", "x86_64")
 RECORDED = {
@@ -46,6 +47,9 @@ RECORDED = {
         ("b2aff46762d21827768e20c39632d60dad5269a1aee9cdc3d1348702e84b5e45",
          "2fe57feaac4ee117a3210d3ccfa678c7550b32a017812ccc9b288d1ad5efd70a",
          "8442bf0f9db7a078c7e78e2cec7049bd7f2ab824afaf15aaf91764f324ee696d"),
+        ("1b4406b410956c42f5be4af1b7682ae8e9549fbb534b655d3db0f1b843b8a1cd",
+         "8b1bbae663c6814e618ed1603fc0a266a3496211effe05c68c95a1618f32b58e",
+         "65b5ab388d26639ba834d95bf2491ced06d11282be7249dfb41b1f440ca03370"),
     ]),
     "pointmass/te-ppo": (-5.063933236659068, [
         ("55e08df8e11907203224c1de76176780cd92bab25c786010ca3f67d2aeede545",
@@ -54,6 +58,9 @@ RECORDED = {
         ("fa14779378af697318813d7f2c003ada2466a9a3d0eb1a0b7c6df61b38a9d4f8",
          "43234d6bbf019c1d090d1ccfd48865e65d1a7598673f7e035daa07d8ebfa043a",
          "512637366dea64c1bce34da9b56c6b2c8230332dd4045543589f8b6b78eb4b96"),
+        ("f737c050522a1647868bcfe9fc0674b24437455732735fa5c10b3c6ce331b781",
+         "7b3689cd1c4a294526ad0bdd94e5af060c1e62d99c0e877766b969b79d431ba9",
+         "6acccde536f0ce58be373b9f01cec4faaaa669e21a535e179503622021ccd96c"),
     ]),
     "navigation/ate-ppo": (-10.497891097715183, [  # MLP critic and the rollout old policy: the other branches
         ("cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
@@ -65,6 +72,9 @@ RECORDED = {
         ("effdf7963cac200548e025a96fa45b25753913de16e7d44b0649aea9495cd35e",
          "09009789b20eb699d246a365e9310eb8275e02687cb99d99eaeb86c045e55c65",
          "883b720a5d8224e56e70e881fc4e2b66b85a0445a08626e766b48e3cbbce8b7e"),
+        ("4c55e70f1c421c28bdad26e86e9330c7669c532d0fb441913765973c608395ea",
+         "93f9cb0ba10b449ed94905930eec2b1bd3893d2231deef53f6e86190c4e7f95a",
+         "4a8bc0326b252d83f35d2dd6dbfd35c63cad9aefc092813b969145bc2d67d980"),
     ]),
 }
 EXTRA = {"navigation/ate-ppo": dict(batch_size=600, baseline="mlp", protagonist_old_policy="rollout")}
