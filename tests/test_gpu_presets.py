@@ -35,9 +35,9 @@ def param_sum(tree) -> float:
 # the params' float64 sum, then one (params, TrainState, stacked Metrics) sha256 triple per host recorded. XLA's CPU
 # code differs with the host's vector units, so the bits do too: the first host's triples (and a second TrainState
 # digest of navigation/ate-ppo, with the same params and metrics, from 05e98d2 itself on 2026-12-16), then those of
-# an AVX2-only AMD EPYC (05e98d2 and this trainer both gave them there, 2026-12-18), then those of an AVX-512 AMD EPYC
-# (family 25 model 17; 05e98d2 and this trainer both gave them there under this conftest's flags, 2026-12-21). A host with other bits fails
-# here until its triple, from 05e98d2, is added.
+# an AVX2-only AMD EPYC (05e98d2 and this trainer both gave them there, 2026-12-18), then those of an AVX-512 AMD
+# EPYC (family 25 model 17; 05e98d2 and this trainer both gave them there under this conftest's flags, 2026-12-21).
+# A host with other bits fails here until its triple, from 05e98d2, is added.
 RECORDED_ON = ("0.10.2", "x86_64")
 RECORDED = {
     "pointmass/ate-ppo": (-11.35571395867737, [

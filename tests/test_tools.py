@@ -1,9 +1,11 @@
 """The device-call scripts in tools/ name only flags and presets our entry points accept: checked on
 the CPU, before any device time is spent on them (nothing compiles)."""
 import json
+import os
 import re
 import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -144,9 +146,6 @@ def test_trace_parts_lowers_each_part(capsys, monkeypatch):
 def test_apart_check_finds_the_worker_traced_results_equal(tmp_path):
     """tools/apart_check.py on PointMass, one worker: both sides run, the worker side's part is traced apart,
     the results are compared leaf by leaf, and the worker's memory is sampled."""
-    import os
-    import sys
-
     out = tmp_path / "apart.json"
     done = subprocess.run([sys.executable, "tools/apart_check.py", "pointmass", "--processes", "1", "--out", str(out)], cwd=ROOT,
                           env={**os.environ, "JAX_PLATFORMS": "cpu"}, capture_output=True, text=True, timeout=600)

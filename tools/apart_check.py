@@ -18,12 +18,13 @@ import threading
 import time
 
 
-def _kib(pid: str, field: str) -> int:
+def _status(pid: str) -> dict[str, int]:
+    """The kB fields of /proc/PID/status (VmHWM, VmRSS, ...); empty if the process ended before the read."""
     try:
         with open(f"/proc/{pid}/status") as f:
-            return next((int(line.split()[1]) for line in f if line.startswith(field + ":")), 0)
-    except OSError:  # the process ended between the listing and the read
-        return 0
+            return {k: int(v.split()[0]) for k, v in (line.split(":", 1) for line in f) if v.strip().endswith("kB")}
+    except OSError:
+        return {}
 
 
 def _children() -> list[str]:
@@ -44,18 +45,17 @@ class ChildMemory:
     the parent's resident size at the fork into the child's ru_maxrss, so that reads this process's size."""
 
     def __init__(self, every_s: float = 0.25):
-        self.largest_kib, self.together_kib, self.count = 0, 0, 0
+        self.largest_kib, self.together_kib, self.seen = 0, 0, set()
         self._stop, self._every_s = threading.Event(), every_s
         self._thread = threading.Thread(target=self._sample, daemon=True)
 
     def _sample(self) -> None:
-        seen = set()
         while not self._stop.wait(self._every_s):
             pids = _children()
-            seen.update(pids)
-            self.largest_kib = max([self.largest_kib, *(_kib(p, "VmHWM") for p in pids)])
-            self.together_kib = max(self.together_kib, sum(_kib(p, "VmRSS") for p in pids))
-            self.count = len(seen)
+            self.seen.update(pids)
+            status = [_status(p) for p in pids]
+            self.largest_kib = max([self.largest_kib, *(s.get("VmHWM", 0) for s in status)])
+            self.together_kib = max(self.together_kib, sum(s.get("VmRSS", 0) for s in status))
 
     def __enter__(self):
         self._thread.start()
@@ -88,7 +88,7 @@ def main() -> None:
     from ate_jax.train import make_trainer
     from experiments.train import build_env
 
-    config = preset("mt5/ate-ppo" if a.env == "mt5" else f"{a.env}/ate-ppo").replace(env=a.env, opt_epochs=1)
+    config = preset(f"{a.env}/ate-ppo").replace(env=a.env, opt_epochs=1)
     env = build_env(config)
     config = config.replace(batch_size=env.tasks.n_tasks * env.max_episode_steps)
     trainer = make_trainer(config, env)
@@ -105,7 +105,7 @@ def main() -> None:
             results[processes] = jax.device_get(jax.block_until_ready(runner(state, 1)))
             sides[processes] = {"compile_line": line, "compile_s": compile_s, "traced_apart": runner.traced_apart, "loaded": runner.loaded,
                                 "max_rss_gb_here": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-                                "child_processes": workers.count, "max_rss_gb_largest_child": workers.largest_kib / 2**20,
+                                "child_processes": len(workers.seen), "max_rss_gb_largest_child": workers.largest_kib / 2**20,
                                 "max_rss_gb_children_together": workers.together_kib / 2**20}
         print(json.dumps({"processes": processes, **sides[processes]}), flush=True)
     here, apart = (jax.tree.leaves(results[n]) for n in (0, a.processes))

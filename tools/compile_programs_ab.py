@@ -26,7 +26,7 @@ def one_side(env_name: str, algo: str, episodes: int, programs: str) -> dict:
     from envs import registry
 
     env = registry.make(env_name)
-    config = preset(f"mt5/{algo}" if env_name == "mt5" else f"{env_name}/{algo}")
+    config = preset(f"{env_name}/{algo}")
     config = config.replace(env=env_name, batch_size=episodes * env.tasks.n_tasks * env.max_episode_steps, opt_epochs=1, log_every=1)
     trainer = make_trainer(config, env)
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0)))

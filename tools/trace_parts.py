@@ -29,7 +29,7 @@ def main() -> None:
     from envs import registry
 
     env = registry.make(a.env)
-    config = preset("mt5/ate-ppo" if a.env == "mt5" else f"{a.env}/ate-ppo")
+    config = preset(f"{a.env}/ate-ppo")
     config = config.replace(env=a.env, batch_size=env.tasks.n_tasks * env.max_episode_steps, opt_epochs=1)
     trainer = make_trainer(config, env)
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
