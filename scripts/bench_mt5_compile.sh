@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# MT5's start: the compile of one MT5 GPU-preset training chunk (ALGO, default ate-ppo; SEEDS seeds, default 3, as
+# the MT5 sweep trains them) in three processes, one after another, compile only (bench --train-repeats 0):
+#   r0 cold, every program traced in this process in turn (--trace-processes 0), its own cache DIR/cache-r0;
+#   r1 cold, the parts traced in worker processes at once (the default on hosts of 8+ cores), filling DIR/cache;
+#   r2 from r1's cache: compiled programs and exported traces loaded.
+#   usage: scripts/bench_mt5_compile.sh [--out DIR] [--wheels DIR] [--algo ALGO] [--seeds N]
+#   --out DIR   where bench-mt5-r{0,1,2}.md (+ .json, .log) and the two caches go (default runs/bench-mt5-compile);
+#               its cache folders must not exist yet, so that r0 and r1 start cold
+set -u
+NAME=bench-mt5-compile
+source "$(dirname "$0")/common.sh"
+algo=ate-ppo
+seeds=3
+set -- ${ARGS[@]+"${ARGS[@]}"}
+while [ $# -gt 0 ]; do
+  case $1 in
+    --algo) algo=$2; shift 2 ;;
+    --seeds) seeds=$2; shift 2 ;;
+    *) echo "error: unknown argument $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+if [ -e "$out/cache-r0" ] || [ -e "$out/cache" ]; then
+  echo "error: $out already holds a cache (cache-r0 or cache): pick a new --out for cold starts" >&2; exit 2
+fi
+mkdir -p "$out"
+for n in 0 1 2; do
+  cache=$out/cache; processes=; if [ $n = 0 ]; then cache=$out/cache-r0; processes="--trace-processes 0"; fi
+  python3 -m experiments.bench --suite train --train-envs "" --train-presets mt5/$algo/gpu --seeds $seeds \
+    --train-iterations 2 --train-repeats 0 --no-peer --compile-cache "$cache" $processes --out "$out/bench-mt5-r$n.md" > "$out/bench-mt5-r$n.log" 2>&1
+  echo "run $n exit $? cache_mb=$(du -sm "$cache/.jax-cache" 2>/dev/null | cut -f1)"
+  grep -h '^| mt5' "$out/bench-mt5-r$n.md" 2>/dev/null
+  grep -h '"compiled_s"' "$out/bench-mt5-r$n.log" | cut -c1-700
+done
