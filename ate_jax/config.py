@@ -61,7 +61,14 @@ class Config:
     policy_max_std: float = _f(2.0, "policy max std", gt=0.0)
     policy_min_std: float = _f(1e-6, "policy min std", gt=0.0)
     inference_init_std: float = _f(0.1, "inference network initial std", gt=0.0)
-    inference_min_std: float = _f(1e-6, "inference network min std (no max)", gt=0.0)
+    inference_min_std: float = _f(1e-6, "inference network min std (no max; learned inference_std only)", gt=0.0)
+    inference_std: str = _f(
+        "learned",
+        "inference network log-std: learned (the output layer's log-std, clipped below at log inference_min_std) or tanh "
+        "(garage's std_share_network with a tanh output layer, which the reference and the paper presets use: log-std = "
+        "tanh(.), so the std lies in (0.37, 2.72) and starts at exp(tanh(log inference_init_std)), 0.375 for 0.1)",
+        choices=("learned", "tanh"),
+    )
     # --- objective
     policy_latent: str = _f("mean", "latent fed to the policy in the PPO loss: mean (reference: encoder mean) or reparameterized (mu + std * the rollout's eps)", choices=("mean", "reparameterized"))
     lr_clip_range: float = _f(0.2, "PPO likelihood-ratio clip epsilon", gt=0.0, le=1.0)
@@ -76,7 +83,7 @@ class Config:
     protagonist_old_policy: str = _f("post-adversary", "which policy is 'old' in the protagonist's ratio: post-adversary (paper) or rollout (reference)", choices=("post-adversary", "rollout"))
     clamp_log_ratio: bool = _f(False, "clamp log-ratio at log(1+eps) before the clip (reference code)")
     adversary_trust_region: bool = _f(True, "adversary minimises E[max(rA, clip(r)A)], bounded in the clip range; False minimises the protagonist's min(...) as the reference code")
-    reference_mode: bool = _f(False, "reproduce the authors' code: sets mi_stop_gradient, pinned encoder std, rollout old policy, clamp_log_ratio, no adversary trust region and the reference env variant")
+    reference_mode: bool = _f(False, "reproduce the authors' code: sets mi_stop_gradient, pinned encoder std, rollout old policy, clamp_log_ratio, no adversary trust region, the tanh inference std and the reference env variant")
     # --- optimisation
     opt_epochs: int = _f(10, "epochs over the batch per update (garage max_optimization_epochs)", gt=0)
     pr_batch_size: int = _f(64, "protagonist minibatch, in episodes", gt=0)
@@ -132,6 +139,7 @@ def resolve(config: Config) -> Config:
         clamp_log_ratio=True,
         adversary_trust_region=False,
         env_variant="reference",
+        inference_std="tanh",
     )
 
 

@@ -50,9 +50,11 @@ class GaussianMLP(nn.Module):
     """Shared trunk -> [mean, log_std].
 
     std_mode:
-      "learned"   log-std clipped to [log min_std, log max_std]
-      "tanh-pinned"  garage's encoder with a tanh output: the tanh'd log-std is
-                  clipped at log(max_std) < -1, so the std is max_std, with no gradient
+      "learned"  log-std clipped to [log min_std, log max_std]
+      "tanh"     garage's tanh output layer applies to the log-std too: log-std = tanh(.),
+                 then the same clip. The reference encoder's max_std 0.2 lies below e^-1, so
+                 its std is pinned there, with no gradient; the inference network's has no
+                 bound but tanh's, std in (e^-1, e)
     """
 
     hidden_sizes: Sequence[int]
@@ -78,7 +80,7 @@ class GaussianMLP(nn.Module):
         mean, log_std = jnp.split(out, 2, axis=-1)
         if self.mean_tanh:
             mean = jnp.tanh(mean)
-        if self.std_mode == "tanh-pinned":
+        if self.std_mode == "tanh":
             log_std = jnp.tanh(log_std)
         lo = -jnp.inf if self.min_std is None else math.log(self.min_std)
         hi = jnp.inf if self.max_std is None else math.log(self.max_std)
@@ -150,7 +152,7 @@ def make_networks(config: Config, n_tasks: int, obs_size: int, action_size: int)
         min_std=config.embedding_min_std if config.learn_encoder_std else None,
         max_std=config.embedding_max_std,
         mean_tanh=True,
-        std_mode="learned" if config.learn_encoder_std else "tanh-pinned",
+        std_mode="learned" if config.learn_encoder_std else "tanh",
         activation=act,
     )
     policy = GaussianMLP(
@@ -163,6 +165,7 @@ def make_networks(config: Config, n_tasks: int, obs_size: int, action_size: int)
         config.inference_min_std,
         None,
         mean_tanh=True,
+        std_mode=config.inference_std,
         activation=act,
     )
     return Networks(encoder, policy, inference, n_tasks, obs_size, action_size, config.latent_length, config.inference_window)

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from ate_jax import advantages, baselines, losses
+from ate_jax import advantages, baselines, exploration, losses
 from ate_jax.config import Config, Derived, resolve, validate
 from ate_jax.networks import Networks, Params, make_networks
 from ate_jax.rollout import Batch, observation_windows, rollout
@@ -135,6 +135,7 @@ class Metrics:
     encoder_std: jax.Array  # mean encoder std over tasks and latent dims
     mutual_information: jax.Array  # H(z) - H(z|task) estimate after the update
     baseline_explained_variance: jax.Array
+    exploration: dict  # per task [K] on planar envs (ate_jax.exploration): closest_goal_distance, coverage; else {}
     finite: dict  # bool per quantity: {"rollout": {reward, obs}, "loss"/"grad": {per update}, "params": {per network}}
     all_finite: jax.Array  # bool: every entry of `finite` and every metric
 
@@ -421,7 +422,8 @@ class Trainer:
             # every slice's PPO ratio is taken against the rollout's policy (state.params), which acted
             new_state, metrics = jax.lax.scan(lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params, adversary_on=adversary_on), state, (slices, update_keys))
             train_return, train_success = self.task_returns_and_success(batch)  # over all the rollout's episodes
-            metrics = combine_slice_metrics(metrics).replace(train_return=train_return, train_success=train_success)
+            explored = exploration.exploration_metrics(self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks)
+            metrics = combine_slice_metrics(metrics).replace(train_return=train_return, train_success=train_success, exploration=explored)
         return new_state.replace(key=key, iteration=state.iteration + 1), metrics
 
     def update_on_batch(
@@ -536,6 +538,7 @@ class Trainer:
             encoder_std=emb.std.mean(),
             mutual_information=losses.task_latent_mutual_information(emb.mean, emb.log_std),
             baseline_explained_variance=advantages.explained_variance(values, returns, batch.valid),
+            exploration=exploration.exploration_metrics(self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks),
             finite={},
             all_finite=jnp.zeros((), bool),
         )

@@ -7,7 +7,7 @@ one `vmap`, never a Python loop.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import jax
 from flax import struct
@@ -58,3 +58,14 @@ class Env(Protocol):
     def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState: ...
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState: ...
+
+
+@runtime_checkable
+class PlanarGoals(Protocol):
+    """A 2-D task whose position is read from the observation, with one goal per task (PointMass,
+    navigation): what the exploration measures (`ate_jax.exploration`) need."""
+
+    goals: jax.Array  # [n_tasks, 2]
+    coverage_arena: tuple[float, float]  # the square [lo, hi]^2 whose cells the coverage counts
+
+    def position(self, obs: jax.Array) -> jax.Array: ...  # [..., obs_size] -> [..., 2]

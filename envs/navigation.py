@@ -57,6 +57,12 @@ class Navigation:
     def corridor_half_width(self) -> float:
         return 0.2 if self.variant == "paper" else 0.1
 
+    # the goals lie within 1.2 of the start; the coverage counts the square around them
+    coverage_arena = (-1.5, 1.5)
+
+    def position(self, obs: jax.Array) -> jax.Array:
+        return obs[..., :2]
+
     @property
     def action_scale(self) -> float:
         return 1.0 if self.variant == "paper" else 0.1

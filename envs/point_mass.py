@@ -53,6 +53,13 @@ class PointMass:
         return jnp.array([[0.0, r], [r, 0.0], [0.0, -r], [-r, 0.0]], jnp.float32)
 
     @property
+    def coverage_arena(self) -> tuple[float, float]:
+        return (-self.arena_size, self.arena_size)
+
+    def position(self, obs: jax.Array) -> jax.Array:
+        return obs[..., :2]
+
+    @property
     def goal_tolerance(self) -> float:
         return math.sqrt(2.0) * self.action_limit
 

@@ -16,7 +16,8 @@ against the MJX env's (abs error <= 1e-3, else exit 1); episodes run in
 mjx: ate_jax.evaluate.evaluate_program, as after training (with the run's
 evaluation key, so --episodes = eval_episodes repeats summary.json's figures).
 
-Writes DIR/eval-native.json and/or DIR/eval-mjx.json and prints a Markdown
+Writes DIR/eval-native.json and/or DIR/eval-mjx.json (eval-<backend>-stochastic.json
+with --stochastic, so the two modes sit side by side) and prints a Markdown
 table; with both, also MJX success minus native success per task.
 Exit codes: 0 done; 1 native and MJX reset observations differ; 2 bad input.
 """
@@ -136,6 +137,10 @@ def table(results: dict[str, dict], names) -> str:
     return "\n".join(lines)
 
 
+def eval_file_name(backend: str, stochastic: bool) -> str:
+    return f"eval-{backend}{'-stochastic' if stochastic else ''}.json"
+
+
 def evaluate_run(run: Path, trainer, params, seed: int, backend: str, episodes: int, workers: int = 1, stochastic: bool = False) -> dict:
     """One backend's evaluation of a run's `params`, written to run/eval-<backend>.json and returned.
     Native raises ResetMismatch when the native envs differ from the run's."""
@@ -160,7 +165,7 @@ def evaluate_run(run: Path, trainer, params, seed: int, backend: str, episodes: 
     else:
         body = run_mjx(trainer, params, episodes, key, deterministic)
     result = {"backend": backend, **header, "wall_s": time.perf_counter() - t0, **body}
-    (run / f"eval-{backend}.json").write_text(json.dumps(result, indent=1))
+    (run / eval_file_name(backend, stochastic)).write_text(json.dumps(result, indent=1))
     return result
 
 

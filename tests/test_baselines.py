@@ -84,7 +84,7 @@ def test_fit_linear_on_baseline_features_predicts_returns():
 
 
 def _pinned(max_std=0.2):
-    return GaussianMLP((8, 8), 3, init_std=max_std, min_std=None, max_std=max_std, mean_tanh=True, std_mode="tanh-pinned")
+    return GaussianMLP((8, 8), 3, init_std=max_std, min_std=None, max_std=max_std, mean_tanh=True, std_mode="tanh")
 
 
 def test_tanh_pinned_std_is_max_std_with_no_gradient():

@@ -1,0 +1,255 @@
+"""TE-PPO against ATE-PPO over a sweep's seeds: per-task tables with tests, learning curves, diagnostics.
+
+    python -m experiments.compare --sweep results/mt5-paper [--paper-success te-ppo=0.20,ate-ppo=0.41]
+
+Reads every member folder <algo>/s<seed>/ of the sweep: metrics.csv (the per-iteration log) and the
+evaluations that `experiments.evaluate` wrote there (eval-<backend>[-stochastic].json; the training's
+own MJX evaluation in summary.json where no eval-mjx file is). Writes into the sweep folder:
+comparison.md and comparison.json (per task and overall: mean over seeds with a 95 % bootstrap
+interval of each algorithm, Welch's test over seeds, Fisher's exact test over the pooled episodes of
+a stochastic evaluation, and MJX minus native success), evaluations.json (every evaluation read),
+task_curves.png (training-batch success per task, mean +- std over seeds) and diagnostics.png
+(mutual information, policy entropy, encoder std, the adversary's clip fraction, KL, inference
+log-likelihood per iteration).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ate_jax import stats
+from ate_jax.cli import OneLineParser, UsageError, report
+
+ALGOS = ("te-ppo", "ate-ppo")
+MODES = ("deterministic", "stochastic")
+DIAGNOSTICS = (
+    ("mutual_information", "task-latent MI (nats)"),
+    ("policy_entropy", "policy entropy"),
+    ("encoder_std", "encoder std"),
+    ("adversary/surrogate/clip_fraction", "adversary clip fraction"),
+    ("kl", "protagonist KL"),
+    ("inference_loglik", "inference log-likelihood"),
+)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = OneLineParser(prog="python -m experiments.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sweep", required=True, help="a sweep folder with te-ppo/s*/ and ate-ppo/s*/ members")
+    p.add_argument("--paper-success", default="", metavar="ALGO=X,...", help="the paper's success figure per algorithm, for the table")
+    p.add_argument("--debug", action="store_true")
+    return p.parse_args(argv)
+
+
+def members(sweep: Path) -> dict[str, list[Path]]:
+    found = {algo: sorted(sweep.glob(f"{algo}/s*"), key=lambda p: int(p.name[1:])) for algo in ALGOS}
+    if not all(found.values()):
+        raise UsageError(f"--sweep {sweep}: needs te-ppo/s<seed>/ and ate-ppo/s<seed>/ member folders")
+    return found
+
+
+def read_metrics(run: Path) -> dict[str, np.ndarray]:
+    with open(run / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows]) for k in rows[0]}
+
+
+def read_evaluations(run: Path) -> dict[str, dict[str, dict]]:
+    """backend -> mode -> the evaluation's JSON (per_task, episodes, ...)."""
+    out: dict[str, dict[str, dict]] = {}
+    for backend in ("native", "mjx"):
+        for mode in MODES:
+            f = run / f"eval-{backend}{'-stochastic' if mode == 'stochastic' else ''}.json"
+            if f.exists():
+                out.setdefault(backend, {})[mode] = json.loads(f.read_text())
+    if "mjx" not in out and (run / "summary.json").exists():
+        ev = json.loads((run / "summary.json").read_text())["eval"]
+        episodes = json.loads((run / "config.json").read_text())["config"]["eval_episodes"]
+        out["mjx"] = {mode: {**ev[mode], "episodes": episodes, "source": "summary.json"} for mode in MODES if mode in ev}
+    return out
+
+
+def _success(evaluation: dict, task: str | None) -> float:
+    return evaluation["success_mean"] if task is None else evaluation["per_task"][task]["success"]
+
+
+def compare_cell(evals: dict[str, list[dict]], task: str | None, mode: str, backend: str) -> dict | None:
+    """One (task, mode, backend) comparison of the two algorithms, or None where a member lacks it."""
+    per_algo = {}
+    for algo in ALGOS:
+        rows = [e.get(backend, {}).get(mode) for e in evals[algo]]
+        if any(r is None for r in rows):
+            return None
+        per_algo[algo] = rows
+    values = {algo: [_success(r, task) for r in rows] for algo, rows in per_algo.items()}
+    cell = {algo: stats.as_dict(stats.summarize(v)) | {"per_seed": v} for algo, v in values.items()}
+    cell["welch_p"] = stats.welch_p(values["te-ppo"], values["ate-ppo"])
+    if mode == "stochastic":
+        n_tasks = 1 if task is not None else len(per_algo["te-ppo"][0]["per_task"])
+        counts = {algo: (round(sum(v) * rows[0]["episodes"] * n_tasks), len(v) * rows[0]["episodes"] * n_tasks) for (algo, v), rows in zip(values.items(), per_algo.values())}
+        cell["fisher_p"] = stats.fisher_p(*counts["te-ppo"], *counts["ate-ppo"])
+        cell["pooled"] = {algo: {"successes": c[0], "episodes": c[1]} for algo, c in counts.items()}
+    return cell
+
+
+def comparison(evals: dict[str, list[dict]], tasks: list[str]) -> dict:
+    out = {}
+    for backend in ("native", "mjx"):
+        for mode in MODES:
+            cells = {name: compare_cell(evals, task, mode, backend) for name, task in [(t, t) for t in tasks] + [("mean", None)]}
+            if all(c is not None for c in cells.values()):
+                out.setdefault(backend, {})[mode] = cells
+    if "native" in out and "mjx" in out:
+        gaps = {}
+        for mode in set(out["native"]) & set(out["mjx"]):
+            gaps[mode] = {name: {algo: out["mjx"][mode][name][algo]["mean"] - out["native"][mode][name][algo]["mean"] for algo in ALGOS} for name in out["native"][mode]}
+        out["mjx_minus_native"] = gaps
+    return out
+
+
+def markdown(comp: dict, tasks: list[str], seeds: dict[str, int], episodes: dict, paper: dict[str, float], sweep: Path, found: dict, diag: dict) -> str:
+    lines = [f"# TE-PPO against ATE-PPO: {sweep.name}", ""]
+    lines.append(
+        f"Success over {seeds['te-ppo']} TE-PPO and {seeds['ate-ppo']} ATE-PPO seeds: mean over seeds with a 95 % bootstrap interval "
+        "[low, high]; Welch's t-test over the per-seed success rates, and for stochastic evaluations Fisher's exact test over the "
+        "pooled episodes (which treats episodes of one seed as independent: read it beside Welch's). 'not significant' at p >= 0.05."
+    )
+    if paper:
+        lines += ["", "The paper's MT5 success: " + ", ".join(f"{a} {v:.2f}" for a, v in paper.items()) + "."]
+    for backend, modes in comp.items():
+        if backend == "mjx_minus_native":
+            continue
+        for mode, cells in modes.items():
+            n = episodes.get((backend, mode))
+            lines += ["", f"## {backend}, {mode} ({n} episode{'s' if n != 1 else ''} per task and seed)", ""]
+            head = "| task | TE-PPO | ATE-PPO | Welch |" + (" Fisher (pooled) |" if mode == "stochastic" else "")
+            lines += [head, "|" + "---|" * (head.count("|") - 1)]
+            for name, c in cells.items():
+                row = f"| {name} | {_fmt(c['te-ppo'])} | {_fmt(c['ate-ppo'])} | {stats.verdict(c['welch_p'])} |"
+                if mode == "stochastic":
+                    pooled = " vs ".join(f"{c['pooled'][a]['successes']}/{c['pooled'][a]['episodes']}" for a in ALGOS)
+                    row += f" {pooled}, {stats.verdict(c['fisher_p'])} |"
+                lines.append(row)
+    if "mjx_minus_native" in comp:
+        for mode, cells in comp["mjx_minus_native"].items():
+            lines += ["", f"## MJX minus native success, {mode}", "", "| task | TE-PPO | ATE-PPO |", "|---|---|---|"]
+            lines += [f"| {name} | {g['te-ppo']:+.2f} | {g['ate-ppo']:+.2f} |" for name, g in cells.items()]
+    lines += ["", "## First discovery", "", "The first training batch with a success, per (seed, task); never found counts as censored at the end.", ""]
+    lines += ["| algorithm | (seed, task) pairs found | median env steps to first success (found ones) |", "|---|---|---|"]
+    for algo in ALGOS:
+        f = found[algo]
+        hits = [t for t, e in zip(f["env_steps"], f["found"]) if e]
+        lines.append(f"| {algo} | {sum(f['found'])} of {len(f['found'])} | {np.median(hits):,.0f} |" if hits else f"| {algo} | 0 of {len(f['found'])} | - |")
+    lines += ["", f"Log-rank test of the times to first success: {stats.verdict(found['logrank_p'])}."]
+    lines += ["", "## Diagnostics (mean over seeds, first and last logged iteration)", "", "| quantity | TE-PPO | ATE-PPO |", "|---|---|---|"]
+    for key, label in DIAGNOSTICS:
+        if all(key in diag[a] for a in ALGOS):
+            lines.append(f"| {label} | " + " | ".join(f"{diag[a][key]['first']:.3g} -> {diag[a][key]['last']:.3g}" for a in ALGOS) + " |")
+    lines += ["", "![success per task](task_curves.png)", "![diagnostics](diagnostics.png)", ""]
+    return "\n".join(lines)
+
+
+def _fmt(cell: dict) -> str:
+    return f"{cell['mean']:.2f} [{cell['ci_low']:.2f}, {cell['ci_high']:.2f}]"
+
+
+def plot(logs: dict[str, list[dict[str, np.ndarray]]], tasks: list[str], sweep: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def band(ax, algo, key):
+        runs = [m for m in logs[algo] if key in m]
+        if not runs:
+            return
+        n = min(len(m[key]) for m in runs)
+        x = runs[0]["env_steps"][:n]
+        y = np.stack([m[key][:n] for m in runs])
+        mean, std = np.nanmean(y, axis=0), np.nanstd(y, axis=0)
+        (line,) = ax.plot(x, mean, lw=1.6, label=f"{algo} ({len(runs)} seeds)")
+        ax.fill_between(x, mean - std, mean + std, alpha=0.25, color=line.get_color())
+
+    fig, axes = plt.subplots(1, len(tasks) + 1, figsize=(3.6 * (len(tasks) + 1), 3.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks + ["mean"]):
+        for algo in ALGOS:
+            band(ax, algo, f"train_success/{task}")
+        ax.set(title=task, xlabel="env steps", ylim=(-0.02, 1.02))
+    axes[0][0].set_ylabel("training-batch success")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(sweep / "task_curves.png", dpi=100)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
+    for ax, (key, label) in zip(axes.flat, DIAGNOSTICS):
+        for algo in ALGOS:
+            band(ax, algo, key)
+        ax.set(title=label, xlabel="env steps")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(sweep / "diagnostics.png", dpi=100)
+    plt.close(fig)
+
+
+def first_success(logs: dict[str, list[dict[str, np.ndarray]]], tasks: list[str]) -> dict:
+    """Per algorithm, each (seed, task)'s first env-step count with a training-batch success (censored at
+    the last logged count where none), and the log-rank test of the two algorithms' times."""
+    out = {}
+    for algo, runs in logs.items():
+        times, events = [], []
+        for m in runs:
+            for task in tasks:
+                hit = np.flatnonzero(m[f"train_success/{task}"] > 0)
+                times.append(float(m["env_steps"][hit[0]] if hit.size else m["env_steps"][-1]))
+                events.append(bool(hit.size))
+        out[algo] = {"env_steps": times, "found": events, "fraction_found": float(np.mean(events))}
+    a, b = out["te-ppo"], out["ate-ppo"]
+    out["logrank_p"] = stats.logrank_p(a["env_steps"], a["found"], b["env_steps"], b["found"])
+    return out
+
+
+def diagnostics_summary(logs: dict[str, list[dict[str, np.ndarray]]]) -> dict:
+    """First and last logged value of each diagnostic, mean over seeds."""
+    out = {}
+    for algo, runs in logs.items():
+        out[algo] = {key: {"first": float(np.mean([m[key][0] for m in runs])), "last": float(np.mean([m[key][-1] for m in runs]))} for key, _ in DIAGNOSTICS if all(key in m for m in runs)}
+    return out
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    sweep = Path(args.sweep)
+    try:
+        if not sweep.is_dir():
+            raise UsageError(f"--sweep {sweep}: no such folder")
+        runs_of = members(sweep)
+        paper = {k: float(v) for k, v in (item.split("=") for item in args.paper_success.split(",") if item)} if args.paper_success else {}
+    except (ValueError, UsageError) as e:
+        return report(e, args.debug)
+    evals = {algo: [read_evaluations(run) for run in runs] for algo, runs in runs_of.items()}
+    logs = {algo: [read_metrics(run) for run in runs] for algo, runs in runs_of.items()}
+    first = next(e for e in evals["te-ppo"][0].values())
+    tasks = list(next(iter(first.values()))["per_task"])
+    comp = comparison(evals, tasks)
+    episodes = {(b, m): evals["te-ppo"][0][b][m]["episodes"] for b in comp if b != "mjx_minus_native" for m in comp[b]}
+    seeds = {algo: len(runs) for algo, runs in runs_of.items()}
+    diag = diagnostics_summary(logs)
+    found = first_success(logs, tasks)
+    (sweep / "comparison.json").write_text(
+        json.dumps({"seeds": seeds, "tasks": tasks, "paper_success": paper, "comparison": comp, "first_success": found, "diagnostics": diag}, indent=1)
+    )
+    (sweep / "evaluations.json").write_text(json.dumps({algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}, indent=1))
+    plot(logs, tasks, sweep)
+    text = markdown(comp, tasks, seeds, episodes, paper, sweep, found, diag)
+    (sweep / "comparison.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
