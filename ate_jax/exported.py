@@ -40,7 +40,7 @@ _PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "metaworld", "flax", "opta
 _JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_threefry_partitionable", "jax_default_prng_impl")
 _SOURCE_PACKAGES = ("ate_jax", "envs")
 # how long `ProgramExports.export_apart` waits for its workers: an MT5 part traces in 10-14 s on the H100 host and in
-# 42-46 s with four at once on two CPU cores (BENCHMARKS.md)
+# 42-46 s with four at once on two CPU cores (docs/benchmarks.md)
 APART_TIMEOUT_S = 300.0
 
 

@@ -68,7 +68,7 @@ def trace_processes(n_programs: int, setting: int | None = None) -> int:
     (the H100 host: 16 cores, 49 s of MT5 tracing in turn before the last compile could start,
     2026-12-17), else none. Off on the CPU backend, where MJX is for tests: their small programs
     trace in less than a worker takes to start, and each worker holds its own copy of the env. For
-    MT5 on 2 cores, 4 workers did pay: a cold start of 187.8 s against 220.9 s (BENCHMARKS.md)."""
+    MT5 on 2 cores, 4 workers did pay: a cold start of 187.8 s against 220.9 s (docs/benchmarks.md)."""
     if setting is not None:
         if setting < 0:
             raise ValueError(f"trace processes {setting}: must be >= 0")

@@ -5,8 +5,8 @@ import os
 MJX_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
 # LLVM's loop vectorizer, as bundled with jaxlib 0.10.2, was found deep in a recursion of VPlan's isSingleScalar
 # (gdb) while compiling a batched MJX program; a 50-env push step did not compile in 15 min on 2 CPU cores; with this
-# flag it compiles in 66 s and steps 2.1x faster than at LLVM -O0 (BENCHMARKS: "The CPU compile and LLVM's loop
-# vectorizer"). XLA hands xla_backend_extra_options to LLVM's command line.
+# flag it compiles in 66 s and steps 2.1x faster than at LLVM -O0 (docs/benchmarks.md: "The CPU compile flags: LLVM's
+# loop vectorizer"). XLA hands xla_backend_extra_options to LLVM's command line.
 NO_LOOP_VECTORIZER_FLAG = "--xla_backend_extra_options=-vectorize-loops=false"
 
 

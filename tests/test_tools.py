@@ -1,5 +1,8 @@
-"""The device-call scripts in tools/ name only flags and presets our entry points accept: checked on
-the CPU, before any device time is spent on them (nothing compiles)."""
+"""The scripts in scripts/ name only flags and presets our entry points accept, and pass on their own options as
+their headers say: checked on the CPU, before any device time is spent on them (nothing compiles). Each
+`python3 -m experiments.X ...` line is read statically (`commands`) and checked with that entry point's own parser;
+each script is also run with a stand-in python3 that records its arguments, so what bash really passes is checked
+too, and matched against the static reading. The tests of tools/*.py follow."""
 import json
 import os
 import re
@@ -11,55 +14,180 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-VALUES = {"envs": "push,pointmass", "OUT": "/tmp/out", "a": "ate-ppo", "seeds": "3", "minutes": "5", "hard": "340", "left": "300", "n": "1", "limit": "330", "i": "0",
-          "cache": "/tmp/cc0", "processes": "--trace-processes 0"}
+SCRIPTS = ROOT / "scripts"
+# the variables the command lines use that a script does not set to a literal value itself (those, e.g. seeds=3 or
+# envs=..., are read from the script): --out's folder (common.sh), JOBS's default, bench_mt5_compile.sh's loop,
+# transfer_all.sh's --from folder, its loop's algorithm and its function's task ($1)
+VALUES = {"out": "/tmp/out", "jobs": "11", "n": "1", "cache": "/tmp/out/cache", "processes": "", "source_dir": "/tmp/sweep", "algo": "te-ppo",
+          "1": "push-wall"}
 
 
-def commands(script: Path) -> list[tuple[str, list[str]]]:
-    """(module, argv) of each `python3 -m experiments.X ...` line of `script`, shell variables filled in."""
-    text = script.read_text().replace("\\\n", " ")
-    found = []
-    for line in text.splitlines():
-        match = re.search(r"python3 -m (experiments\.\w+)(.*)", line)
-        if not match:
-            continue
-        rest = re.sub(r"\$\{(\w+):?-([^}]*)\}", lambda m: m.group(2), match.group(2))  # ${2:-all} -> all, ${P---profile} -> --profile
-        rest = re.sub(r"\$\{(\w+):\+[^}]*\}", "", rest)  # ${ENV_OPTIONS:+--env-option ...}: unset by default
-        rest = re.sub(r"\$(\w+)", lambda m: VALUES[m.group(1)], rest)
-        argv = shlex.split(rest.split(">")[0])
-        found.append((match.group(1), argv))
+def literals(text: str) -> dict[str, str]:
+    """The script's own assignments of literal values, `name=value` alone on a line (the first of each name)."""
+    found: dict[str, str] = {}
+    for name, value in re.findall(r"^(\w+)=([^\s$()\"'`;]*)$", text, flags=re.M):
+        found.setdefault(name, value)
     return found
 
 
-def test_the_scripts_parse_and_call_the_entry_points():
-    scripts = sorted((ROOT / "tools").glob("*.sh"))
-    assert scripts
-    for script in scripts:
-        assert subprocess.run(["bash", "-n", str(script)]).returncode == 0, script
-        if script.read_text().startswith("#!"):  # a device script, not one it sources
-            called = re.findall(r"bash (tools/\w+\.sh)", script.read_text())  # or one that chains other device scripts
-            assert commands(script) or called, f"{script.name}: no experiments command found"
-            assert all((ROOT / c).is_file() for c in called), (script.name, called)
+def commands(script: Path, **values: str) -> list[tuple[str, list[str]]]:
+    """(module, argv) of each `python3 -m experiments.X ...` line of `script`, shell variables filled in: by `values`,
+    else the script's own literal assignments, else VALUES. An array `${a[@]+"${a[@]}"}` is empty unless given (as
+    shell words), `${x:+word}` is `word` where x is non-empty, `${x:-word}` is x or else `word`; any other variable
+    must be known (a KeyError names it). Redirections and pipes end the command."""
+    text = script.read_text().replace("\\\n", " ")
+    known = {**VALUES, **literals(text), **values}
+
+    def value(name: str) -> str:
+        if name not in known:
+            raise KeyError(f"{script.name}: ${name} has no value: add it to VALUES")
+        return known[name]
+
+    def expand(s: str) -> str:
+        s = re.sub(r"\$\{(\w+)\[@\]\+\"\$\{\1\[@\]\}\"\}", lambda m: known.get(m.group(1), ""), s)
+        s = re.sub(r"\$\{(\w+):\+([^}]*)\}", lambda m: expand(m.group(2)) if value(m.group(1)) else "", s)
+        s = re.sub(r"\$\{(\w+):-([^}]*)\}", lambda m: known.get(m.group(1)) or expand(m.group(2)), s)
+        assert "${" not in re.sub(r"\$\{\w+\}", "", s), f"{script.name}: an expansion commands() does not read: {s}"
+        return re.sub(r"\$\{(\w+)\}|\$(\w+)", lambda m: value(m.group(1) or m.group(2)), s)
+
+    found = []
+    for line in text.splitlines():
+        match = re.search(r"python3 -m (experiments\.\w+)(.*)", line)
+        if not match or line.lstrip().startswith("#"):
+            continue
+        rest = re.split(r"\s\d*>|\s\|\s", match.group(2))[0]  # `2>&1 | tee LOG`, `> LOG 2>&1`
+        found.append((match.group(1), shlex.split(expand(rest))))
+    return found
 
 
-def test_the_bench_call_is_accepted(capsys):
+def run_script(tmp_path: Path, name: str, *args: str, **env: str) -> tuple[int, str, list[list[str]]]:
+    """Run scripts/`name` with a stand-in python3 first on PATH: (exit code, output, each python3 call's argv)."""
+    bin_dir, calls = tmp_path / "bin", tmp_path / "calls.jsonl"
+    bin_dir.mkdir(exist_ok=True)
+    shim = bin_dir / "python3"
+    shim.write_text(f"#!{sys.executable}\nimport json, os, sys\nwith open(os.environ['CALLS'], 'a') as f:\n    f.write(json.dumps(sys.argv[1:]) + '\\n')\n")
+    shim.chmod(0o755)
+    calls.unlink(missing_ok=True)
+    base = {k: v for k, v in os.environ.items() if k not in ("WHEELS", "WHEELS_TARGET", "JOBS")}
+    done = subprocess.run(["bash", str(SCRIPTS / name), *args], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          env={**base, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "CALLS": str(calls), **env})
+    recorded = [json.loads(line) for line in calls.read_text().splitlines()] if calls.exists() else []
+    return done.returncode, done.stdout + done.stderr, recorded
+
+
+def last(argv: list[str], flag: str) -> str:
+    """The value of `flag`'s last occurrence in `argv`: the one argparse keeps."""
+    return argv[len(argv) - 1 - argv[::-1].index(flag) + 1]
+
+
+def last_json(out: str) -> dict:
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_every_script_passes_bash_n_and_documents_what_it_takes():
+    scripts = {s.name: s for s in sorted(SCRIPTS.glob("*.sh"))}
+    assert {"setup.sh", "common.sh", "mt5_sweep.sh", "bench.sh", "bench_mt5_iteration.sh", "bench_mt5_compile.sh"} <= set(scripts), sorted(scripts)
+    shared = (SCRIPTS / "common.sh").read_text() + (SCRIPTS / "setup.sh").read_text()
+    for name, script in scripts.items():
+        text = script.read_text()
+        assert subprocess.run(["bash", "-n", str(script)]).returncode == 0, name
+        for sourced in re.findall(r"^\s*source .*?(\w+\.sh)", text, flags=re.M):  # common.sh, setup.sh
+            assert (SCRIPTS / sourced).is_file(), (name, sourced)
+        if not text.startswith("#!"):  # sourced by the others (common.sh)
+            continue
+        assert os.access(script, os.X_OK), f"{name}: not executable"
+        done = subprocess.run(["bash", str(script), "--help"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+        assert done.returncode == 0 and f"usage: scripts/{name}" in done.stdout, (name, done.stdout, done.stderr)
+        usage = re.search(r"usage: scripts/\S+ (.*)", text).group(1)
+        code = "\n".join(line for line in (text + shared).splitlines() if not line.lstrip().startswith("#"))
+        for flag in re.findall(r"\[(--[\w-]+)", usage):  # each option of the usage line is handled
+            assert re.search(rf"{flag}\b", code), f"{name}: {flag} in its usage line, not in its code"
+        if name != "setup.sh":  # the runners: NAME (the default --out runs/NAME) set before common.sh is sourced
+            assert re.search(r"^NAME=[\w-]+\nsource \"\$\(dirname \"\$0\"\)/common\.sh\"$", text, flags=re.M), name
+            assert commands(script), f"{name}: no experiments command found"
+
+
+def test_every_experiments_call_parses(capsys):
+    """Each script's `python3 -m experiments.X` lines, as read by commands(), pass that entry point's own parser
+    (experiments.bench: its --check, which also checks the envs and presets; the others: parse_args). A resume
+    line needs a sweep folder: test_the_mt5_training_call_is_accepted checks those."""
+    import importlib
+
+    checked = 0
+    for script in sorted(SCRIPTS.glob("*.sh")):
+        for module, argv in commands(script):
+            if "--resume" in argv:
+                continue
+            entry = importlib.import_module(module)
+            try:
+                if module == "experiments.bench":
+                    assert entry.main(argv + ["--check"]) == 0, (script.name, argv)
+                else:
+                    entry.parse_args(argv)
+            except SystemExit as e:
+                raise AssertionError(f"{script.name}: {module} refuses {shlex.join(argv)}: {capsys.readouterr().err}") from e
+            checked += 1
+    assert checked >= 4
+
+
+def test_setup_without_wheels_puts_the_repository_on_the_path(tmp_path):
+    code, out, calls = run_script(tmp_path, "setup.sh")
+    assert code == 0 and calls == [] and f"export PYTHONPATH={ROOT}" in out, out
+    code, out, calls = run_script(tmp_path, "setup.sh", "--wheels", str(tmp_path))  # a folder without wheels
+    assert code == 1 and "no .whl files" in out and calls == []
+    (tmp_path / "x-1-py3-none-any.whl").write_text("")
+    (tmp_path / "site").mkdir()
+    code, out, calls = run_script(tmp_path, "setup.sh", "--wheels", str(tmp_path), "--target", str(tmp_path / "site"))
+    assert code == 0 and calls[0][:4] == ["-m", "pip", "install", "-q"] and "--no-index" in calls[0] and calls[0][-1].endswith(".whl")
+    assert f"export PYTHONPATH={tmp_path / 'site'}:{ROOT}" in out, out
+
+
+def test_the_bench_call_is_accepted(capsys, tmp_path):
     from experiments import bench
 
-    (module, argv), = commands(ROOT / "tools" / "gpu_bench.sh")
-    assert module == "experiments.bench"
+    (module, argv), = commands(SCRIPTS / "bench.sh")
+    assert module == "experiments.bench" and "--profile" in argv and argv[argv.index("--jobs") + 1] == "11"
     assert bench.main(argv + ["--check"]) == 0
-    assert '"peer": true' in capsys.readouterr().out
+    plan = last_json(capsys.readouterr().out)
+    assert plan["peer"] and plan["train"] == ["pointmass/te-ppo", "pointmass/ate-ppo", "navigation/te-ppo", "navigation/ate-ppo"]
+    assert len(plan["envs"]) == 11 and all(e.endswith(":8192") for e in plan["envs"])
+    # what bash passes is what commands() read; flags after the options replace the defaults
+    out = str(tmp_path / "out")
+    code, log, calls = run_script(tmp_path, "bench.sh", "--out", out, JOBS="11")
+    assert code == 0 and calls == [["-m", module, *commands(SCRIPTS / "bench.sh", out=out)[0][1]]], log
+    code, log, calls = run_script(tmp_path, "bench.sh", "--out", out, "--no-profile", "--batch-sizes", "64,256", "--steps", "10", "--jobs", "1")
+    (call,) = calls
+    assert code == 0 and "--profile" not in call and call[-2:] == ["--out", f"{out}/bench.md"], call
+    assert last(call, "--jobs") == "1" and last(call, "--steps") == "10" and last(call, "--batch-sizes") == "64,256"  # argparse: the last wins
+    assert bench.main(call[2:] + ["--check"]) == 0
+    assert last_json(capsys.readouterr().out)["envs"][:2] == ["push:64", "push:256"]
+
+
+def test_the_bench_header_examples_are_accepted(capsys):
+    """bench.sh's header gives the CPU batches and an A/B of env options (what tools/gpu_envs_ab.sh and
+    gpu_compile_flags.sh ran) as flags after its defaults: both are accepted, and the A/B plans just its two envs."""
+    from experiments import bench
+
+    text = (SCRIPTS / "bench.sh").read_text()
+    cpu = re.search(r"On a CPU pick small batches, e\.g\. (--[^(]*?) \(", text).group(1)
+    ab = re.search(r"an A/B of env options is (--.*?)\.\n", text).group(1)
+    (_, argv), = commands(SCRIPTS / "bench.sh", flags=cpu)
+    assert bench.main(argv + ["--check"]) == 0 and last_json(capsys.readouterr().out)["envs"][:2] == ["push:64", "push:256"]
+    (_, argv), = commands(SCRIPTS / "bench.sh", flags=ab)
+    assert bench.main(argv + ["--check"]) == 0
+    assert last_json(capsys.readouterr().out)["envs"] == ["push:1024", "push:8192", "push@solver_loop=scan:1024", "push@solver_loop=scan:8192"]
 
 
 def test_the_mt5_training_call_is_accepted(tmp_path):
     from ate_jax import sweep as sweep_lib
     from experiments import sweep
 
-    (resume, resume_argv), (module, argv) = commands(ROOT / "tools" / "gpu_mt5.sh")
+    (resume, resume_argv), (module, argv) = commands(SCRIPTS / "mt5_sweep.sh", minutes="5")
     assert resume == module == "experiments.sweep" and resume_argv[0] == "--resume"
+    assert resume_argv[-2:] == ["--max-minutes", "5"] and argv[argv.index("--max-minutes") + 1] == "5"
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     args = sweep.parse_args(argv)
-    assert args.fuse_algos
+    assert args.fuse_algos and args.max_minutes == 5.0 and args.env_options == []
     _, groups, trainers, _ = sweep.build_plan(args)
     assert [g.algo for g in groups] == ["te-ppo", "ate-ppo"]
     for group in groups:
@@ -67,8 +195,9 @@ def test_the_mt5_training_call_is_accepted(tmp_path):
         assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
     (batch,) = sweep_lib.fuse_groups(groups, trainers)  # one program for both algorithms
     assert len(batch[0]) == 2 and batch[2].use_adversary
-    # ENV_OPTIONS=solver_loop=scan (tools/gpu_mt5_start.sh, when the scan wins its A/B) reaches every group's env
-    _, scan_groups, _, _ = sweep.build_plan(sweep.parse_args(argv + ["--env-option", "solver_loop=scan"]))
+    # --env-option solver_loop=scan (the script's options array) reaches every group's env
+    (_, _), (_, scan_argv) = commands(SCRIPTS / "mt5_sweep.sh", options="--env-option solver_loop=scan")
+    _, scan_groups, _, _ = sweep.build_plan(sweep.parse_args(scan_argv))
     assert {g.config.env_options for g in scan_groups} == {"solver_loop=scan"}
     # the later calls' resume line: the sweep's own settings come back from sweep.json, --fuse-algos from the line
     (tmp_path / "out").mkdir()
@@ -78,9 +207,34 @@ def test_the_mt5_training_call_is_accepted(tmp_path):
     assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes, resumed.fuse_algos) == ("mt5", "gpu", "te-ppo,ate-ppo", 3, 5.0, True)
 
 
+def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
+    from experiments import sweep
+
+    out = str(tmp_path / "runs" / "mt5")
+    (_, resume_argv), (_, start_argv) = commands(SCRIPTS / "mt5_sweep.sh", out=out)
+    code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out)
+    assert code == 0 and "starting a sweep" in log and calls == [["-m", "experiments.sweep", *start_argv]], log
+    assert "--max-minutes" not in start_argv and "--max-minutes" not in resume_argv  # no time limit by default
+    code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--seeds", "2", "--minutes", "7", "--env-option", "solver_loop=scan",
+                                  "--env-option", "cholesky=unrolled", "--", "--set", "log_every=1")
+    (call,) = calls
+    args = sweep.parse_args(call[2:])
+    assert code == 0 and (args.seeds, args.max_minutes, args.env_options, args.out) == (2, 7.0, ["solver_loop=scan", "cholesky=unrolled"], out)
+    assert args.sets == ["log_every=2", "log_every=1"]  # the extra flags come last
+    Path(out).mkdir(parents=True)
+    (Path(out) / "sweep.json").write_text(json.dumps({"argv": call[2:]}))
+    code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--minutes", "3")
+    assert code == 0 and "resuming" in log and calls == [["-m", "experiments.sweep", "--resume", out, "--fuse-algos", "--max-minutes", "3"]], log
+    resumed = sweep.parse_args(calls[0][2:])
+    assert (resumed.seeds, resumed.max_minutes, resumed.env_options, resumed.fuse_algos) == (2, 3.0, ["solver_loop=scan", "cholesky=unrolled"], True)
+    code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--bogus")
+    assert code == 2 and "unknown argument --bogus" in log and calls == []
+
+
 def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_path):
-    """results/gpu/mt5-gpu-runs.tgz (what the last device call brought back) unpacks into a sweep folder whose
-    command plans both algorithms and whose every member has a checkpoint at the same iteration."""
+    """results/gpu/mt5-gpu-runs.tgz (what the last device call brought back) unpacks into a sweep folder, the
+    default --out of scripts/mt5_sweep.sh, whose command plans both algorithms and whose every member has a
+    checkpoint at the same iteration."""
     import tarfile
 
     from ate_jax import checkpoint
@@ -88,48 +242,55 @@ def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_pat
     with tarfile.open(ROOT / "results" / "gpu" / "mt5-gpu-runs.tgz") as tar:
         tar.extractall(tmp_path, filter="data")
     out = tmp_path / "runs" / "mt5-gpu"
+    assert literals((SCRIPTS / "mt5_sweep.sh").read_text())["NAME"] == out.name  # the script's runs/NAME
     argv = json.loads((out / "sweep.json").read_text())["argv"]
     assert argv[argv.index("--algos") + 1] == "te-ppo,ate-ppo" and argv[argv.index("--out") + 1] == "runs/mt5-gpu"
     steps = {checkpoint.latest_step(d / "checkpoints") for d in out.glob("*-ppo/s*")}
     assert len(list(out.glob("*-ppo/s*"))) == 6 and len(steps) == 1 and None not in steps
 
 
-def test_the_mt5_bench_call_is_accepted(capsys):
+def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
     from experiments import bench
 
-    (module, argv), = commands(ROOT / "tools" / "gpu_mt5_bench.sh")
-    assert module == "experiments.bench" and "--compile-cache" in argv and argv[argv.index("--train-repeats") + 1] == "0"
-    assert argv[argv.index("--trace-processes") + 1] == "0"  # r0, the A/B's side traced in one process
-    assert bench.main(argv + ["--check"]) == 0
-    plan = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert plan["train"] == ["mt5/ate-ppo/gpu"] and not plan["peer"]
+    script = SCRIPTS / "bench_mt5_compile.sh"
+    assert 'processes="--trace-processes 0"' in script.read_text()  # r0's setting, as the r0 call below
+    (module, r0), = commands(script, n="0", cache="/tmp/out/cache-r0", processes="--trace-processes 0")
+    (_, r1), = commands(script)
+    assert module == "experiments.bench" and "--compile-cache" in r0 and r0[r0.index("--train-repeats") + 1] == "0"
+    assert r0[r0.index("--trace-processes") + 1] == "0" and "--trace-processes" not in r1  # r0: traced in one process
+    assert r0[r0.index("--compile-cache") + 1] != r1[r1.index("--compile-cache") + 1]
+    for argv in (r0, r1):
+        assert bench.main(argv + ["--check"]) == 0
+        plan = last_json(capsys.readouterr().out)
+        assert plan["train"] == ["mt5/ate-ppo/gpu"] and not plan["peer"]
+    # bash's three calls: r0 with its own cache, r1 and r2 sharing one; --algo and --seeds reach each
+    out = str(tmp_path / "out")
+    code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", out)
+    assert code == 0 and len(calls) == 3 and [c[1] for c in calls] == [module] * 3, log
+    assert calls[0][2:] == commands(script, out=out, n="0", cache=f"{out}/cache-r0", processes="--trace-processes 0")[0][1]
+    assert calls[1][2:] == commands(script, out=out, cache=f"{out}/cache")[0][1]
+    assert calls[2][2:] == [a.replace("-r1.md", "-r2.md") for a in calls[1][2:]]
+    code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", str(tmp_path / "other"), "--algo", "te-ppo", "--seeds", "2")
+    assert code == 0 and all(c[c.index("--train-presets") + 1] == "mt5/te-ppo/gpu" and c[c.index("--seeds") + 1] == "2" for c in calls), calls
+    Path(out, "cache").mkdir(parents=True)  # a cache there: r0 and r1 would not start cold
+    code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", out)
+    assert code == 2 and "already holds a cache" in log and calls == []
 
 
-def test_the_compile_flags_call_is_accepted(capsys):
+def test_the_mt5_iteration_call_is_accepted(capsys, tmp_path):
     from experiments import bench
 
-    (module, argv), = commands(ROOT / "tools" / "gpu_compile_flags.sh")
-    assert module == "experiments.bench"
-    assert bench.main(argv + ["--check"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"] == ["drawer-close:8192"]
-
-
-def test_the_mt5_batching_call_is_accepted(capsys):
-    from experiments import bench
-
-    (module, argv), = commands(ROOT / "tools" / "gpu_mt5_batches.sh")
-    assert module == "experiments.bench" and "mt5@physics_batches=scene" in argv[argv.index("--envs") + 1]
-    assert bench.main(argv + ["--check"]) == 0
-    assert "mt5@physics_batches=task:6000" in capsys.readouterr().out
-
-
-def test_the_mt5_iteration_call_is_accepted(capsys):
-    from experiments import bench
-
-    (module, argv), = commands(ROOT / "tools" / "gpu_mt5_iteration.sh")
+    (module, argv), = commands(SCRIPTS / "bench_mt5_iteration.sh")
     assert module == "experiments.bench" and argv[argv.index("--seeds") + 1] == "6"
+    assert argv[argv.index("--train-iterations") + 1] == "1" and argv[argv.index("--train-repeats") + 1] == "1"
     assert bench.main(argv + ["--check"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["train"] == ["mt5/ate-ppo/gpu"]
+    assert last_json(capsys.readouterr().out)["train"] == ["mt5/ate-ppo/gpu"]
+    out = str(tmp_path / "out")
+    code, log, calls = run_script(tmp_path, "bench_mt5_iteration.sh", "--out", out)
+    assert code == 0 and calls == [["-m", module, *commands(SCRIPTS / "bench_mt5_iteration.sh", out=out)[0][1]]], log
+    code, log, calls = run_script(tmp_path, "bench_mt5_iteration.sh", "--out", out, "--seeds", "4", "--programs", "fused")
+    (call,) = calls
+    assert code == 0 and call[call.index("--seeds") + 1] == "4" and call[call.index("--programs") + 1] == "fused", call
 
 
 def test_trace_parts_lowers_each_part(capsys, monkeypatch):
@@ -155,14 +316,3 @@ def test_apart_check_finds_the_worker_traced_results_equal(tmp_path):
     assert here["traced_apart"] == {} and here["child_processes"] == 0
     assert len(apart["traced_apart"]) == 1 and apart["child_processes"] >= 1 and apart["max_rss_gb_largest_child"] > 0
     assert report["leaves"] > 10 and report["bit_equal"] and report["max_abs_difference"] == 0.0
-
-
-def test_the_env_ab_call_is_accepted(capsys):
-    from experiments import bench
-
-    (module, argv), = commands(ROOT / "tools" / "gpu_envs_ab.sh")
-    assert module == "experiments.bench"
-    assert bench.main(argv + ["--check"]) == 0
-    planned = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"]
-    assert "drawer-close@max_contacts=0:8192" in planned and "push@solver_loop=scan:1024" in planned
-    assert "push@cholesky=unrolled:8192" in planned

@@ -1,4 +1,5 @@
-"""The one-off contact-diet measurements quoted in BENCHMARKS.md and the task docstrings, kept runnable.
+"""The one-off contact-diet measurements quoted in docs/metaworld.md ("Model surgery"), envs/metaworld/scene.py and
+the task docstrings, kept runnable (their full A/B tables are in the git history of BENCHMARKS.md, before 08b31f0).
 
     python tools/diet_checks.py post-step push 64 30     # trailing mjx.forward vs kinematics: obs / reward diff, time ratio
     python tools/diet_checks.py contact-count drawer-close 10  # active contact slots per condim group: 500 random + 500 expert steps x 10 variations

@@ -1,9 +1,9 @@
 """Rewrite .whl/metaworld-*.whl with its PNG textures shrunk to at most 16 px a side (37 MB -> ~3 MB).
 
-A device call carries at most 64 MiB; the textures are 34 MB of the 56 MB of wheels and play no part in
-physics or in state observations (every texture of metaworld 3.0 is a single-file 2d / cube / skybox
-texture, so any image size compiles). The space goes to the persistent compilation cache that
-tools/gpu_mt5.sh carries between calls. Idempotent.
+For a remote machine that gets its packages as a folder of wheels (scripts/setup.sh --wheels DIR): the
+textures are 34 MB of the 56 MB of wheels and play no part in physics or in state observations (every
+texture of metaworld 3.0 is a single-file 2d / cube / skybox texture, so any image size compiles), so
+shrinking them keeps the folder carried there small. Idempotent.
     usage: python tools/slim_metaworld_wheel.py [.whl]
 """
 from __future__ import annotations

@@ -22,7 +22,7 @@ candidate pairs through high-vertex meshes. The surgery:
    all nine scenes the expert's first successes and the obs gaps to native are
    those of 10 but one success a step nearer native (push-wall), for a solver
    stage 0.67-0.98x as long (`python tools/diet_checks.py line-search TASK 64 5`;
-   BENCHMARKS.md).
+   docs/metaworld.md, "Model surgery").
 5. Optionally (`fold_finger_margin`), each finger box collides through a
    massless copy with its 1 mm margin folded into its size (margin 0; the
    original keeps the mass). MJX's box-box and capsule-box colliders make a
@@ -40,7 +40,7 @@ candidate pairs through high-vertex meshes. The surgery:
    slot's rows whether or not it touches: drawer-close 200 -> 160 rows. On all
    nine scenes the scripted expert's first successes stay within a step of
    where they were (`python tools/diet_checks.py condim TASK 64 5`; the
-   figures are in BENCHMARKS.md).
+   figures are in docs/metaworld.md, "Model surgery").
 8. Optionally (`max_contacts`), MJX keeps only that many contact slots per
    condim group, the deepest (its `max_contact_points`). Every pair type has a
    fixed number of slots (box-box 4, capsule-box 2) and MJX solves the rows of
@@ -48,7 +48,7 @@ candidate pairs through high-vertex meshes. The surgery:
    slots and at most 12 touch at once (`python tools/diet_checks.py
    contact-count TASK 10`). The caps (16 or 20 on seven scenes) sit above the
    most seen touching, and their parity figures are the uncapped ones or
-   within a step (`contact-cap TASK 64 5`; BENCHMARKS.md).
+   within a step (`contact-cap TASK 64 5`; docs/metaworld.md, "Model surgery").
 """
 from __future__ import annotations
 
