@@ -1,6 +1,7 @@
 """TE-PPO against ATE-PPO over a sweep's seeds: per-task tables with tests, learning curves, diagnostics.
 
     python -m experiments.compare --sweep results/mt5-paper [--paper-success te-ppo=0.20,ate-ppo=0.41]
+    python -m experiments.compare --ablation DIR --against V1[,V2] [--out FILE.md]
 
 Reads every member folder <algo>/s<seed>/ of the sweep: metrics.csv (the per-iteration log) and the
 evaluations that `experiments.evaluate` wrote there (eval-<backend>[-stochastic].json; the training's
@@ -11,6 +12,11 @@ a stochastic evaluation, and MJX minus native success), evaluations.json (every 
 task_curves.png (training-batch success per task, mean +- std over seeds) and diagnostics.png
 (mutual information, policy entropy, encoder std, the adversary's clip fraction, KL, inference
 log-likelihood per iteration).
+
+--ablation DIR: DIR holds one sweep per variant (DIR/<variant>/<algo>/s<seed>/, as `experiments.sweep --out
+DIR/<variant>` writes); the table gives each variant's deterministic evaluation return with its 95 % bootstrap
+interval, Welch's test against each --against variant, success, and the last iteration's MI, policy entropy,
+encoder std and adversary clip fraction (mean over seeds).
 """
 from __future__ import annotations
 
@@ -39,7 +45,11 @@ DIAGNOSTICS = (
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = OneLineParser(prog="python -m experiments.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sweep", required=True, help="a sweep folder with te-ppo/s*/ and ate-ppo/s*/ members")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--sweep", help="a sweep folder with te-ppo/s*/ and ate-ppo/s*/ members")
+    which.add_argument("--ablation", metavar="DIR", help="a folder of sweeps, one variant each (DIR/<variant>/<algo>/s*/): a table of every variant against --against")
+    p.add_argument("--against", default="", metavar="V1,V2", help="--ablation: the variants every other one is tested against (Welch over seeds)")
+    p.add_argument("--out", default=None, help="--ablation: the table's Markdown file (default DIR/ablation.md; JSON beside it)")
     p.add_argument("--paper-success", default="", metavar="ALGO=X,...", help="the paper's success figure per algorithm, for the table")
     p.add_argument("--debug", action="store_true")
     return p.parse_args(argv)
@@ -221,8 +231,67 @@ def diagnostics_summary(logs: dict[str, list[dict[str, np.ndarray]]]) -> dict:
     return out
 
 
+ABLATION_DIAGNOSTICS = ("mutual_information", "policy_entropy", "encoder_std", "adversary/surrogate/clip_fraction")
+
+
+def variant_runs(folder: Path) -> list[Path]:
+    return sorted((p for p in folder.glob("*/s*") if (p / "summary.json").exists()), key=lambda p: (p.parent.name, int(p.name[1:])))
+
+
+def variant_row(runs: list[Path]) -> dict:
+    """Per-seed deterministic evaluation return and success, training-batch success, and the diagnostics' last values."""
+    summaries = [json.loads((r / "summary.json").read_text()) for r in runs]
+    logs = [read_metrics(r) for r in runs]
+    row = {
+        "algo": summaries[0]["algo"],
+        "seeds": len(runs),
+        "eval_return": [s["eval"]["deterministic"]["return_mean"] for s in summaries],
+        "eval_success": [s["eval"]["deterministic"]["success_mean"] for s in summaries],
+        "stochastic_success": [s["eval"]["stochastic"]["success_mean"] for s in summaries],
+        "train_success": [s["train_success_mean"] for s in summaries],
+    }
+    for key in ABLATION_DIAGNOSTICS:
+        if all(key in m for m in logs):
+            row[key] = [float(m[key][-1]) for m in logs]
+    return row
+
+
+def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
+    variants = {p.name: variant_runs(p) for p in sorted(folder.iterdir()) if p.is_dir() and variant_runs(p)}
+    if not variants:
+        raise UsageError(f"--ablation {folder}: no variant folders with finished runs (<variant>/<algo>/s<seed>/summary.json)")
+    missing = [a for a in against if a not in variants]
+    if missing:
+        raise UsageError(f"--against {','.join(missing)}: not among the variants {', '.join(variants)}")
+    rows = {name: variant_row(runs) for name, runs in variants.items()}
+    for name, row in rows.items():
+        row["welch_p_return"] = {a: stats.welch_p(row["eval_return"], rows[a]["eval_return"]) for a in against if a != name}
+    head = "| variant | algo | seeds | eval return (det.), mean [95 % CI] | success (det.) | success (stoch.) | " + " | ".join(f"Welch vs {a}" for a in against)
+    head += " | MI | policy entropy | encoder std | adversary clip fraction |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for name, row in rows.items():
+        cells = [name, row["algo"], str(row["seeds"]), stats.summarize(row["eval_return"]).text(), f"{np.mean(row['eval_success']):.2f}", f"{np.mean(row['stochastic_success']):.2f}"]
+        cells += [stats.verdict(row["welch_p_return"][a]) if a in row["welch_p_return"] else "-" for a in against]
+        cells += [f"{np.mean(row[k]):.3g}" if k in row else "-" for k in ABLATION_DIAGNOSTICS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return rows, "\n".join(lines)
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.ablation:
+        folder = Path(args.ablation)
+        try:
+            if not folder.is_dir():
+                raise UsageError(f"--ablation {folder}: no such folder")
+            rows, text = ablation(folder, [a for a in args.against.split(",") if a])
+        except UsageError as e:
+            return report(e, args.debug)
+        out = Path(args.out) if args.out else folder / "ablation.md"
+        out.write_text(text + "\n")
+        out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
+        print(text)
+        return 0
     sweep = Path(args.sweep)
     try:
         if not sweep.is_dir():

@@ -1,0 +1,76 @@
+"""ate_jax.stats and experiments.compare on small made-up sweeps."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from ate_jax import stats
+from experiments import compare
+
+TASKS = ("a", "b")
+
+
+def test_bootstrap_interval_holds_the_mean_and_narrows_with_more_seeds():
+    rng = np.random.default_rng(0)
+    few, many = rng.normal(1.0, 1.0, 5), rng.normal(1.0, 1.0, 200)
+    for x in (few, many):
+        lo, hi = stats.bootstrap_ci(x)
+        assert lo < x.mean() < hi
+    assert np.ptp(stats.bootstrap_ci(many)) < np.ptp(stats.bootstrap_ci(few))
+
+
+def test_tests_separate_what_differs_and_not_what_does_not():
+    assert stats.welch_p([1.0, 1.1, 0.9, 1.05], [5.0, 5.1, 4.9, 5.05]) < 1e-4
+    assert stats.welch_p([1.0, 1.1, 0.9], [1.0, 1.1, 0.9]) == pytest.approx(1.0)
+    assert stats.welch_p([0.0, 0.0], [0.0, 0.0]) == 1.0
+    assert stats.fisher_p(45, 50, 5, 50) < 1e-10 and stats.fisher_p(10, 50, 10, 50) == pytest.approx(1.0)
+    # every unit of a finds the goal at step 1, none of b ever does
+    assert stats.logrank_p([1] * 10, [True] * 10, [9] * 10, [False] * 10) < 1e-3
+    assert stats.logrank_p([1, 2, 3], [True] * 3, [1, 2, 3], [True] * 3) == pytest.approx(1.0)
+    assert "not significant" in stats.verdict(0.3) and "not significant" not in stats.verdict(0.01)
+
+
+def _member(folder, algo, seed, success, first_hit):
+    run = folder / algo / f"s{seed}"
+    run.mkdir(parents=True)
+    steps = np.arange(1, 6) * 1000
+    with open(run / "metrics.csv", "w", newline="") as f:
+        keys = ["env_steps"] + [f"train_success/{t}" for t in TASKS] + [k for k, _ in compare.DIAGNOSTICS]
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        for i, s in enumerate(steps):
+            w.writerow({"env_steps": s, **{f"train_success/{t}": float(i >= first_hit) for t in TASKS}, **{k: 0.5 for k, _ in compare.DIAGNOSTICS}})
+    per_task = {t: {"success": success, "return_mean": 1.0} for t in TASKS}
+    for mode in ("deterministic", "stochastic"):
+        body = {"episodes": 10, "success_mean": success, "return_mean": 1.0, "per_task": per_task}
+        (run / f"eval-native{'-stochastic' if mode == 'stochastic' else ''}.json").write_text(json.dumps(body))
+    summary = {"algo": algo, "train_success_mean": success, "eval": {m: {"success_mean": success, "return_mean": 10 * success, "per_task": per_task} for m in ("deterministic", "stochastic")}}
+    (run / "summary.json").write_text(json.dumps(summary))
+    (run / "config.json").write_text(json.dumps({"config": {"eval_episodes": 10}}))
+
+
+def test_sweep_comparison_tables_tests_and_first_discovery(tmp_path):
+    for seed in range(3):
+        _member(tmp_path, "te-ppo", seed, 0.9, first_hit=1)
+        _member(tmp_path, "ate-ppo", seed, 0.1, first_hit=99)  # never succeeds in training
+    assert compare.main(["--sweep", str(tmp_path), "--paper-success", "te-ppo=0.2,ate-ppo=0.41"]) == 0
+    out = json.loads((tmp_path / "comparison.json").read_text())
+    stoch = out["comparison"]["native"]["stochastic"]["mean"]
+    assert stoch["te-ppo"]["mean"] == pytest.approx(0.9) and stoch["ate-ppo"]["mean"] == pytest.approx(0.1)
+    assert stoch["pooled"]["te-ppo"] == {"successes": 54, "episodes": 60} and stoch["fisher_p"] < 1e-6
+    assert out["first_success"]["te-ppo"]["fraction_found"] == 1.0 and out["first_success"]["ate-ppo"]["fraction_found"] == 0.0
+    assert out["first_success"]["logrank_p"] < 1e-3
+    for name in ("comparison.md", "task_curves.png", "diagnostics.png", "evaluations.json"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_ablation_table_against_a_baseline(tmp_path, capsys):
+    for variant, success in (("base", 0.1), ("fixed", 0.9)):
+        for seed in range(3):
+            _member(tmp_path / variant, "ate-ppo", seed, success + 0.01 * seed, first_hit=1)
+    assert compare.main(["--ablation", str(tmp_path), "--against", "base"]) == 0
+    rows = json.loads((tmp_path / "ablation.json").read_text())
+    assert rows["fixed"]["welch_p_return"]["base"] < 1e-3 and "base" not in rows["base"]["welch_p_return"]
+    assert compare.main(["--ablation", str(tmp_path), "--against", "nope"]) == 2
+    assert capsys.readouterr().err.strip().startswith("error: --against nope")
