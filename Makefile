@@ -1,6 +1,6 @@
 # ate-jax: two commands do all set-up.
 #   make train [ENV=pointmass] [ALGO=ate-ppo] [SEED=0] [ARGS="--total-steps 200000 --set pr_lr=3e-4"]
-#   make test
+#   make test        (make test-fast: without the MJX / Meta-World and slow tests, for the inner loop)
 #   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
 #   make paper [PAPER_ENVS=pointmass,navigation]   (add mt5 on a GPU)
 #   make transfer FROM=results/mt5-paper   (its te-ppo/s0 and ate-ppo/s0 -> the four transfer tasks; GPU)
@@ -17,7 +17,7 @@ PAPER_ENVS ?= pointmass,navigation
 # (CI has 2); --dist loadfile keeps a file's tests, and its module fixtures, on one worker.
 TEST_WORKERS ?= 2
 
-.PHONY: train test sweep paper transfer install clean
+.PHONY: train test test-fast sweep paper transfer install clean
 
 # Re-install whenever pyproject.toml changes.
 $(VENV)/.installed: pyproject.toml
@@ -47,6 +47,10 @@ transfer: $(VENV)/.installed
 # CPU only, tiny batches (CI has no GPU and 2 cores).
 test: $(VENV)/.installed
 	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile
+
+# The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes) or slow (pyproject.toml's markers).
+test-fast: $(VENV)/.installed
+	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not mjx and not slow"
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

@@ -22,6 +22,8 @@ from envs.metaworld import catalog, native
 from experiments import evaluate as cli
 from experiments.train import build_env
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 PUSH_VARIATIONS = 2
 
 

@@ -1,7 +1,4 @@
 """rollouts_per_iteration and the `<env>/<algo>/gpu` presets: k paper batches per rollout, one update per slice."""
-import hashlib
-import platform
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,65 +15,25 @@ from envs import make
 TINY = dict(batch_size=800, n_epochs=2, opt_epochs=2, log_every=2, pr_batch_size=4, ad_batch_size=4, inf_batch_size=4)
 
 
-def digest(tree) -> str:
-    h = hashlib.sha256()
-    for leaf in jax.tree.leaves(tree):
-        a = np.asarray(leaf)
-        h.update(str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
-    return h.hexdigest()
-
-
 def param_sum(tree) -> float:
     return float(sum(np.asarray(x, np.float64).sum() for x in jax.tree.leaves(tree)))
 
 
-# Recorded BEFORE rollouts_per_iteration existed (commit 05e98d2, whose Trainer.iteration did the rollout and the
-# update in one function), by this file's `_run` under tests/conftest.py's XLA flags, on x86_64 CPU, jax 0.10.2:
-# the params' float64 sum, then one (params, TrainState, stacked Metrics) sha256 triple per host recorded. XLA's CPU
-# code differs with the host's vector units, so the bits do too: the first host's triples (and a second TrainState
-# digest of navigation/ate-ppo, with the same params and metrics, from 05e98d2 itself on 2026-12-16), then those of
-# an AVX2-only AMD EPYC (05e98d2 and this trainer both gave them there, 2026-12-18), then those of an AVX-512 AMD
-# EPYC (family 25 model 17; 05e98d2 and this trainer both gave them there under this conftest's flags, 2026-12-21).
-# A host with other bits fails here until its triple, from 05e98d2, is added.
-RECORDED_ON = ("0.10.2", "x86_64")
+# The params' float64 sum after this file's `_run`, recorded BEFORE rollouts_per_iteration existed (commit 05e98d2,
+# whose Trainer.iteration did the rollout and the update in one function) under tests/conftest.py's XLA flags, on
+# x86_64 CPU, jax 0.10.2. XLA's CPU code differs with the host's vector units, so the bits differ from host to host;
+# the three hosts whose bits were recorded (the first, an AVX2-only and an AVX-512 AMD EPYC) all gave these sums
+# to rtol 1e-5.
+# SUM_RTOL = 1e-4 leaves a 10x margin over that for a new host's rounding (the AMD EPYC this was written on: 2e-8).
+# It is a coarse check across commits: on pointmass/ate-ppo, swapping two of the update's keys moves the sum by
+# 1.9e-4 and rollouts_per_iteration=2 by 1e-2. The bitwise claim is checked in-process instead, against
+# `_single_rollout_train` below, which the swapped keys fail.
 RECORDED = {
-    "pointmass/ate-ppo": (-11.35571395867737, [
-        ("7b18a328b6d7c1ec584efbc49dff6f5d1148e6fa6837b6eccb4e51616ac2aa18",
-         "1746fa18d43f5b219873bc6fcf2d647375239b483b29578309bf14dff1a374a1",
-         "e42982af892116f7108244010d66599b29ddf5d4c676db6c06a07351d7f1ce44"),
-        ("b2aff46762d21827768e20c39632d60dad5269a1aee9cdc3d1348702e84b5e45",
-         "2fe57feaac4ee117a3210d3ccfa678c7550b32a017812ccc9b288d1ad5efd70a",
-         "8442bf0f9db7a078c7e78e2cec7049bd7f2ab824afaf15aaf91764f324ee696d"),
-        ("1b4406b410956c42f5be4af1b7682ae8e9549fbb534b655d3db0f1b843b8a1cd",
-         "8b1bbae663c6814e618ed1603fc0a266a3496211effe05c68c95a1618f32b58e",
-         "65b5ab388d26639ba834d95bf2491ced06d11282be7249dfb41b1f440ca03370"),
-    ]),
-    "pointmass/te-ppo": (-5.063933236659068, [
-        ("55e08df8e11907203224c1de76176780cd92bab25c786010ca3f67d2aeede545",
-         "3226f483f4e6338ec37ac674589b22cdf833060eae95bcc233283cbe36478b97",
-         "114b28fa76c724bf74235b32311bc536876a9439a132256aef5618fdbb335ba2"),
-        ("fa14779378af697318813d7f2c003ada2466a9a3d0eb1a0b7c6df61b38a9d4f8",
-         "43234d6bbf019c1d090d1ccfd48865e65d1a7598673f7e035daa07d8ebfa043a",
-         "512637366dea64c1bce34da9b56c6b2c8230332dd4045543589f8b6b78eb4b96"),
-        ("f737c050522a1647868bcfe9fc0674b24437455732735fa5c10b3c6ce331b781",
-         "7b3689cd1c4a294526ad0bdd94e5af060c1e62d99c0e877766b969b79d431ba9",
-         "6acccde536f0ce58be373b9f01cec4faaaa669e21a535e179503622021ccd96c"),
-    ]),
-    "navigation/ate-ppo": (-10.497891097715183, [  # MLP critic and the rollout old policy: the other branches
-        ("cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
-         "b1e6b74cc9251f52e69c5e23f2ce4473b1bb2ac2533f9b66c324ec35eb40cea5",
-         "c07a60ae76ab2109160339ad4fcd709f3ce826df4ebe51af39d6b219cec99e35"),
-        ("cafd71f86b79f104986dc291d1403a15ef35583468713d99c3e6ce4eea567c4c",
-         "488376419fe546777ec1bc8481c0596e42302a744c0496a922d06420c853ce32",
-         "c07a60ae76ab2109160339ad4fcd709f3ce826df4ebe51af39d6b219cec99e35"),
-        ("effdf7963cac200548e025a96fa45b25753913de16e7d44b0649aea9495cd35e",
-         "09009789b20eb699d246a365e9310eb8275e02687cb99d99eaeb86c045e55c65",
-         "883b720a5d8224e56e70e881fc4e2b66b85a0445a08626e766b48e3cbbce8b7e"),
-        ("4c55e70f1c421c28bdad26e86e9330c7669c532d0fb441913765973c608395ea",
-         "93f9cb0ba10b449ed94905930eec2b1bd3893d2231deef53f6e86190c4e7f95a",
-         "4a8bc0326b252d83f35d2dd6dbfd35c63cad9aefc092813b969145bc2d67d980"),
-    ]),
+    "pointmass/ate-ppo": -11.35571395867737,
+    "pointmass/te-ppo": -5.063933236659068,
+    "navigation/ate-ppo": -10.497891097715183,  # MLP critic and the rollout old policy: the other branches
 }
+SUM_RTOL = 1e-4
 EXTRA = {"navigation/ate-ppo": dict(batch_size=600, baseline="mlp", protagonist_old_policy="rollout")}
 
 
@@ -89,14 +46,31 @@ def _run(name, **changes):
     return jax.jit(make_train(config, make(name.split("/")[0])))(jax.random.PRNGKey(7))
 
 
+def _single_rollout_train(config, env):
+    """05e98d2's trainer, rebuilt from today's parts: each iteration splits state.key in 8 (next key, rollout key,
+    the update's six), rolls out with the params and updates on the whole batch once; no slicing, no scan."""
+    trainer = make_trainer(config, env)
+
+    def iteration(state, _):
+        keys = jax.random.split(state.key, 8)
+        batch = rollout(trainer.networks, state.params, trainer.env, keys[1], sharding=trainer.env_sharding)
+        new_state, metrics = trainer.update_on_batch(state, batch, keys[2:])
+        return new_state.replace(key=keys[0], iteration=state.iteration + 1), metrics
+
+    return lambda key: jax.lax.scan(iteration, trainer.init(key), None, length=trainer.config.n_epochs)
+
+
 @pytest.mark.parametrize("name", sorted(RECORDED))
 def test_one_rollout_per_iteration_reproduces_the_single_rollout_trainer_bit_for_bit(name):
     state, metrics = _run(name)
-    total, recordings = RECORDED[name]
-    np.testing.assert_allclose(param_sum(state.params), total, rtol=1e-5)  # anywhere
-    if (jax.__version__, platform.machine()) != RECORDED_ON:
-        pytest.skip(f"bitwise digests recorded on jax {RECORDED_ON[0]} / {RECORDED_ON[1]}")
-    assert (digest(state.params), digest(state), digest(metrics)) in recordings
+    # against the recording from 05e98d2, on any host (see SUM_RTOL)
+    np.testing.assert_allclose(param_sum(state.params), RECORDED[name], rtol=SUM_RTOL)
+    # bit for bit against the single-rollout iteration, compiled in this process with the same flags
+    ref_state, ref_metrics = jax.jit(_single_rollout_train(_config(name), make(name.split("/")[0])))(jax.random.PRNGKey(7))
+    assert jax.tree.structure(state) == jax.tree.structure(ref_state)
+    assert jax.tree.structure(metrics) == jax.tree.structure(ref_metrics)
+    for a, b in zip(jax.tree.leaves((state, metrics)), jax.tree.leaves((ref_state, ref_metrics))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_two_rollouts_per_iteration_train_with_finite_metrics_and_count_every_slice():

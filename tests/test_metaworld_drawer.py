@@ -15,6 +15,8 @@ from envs.metaworld.tasks import drawer
 from envs.metaworld.tasks.drawer import DrawerClose, DrawerOpen
 from tests.side_by_side import compiled_env, expert_side_by_side, native_env, random_replay, reward_on_native_states
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
 N_VARIATIONS = 3

@@ -10,6 +10,8 @@ from envs.metaworld.catalog import make_task
 from envs.metaworld.multitask import MultiSceneTasks
 from envs.wrappers import compose
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 SHORT = 20  # steps per episode: enough to exercise everything, cheap on CPU
 
 

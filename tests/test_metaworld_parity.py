@@ -11,6 +11,8 @@ import pytest
 from envs.metaworld import catalog
 from envs.metaworld.parity import measure
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 VARIATIONS = 5
 
 

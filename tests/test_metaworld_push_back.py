@@ -14,6 +14,8 @@ from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks.push_back import PushBack
 from tests.side_by_side import compiled_env, expert_side_by_side, native_env, random_replay, reward_on_native_states
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
 NAME = "push-back-v3"

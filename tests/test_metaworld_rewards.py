@@ -16,6 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 mw_ru = pytest.importorskip("metaworld.utils.reward_utils")
 
 from envs.metaworld import reward_utils as ru  # noqa: E402

@@ -12,6 +12,8 @@ import jax.numpy as jnp
 from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
 from tests.side_by_side import compiled_env, expert, native_env, random_replay
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
 N_VARIATIONS = 2

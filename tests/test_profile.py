@@ -3,10 +3,13 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from envs.metaworld import profile
 from experiments import bench
+
+pytestmark = pytest.mark.mjx  # steps a small MuJoCo MJX model (no Meta-World scene): `make test-fast` skips it
 
 # a box dropped onto a plane and a hinged arm: contacts, a constraint solve and a joint chain
 XML = """

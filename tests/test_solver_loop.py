@@ -12,6 +12,8 @@ from envs.metaworld import cholesky
 from envs.metaworld.solver_loop import fixed_iterations
 from envs.wrappers import compose
 
+pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
+
 STEPS = 20
 
 

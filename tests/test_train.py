@@ -9,6 +9,7 @@ from ate_jax.config import preset
 from ate_jax.rollout import observation_windows, rollout
 from ate_jax.train import PolicyData, make_train, make_trainer
 from envs import make
+from experiments.train import build_env
 
 TINY = dict(batch_size=800, n_epochs=3, opt_epochs=2, log_every=3, pr_batch_size=4, ad_batch_size=4, inf_batch_size=4)
 
@@ -86,11 +87,19 @@ def test_mi_term_has_gradient_outside_reference_mode_and_none_inside():
 
 
 def test_reference_mode_pins_encoder_std():
-    trainer = make_trainer(tiny(reference_mode=True), make("pointmass"))
+    config = tiny(reference_mode=True)
+    trainer = make_trainer(config, build_env(config))
     state = trainer.init(jax.random.PRNGKey(0))
     std = trainer.all_task_embeddings(state.params.encoder).std
     np.testing.assert_allclose(std, 0.2, rtol=1e-6)
-    assert trainer.config.env_variant == "reference" and trainer.base_env.variant == "pointmass" or True
+    # reference_mode resolves to env_variant="reference", and the env built for the config (the CLI's
+    # build_env) is PointMass's reference variant, whose reward subtracts the distance to the goal
+    assert trainer.config.env_variant == "reference" and not trainer.config.learn_encoder_std
+    assert trainer.base_env.variant == "reference"
+    env = trainer.base_env
+    step = env.step(env.reset(jax.random.PRNGKey(0), 0), jnp.zeros(env.action_size))
+    np.testing.assert_allclose(step.reward, -step.metrics.distance, rtol=1e-6)
+    assert float(step.reward) < 0.0
 
 
 def test_same_seed_gives_identical_params_and_train_traced_once():
