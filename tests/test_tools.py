@@ -232,21 +232,21 @@ def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
 
 
 def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_path):
-    """results/gpu/mt5-gpu-runs.tgz (what the last device call brought back) unpacks into a sweep folder, the
+    """runs-archive/mt5-paper.tgz (the MT5 paper sweep as the GPU left it) unpacks into a sweep folder, the
     default --out of scripts/mt5_sweep.sh, whose command plans both algorithms and whose every member has a
     checkpoint at the same iteration."""
     import tarfile
 
     from ate_jax import checkpoint
 
-    with tarfile.open(ROOT / "results" / "gpu" / "mt5-gpu-runs.tgz") as tar:
+    with tarfile.open(ROOT / "runs-archive" / "mt5-paper.tgz") as tar:
         tar.extractall(tmp_path, filter="data")
     out = tmp_path / "runs" / "mt5-gpu"
     assert literals((SCRIPTS / "mt5_sweep.sh").read_text())["NAME"] == out.name  # the script's runs/NAME
     argv = json.loads((out / "sweep.json").read_text())["argv"]
     assert argv[argv.index("--algos") + 1] == "te-ppo,ate-ppo" and argv[argv.index("--out") + 1] == "runs/mt5-gpu"
     steps = {checkpoint.latest_step(d / "checkpoints") for d in out.glob("*-ppo/s*")}
-    assert len(list(out.glob("*-ppo/s*"))) == 6 and len(steps) == 1 and None not in steps
+    assert len(list(out.glob("*-ppo/s*"))) == 6 and steps == {50}  # trained to the end
 
 
 def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
