@@ -252,13 +252,14 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
 
 
 def _table_name(env: str) -> str | None:
-    """Which table an env trains with: its own, or MT5's for every single Meta-World task (the paper
-    fine-tunes its transfer tasks with the MT5 settings)."""
-    from envs.metaworld import catalog  # names only: imports neither mujoco nor metaworld
-
+    """Which table an env trains with, as the env registry says (`envs.registry.paper_table`): its own,
+    or MT5's for every single Meta-World task (the paper fine-tunes its transfer tasks with the MT5 settings)."""
     if env in _TABLES:
         return env
-    return "mt5" if env in catalog.TASKS else None
+    from envs import registry  # here, not at import: the registry imports the env families
+
+    table = registry.paper_table(env)
+    return table if table in _TABLES else None
 
 
 # GPU variants (`<env>/<algo>/gpu`): the paper row collecting k paper iterations per rollout

@@ -11,7 +11,7 @@ The key is what decides the traced program and is known without tracing: the tra
 name and options included), the program's name and its closed-over arrays (a fused sweep's
 per-member adversary flags), the input tree and shapes, the jax / mujoco / metaworld versions, the
 device kind and a hash of every file of the `ate_jax` and `envs` packages. Caller's contract: the
-trainer's env is the one `experiments.train.build_env(trainer.config)` builds (the CLIs'), so the
+trainer's env is the one `envs.registry.build_env(trainer.config)` builds (the CLIs'), so the
 config names it. Programs go in and out as flat leaf lists (their tree structures are ours; the
 output's is pickled beside the module and read back by an unpickler that admits only pytree node
 classes). An entry that cannot be read is traced again and rewritten.

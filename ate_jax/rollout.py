@@ -12,7 +12,7 @@ from flax import struct
 
 from ate_jax.distributed import constrain
 from ate_jax.networks import Networks, Params
-from envs.wrappers import BatchedEnv
+from envs.base import BatchPart
 
 
 @struct.dataclass
@@ -69,7 +69,7 @@ def _depending_on(tree, key: jax.Array):
 def rollout(
     networks: Networks,
     params: Params,
-    env: BatchedEnv,
+    env: BatchPart,
     key: jax.Array,
     sample_latent: bool | jax.Array = True,
     sample_action: bool | jax.Array = True,

@@ -3,7 +3,7 @@
 A *group* is one compile: one algorithm and one value of every shape-changing
 (static) field. Its *members* are seeds x points of the traced fields
 (`train.TRACED_FIELDS`: learning rates, coefficients), stacked on one vmapped
-axis. A member is trained exactly as `experiments.train --seed s` with the
+axis. A member is trained exactly as the single-run trainer with seed s and the
 same config would train it (same keys), and gets the same run folder.
 """
 from __future__ import annotations
@@ -101,26 +101,6 @@ def base_config(env: str, algo: str, protocol: str) -> cfg.Config:
     if not cfg.has_preset(env):
         return cfg.Config(env=env, algo=algo)
     return cfg.preset(f"{env}/{source}{suffix}").replace(algo=algo)
-
-
-def parse_sets(items: Sequence[str]) -> dict[str, tuple]:
-    """`["pr_lr=1e-3,1e-4", "latent_length=2,4"]` -> {field: (values...)}, typed by the field."""
-    sets: dict[str, tuple] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        name = name.strip()
-        if not sep or not text.strip():
-            raise cfg.ConfigError(f"--set {item!r}: expected FIELD=VALUE[,VALUE...]")
-        if name in ("env", "algo"):
-            raise cfg.ConfigError(f"--set {name}: use --env / --algos instead")
-        if name not in cfg.FIELDS:
-            raise cfg.ConfigError(f"unknown config field {name!r}: see python -m experiments.train --help")
-        if cfg.is_tuple_field(name):  # hidden sizes hold commas themselves: values are separated by ';'
-            values = tuple(cfg.parse_value(name, v) for v in text.split(";"))
-        else:
-            values = tuple(cfg.parse_value(name, v) for v in text.split(","))
-        sets[name] = values
-    return sets
 
 
 def plan(env: str, algos: Sequence[str], seeds: Sequence[int], sets: dict[str, tuple], protocol: str = "paper", changes: dict | None = None) -> list[Group]:
@@ -513,8 +493,8 @@ def write_table(out: Path, t: dict, command: str, sections: Sequence[str] = ()) 
 
 
 def native_columns(summaries: list[dict], task_names) -> dict[str, dict]:
-    """Per cell, mean +- std over seeds of the native bridge's success (s["native"], set by
-    `experiments.sweep --native-eval`), overall and per task."""
+    """Per cell, mean +- std over seeds of the native bridge's success (s["native"], set where the sweep
+    also ran its members natively), overall and per task."""
     out = {}
     for label, runs in cells(summaries).items():
         done = [r["native"] for r in runs if r.get("native")]
@@ -527,28 +507,3 @@ def native_columns(summaries: list[dict], task_names) -> dict[str, dict]:
             "per_task": {t: {"success": _mean_std(n["per_task"][t]["success"] for n in done)} for t in task_names},
         }
     return out
-
-
-def native_markdown(t: dict) -> str:
-    """The native section of table.md: per task native success, and MJX minus native (deterministic)."""
-    lines = [
-        "## Native metaworld evaluation",
-        "",
-        "Deterministic policy through the bridge (`experiments.evaluate --backend native`); success as "
-        "metaworld.evaluation counts it; mean +- std over seeds. Gap: MJX success minus native success. "
-        "Returns are whole-episode means (native over the native episodes, MJX over the sweep's eval_episodes).",
-        "",
-        "| run | episodes / task | " + " | ".join(t["tasks"]) + " | mean | gap (MJX - native) | native return | MJX return |",
-        "|---|---|" + "---|" * (len(t["tasks"]) + 4),
-    ]
-    for label, e in t["cells"].items():
-        nat = e.get("native_success")
-        if not nat:
-            continue
-        mjx = e["eval"]["deterministic"]["success"]["mean"]
-        gap = f"{mjx - nat['success']['mean']:+.2f}" if mjx is not None else "-"
-        lines.append(
-            f"| {label} | {nat['episodes']} | " + " | ".join(_fmt(nat["per_task"][k]["success"]) for k in t["tasks"])
-            + f" | {_fmt(nat['success'])} | {gap} | {_fmt(nat['return'])} | {_fmt(e['eval']['deterministic']['return'])} |"
-        )
-    return "\n".join(lines) + "\n"

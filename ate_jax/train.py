@@ -27,8 +27,8 @@ from ate_jax import advantages, baselines, exploration, losses
 from ate_jax.config import Config, Derived, resolve, validate
 from ate_jax.networks import Networks, Params, make_networks
 from ate_jax.rollout import Batch, observation_windows, rollout
-from envs.base import Env
-from envs.wrappers import BatchedEnv, compose
+from envs.base import BatchedEnv, BatchPart, Env
+from envs.wrappers import compose
 
 # How many times each jitted body was traced (tests assert one trace per config).
 TRACE_COUNT: collections.Counter = collections.Counter()
@@ -395,7 +395,7 @@ class Trainer:
         keys = jax.random.split(state.key, 2 + N_UPDATE_KEYS * n_slices)
         return keys[0], keys[1], keys[2:].reshape((n_slices, N_UPDATE_KEYS) + keys.shape[1:])
 
-    def collect(self, state: TrainState, part, members: bool = False) -> Batch:
+    def collect(self, state: TrainState, part: BatchPart, members: bool = False) -> Batch:
         """The iteration's rollout on `part`, one of `self.env.parts` (its slice of the whole rollout).
         `members`: `state` holds stacked members, and the rollout is `jax.vmap`'s over them,
         with the env stepping all members' envs as one batch (`rollout`'s members)."""

@@ -60,6 +60,70 @@ class Env(Protocol):
     def step(self, state: EnvState, action: jax.Array) -> EnvState: ...
 
 
+class BatchState(Protocol):
+    """What `ate_jax` reads of a batched env's state: [n_envs] views of the EnvState fields (a batched
+    EnvState, or a batch of parts that concatenates its parts' fields)."""
+
+    @property
+    def obs(self) -> jax.Array: ...  # [n_envs, obs_size]
+
+    @property
+    def reward(self) -> jax.Array: ...  # [n_envs]
+
+    @property
+    def terminated(self) -> jax.Array: ...  # [n_envs] bool
+
+    @property
+    def truncated(self) -> jax.Array: ...  # [n_envs] bool
+
+    @property
+    def success(self) -> jax.Array: ...  # [n_envs] bool
+
+
+class BatchPart(Protocol):
+    """What `ate_jax` rolls out: a batch of envs (task-major, `envs.wrappers.compose`), or one part of
+    one. Its envs are the slice `span[0] : span[0] + n_envs` of the whole batch's `span[1]` envs, and it
+    resets from the whole batch's key, so the rollouts of a batch's parts, concatenated, are the
+    rollout of the whole batch."""
+
+    @property
+    def tasks(self) -> TaskSet: ...
+
+    @property
+    def max_episode_steps(self) -> int: ...
+
+    @property
+    def n_envs(self) -> int: ...
+
+    @property
+    def task_ids(self) -> jax.Array: ...  # [n_envs] int32, the task of each env
+
+    @property
+    def span(self) -> tuple[int, int]: ...  # (its first env in the whole batch, the whole batch's envs)
+
+    def reset(self, key: jax.Array) -> BatchState: ...  # the key of the whole batch
+
+    def step(self, state: BatchState, action: jax.Array) -> BatchState: ...  # action [n_envs, action_size]
+
+
+class BatchedEnv(BatchPart, Protocol):
+    """What `ate_jax` sees of a batched env (`envs.wrappers.compose`'s result): a BatchPart over the
+    whole batch (span (0, n_envs)) that also names its `parts`, the pieces that step independently and
+    may be rolled out (and compiled) as programs of their own: `(self,)` for a single-scene batch. The
+    observation and action sizes are the unbatched env's (`Env.obs_size`, `Env.action_size`)."""
+
+    @property
+    def parts(self) -> tuple[BatchPart, ...]: ...
+
+
+@runtime_checkable
+class BatchesItself(Protocol):
+    """A task set that is not one vmappable Env (scenes with different models, e.g. MT5) and so batches
+    itself: `envs.wrappers.compose` hands it the batching, with the same task-major layout."""
+
+    def compose(self, episodes_per_task: int, auto_reset: bool = True) -> BatchedEnv: ...
+
+
 @runtime_checkable
 class PlanarGoals(Protocol):
     """A 2-D task whose position is read from the observation, with one goal per task (PointMass,

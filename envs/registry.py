@@ -1,7 +1,8 @@
-"""Environment names -> constructors. `make(name, **overrides)`.
+"""Environment names -> constructors. `make(name, **overrides)`, `build_env(config)`.
 
 Meta-World tasks are built lazily (mujoco and metaworld are imported only
-when one is made).
+when one is made). `paper_table(name)` says which of the paper's
+hyperparameter tables (preset family, `ate_jax.config.preset`) an env trains with.
 """
 from __future__ import annotations
 
@@ -28,12 +29,25 @@ _REGISTRY: dict[str, tuple[Callable[..., Env], dict[str, type]]] = {
     **{name: (functools.partial(catalog.make_task, name), catalog.OPTIONS) for name in catalog.TASKS},
 }
 
+# name -> the paper table its presets take: its own, or MT5's for every single Meta-World task (the
+# paper fine-tunes its transfer tasks with the MT5 settings)
+_PAPER_TABLES: dict[str, str] = {
+    "pointmass": "pointmass",
+    "navigation": "navigation",
+    "mt5": "mt5",
+    **{name: "mt5" for name in catalog.TASKS},
+}
+
 ENV_NAMES: tuple[str, ...] = tuple(_REGISTRY)
 
 
-def register(name: str, constructor: Callable[..., Env], options: dict[str, type]) -> None:
-    """Adds an env family."""
+def register(name: str, constructor: Callable[..., Env], options: dict[str, type], paper_table: str | None = None) -> None:
+    """Adds an env family; `paper_table`: the paper table its presets take (None: no preset)."""
     _REGISTRY[name] = (constructor, options)
+    if paper_table is None:
+        _PAPER_TABLES.pop(name, None)
+    else:
+        _PAPER_TABLES[name] = paper_table
 
 
 def env_names() -> tuple[str, ...]:
@@ -43,6 +57,12 @@ def env_names() -> tuple[str, ...]:
 def check_env_name(name: str) -> None:
     if name not in _REGISTRY:
         raise ValueError(f"unknown env {name!r}: expected one of {', '.join(env_names())}")
+
+
+def paper_table(name: str) -> str | None:
+    """The paper table (preset family: `pointmass`, `navigation`, `mt5`) env `name` trains with; None
+    for a name with no preset, registered or not."""
+    return _PAPER_TABLES.get(name)
 
 
 def env_fields(name: str) -> tuple[str, ...]:
@@ -92,3 +112,14 @@ def make(name: str, **overrides) -> Env:
     if unknown:
         raise ValueError(f"env {name!r} has no option(s) {sorted(unknown)}: expected {env_fields(name)}")
     return _REGISTRY[name][0](**overrides)
+
+
+def build_env(config) -> Env:
+    """The env named by an `ate_jax.config.Config` with its `env_options`, in the config's variant where
+    the env has variants. The config is read by its fields (env, env_options, env_variant,
+    reference_mode), so this package imports nothing of ate_jax: reference_mode implies the reference
+    variant, as `ate_jax.config.resolve` has it (tests/test_layers.py checks that the two agree)."""
+    options = parse_options(config.env, config.env_options)
+    if "variant" in env_fields(config.env):
+        options.setdefault("variant", "reference" if config.reference_mode else config.env_variant)
+    return make(config.env, **options)

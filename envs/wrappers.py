@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.base import Env, EnvState, TaskSet
+from envs import base
+from envs.base import BatchesItself, Env, EnvState, TaskSet
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,7 @@ class TaskMajor:
 
 @dataclass(frozen=True)
 class BatchedEnv(TaskMajor):
-    """`env` vmapped over n_tasks * episodes_per_task instances, task-major."""
+    """`env` vmapped over n_tasks * episodes_per_task instances, task-major (an `envs.base.BatchedEnv`)."""
 
     env: Env
     episodes_per_task: int
@@ -146,15 +147,15 @@ class BatchedEnv(TaskMajor):
         return jax.vmap(self.env.step)(state, action)
 
 
-def compose(env: Env, episodes_per_task: int, auto_reset: bool = True) -> BatchedEnv:
-    """The batching used everywhere: AutoReset(EpisodeLimit(env)) over tasks x envs.
+def compose(env: Env | BatchesItself, episodes_per_task: int, auto_reset: bool = True) -> base.BatchedEnv:
+    """The batching used everywhere: AutoReset(EpisodeLimit(env)) over tasks x envs, a `BatchedEnv` here.
 
     A task set of several scenes (envs.metaworld.multitask) batches each scene
-    on its own and provides its own `compose`, with the same layout.
+    on its own: it is `BatchesItself` and provides its own `compose`, with the same layout.
     """
     if episodes_per_task < 1:
         raise ValueError(f"episodes_per_task={episodes_per_task}: must be >= 1")
-    if hasattr(env, "compose"):
+    if isinstance(env, BatchesItself):
         return env.compose(episodes_per_task, auto_reset)
     wrapped: Env = EpisodeLimit(env, env.max_episode_steps)
     if auto_reset:

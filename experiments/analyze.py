@@ -86,7 +86,7 @@ def load_run(run: Path, flag: str = "--run"):
     from ate_jax import checkpoint
     from ate_jax.runner import read_run_config
     from ate_jax.train import make_trainer
-    from experiments.train import build_env
+    from envs.registry import build_env
 
     _, config, seed = read_run_config(run, flag)
     trainer = make_trainer(config, build_env(config))

@@ -24,7 +24,7 @@ included (batch_size x rollouts_per_iteration for presets that collect several
 batches per rollout). `--set` overrides config fields
 of every trained preset (one value each). Where pointmass is covered, a peer
 row runs Brax's PPO trainer on our PointMass with a matched batch
-(`ate_jax.brax_peer`; "brax not installed" without the `bench` extra;
+(`experiments.brax_peer`; "brax not installed" without the `bench` extra;
 `--no-peer` skips it).
 
 Writes Markdown (a section per suite, each with the machine and the command)
@@ -190,9 +190,9 @@ class TrainTarget:
 
 def parse_overrides(items: list[str]) -> dict:
     """`--set FIELD=VALUE` items -> {field: value}, typed by the field (one value each)."""
-    from ate_jax import sweep
+    from experiments.sweep import parse_sets
 
-    sets = sweep.parse_sets(items)
+    sets = parse_sets(items)
     many = [n for n, v in sets.items() if len(v) != 1]
     if many:
         raise cfg.ConfigError(f"--set {many[0]}: the bench takes one value per field")
@@ -205,7 +205,7 @@ def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int
     Per env: `sweep.plan(env, algos, seeds, overrides, "paper")`, one group per algorithm; per extra
     preset name: one group of that preset's config with the same seeds and overrides."""
     from ate_jax import sweep
-    from experiments.train import build_env
+    from envs.registry import build_env
 
     for name in envs:
         registry.check_env_name(name)
@@ -317,7 +317,7 @@ def peer_row(config: cfg.Config, iterations: int) -> dict:
     """The Brax PPO peer on PointMass (config: our pointmass preset with the bench's overrides);
     an `error` row when brax is missing or the peer fails."""
     base = {"preset": "brax-ppo/pointmass", "algo": "brax ppo", "members": 1, "iterations": iterations}
-    from ate_jax import brax_peer
+    from experiments import brax_peer
 
     if not brax_peer.available():
         return {**base, "error": "brax not installed (pip install .[bench])"}
@@ -530,7 +530,7 @@ def main(argv=None) -> int:
             targets = plan_train(train_envs, algos, presets, args.seeds, overrides)
             if PEER_ENV in train_envs and not args.no_peer:
                 peer_config = cfg.preset(f"{PEER_ENV}/ate-ppo").replace(**overrides)
-                from ate_jax import brax_peer
+                from experiments import brax_peer
 
                 brax_peer.peer_settings(peer_config)
         except ValueError as e:  # ConfigError included

@@ -1,6 +1,6 @@
 """A peer for the train benchmark: Brax's PPO trainer on our PointMass env.
 
-    from ate_jax import brax_peer
+    from experiments import brax_peer
     if brax_peer.available():
         row = brax_peer.ppo_throughput(config, iterations=10)
 

@@ -100,9 +100,9 @@ def run_mjx(trainer, params, episodes: int, key, deterministic: bool) -> dict:
 
 def run_native(trainer, params, episodes: int, workers: int, key, stochastic: bool) -> dict:
     """The reset check, then the native episodes; ResetMismatch if the envs differ from the run's."""
-    from ate_jax import evaluate
     from ate_jax.runner import eval_report
     from envs.metaworld import native
+    from experiments.native_eval import evaluate_native
 
     env = trainer.base_env
     tasks = native.tasks_of(env)
@@ -110,7 +110,7 @@ def run_native(trainer, params, episodes: int, workers: int, key, stochastic: bo
     n_tasks = env.tasks.n_tasks
     tick, close = progress_line(n_tasks * episodes, "native")
     try:
-        result = evaluate.evaluate_native(trainer.networks, params, tasks, n_tasks, episodes, workers, stochastic, key, tick)
+        result = evaluate_native(trainer.networks, params, tasks, n_tasks, episodes, workers, stochastic, key, tick)
     finally:
         close()
     return {"reset_obs_max_err": reset_err, "reset_obs_tol": native.RESET_OBS_TOL, **eval_report(result, env.tasks.names)}

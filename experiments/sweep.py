@@ -41,6 +41,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ate_jax import config as cfg  # noqa: E402
 from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, report  # noqa: E402
 from ate_jax.config import PROGRAMS  # noqa: E402
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args, is_writer  # noqa: E402
@@ -106,10 +107,30 @@ def parse_args(argv=None) -> argparse.Namespace:
     return resumed
 
 
+def parse_sets(items: list[str]) -> dict[str, tuple]:
+    """`["pr_lr=1e-3,1e-4", "latent_length=2,4"]` -> {field: (values...)}, typed by the field."""
+    sets: dict[str, tuple] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not text.strip():
+            raise cfg.ConfigError(f"--set {item!r}: expected FIELD=VALUE[,VALUE...]")
+        if name in ("env", "algo"):
+            raise cfg.ConfigError(f"--set {name}: use --env / --algos instead")
+        if name not in cfg.FIELDS:
+            raise cfg.ConfigError(f"unknown config field {name!r}: see python -m experiments.train --help")
+        if cfg.is_tuple_field(name):  # hidden sizes hold commas themselves: values are separated by ';'
+            values = tuple(cfg.parse_value(name, v) for v in text.split(";"))
+        else:
+            values = tuple(cfg.parse_value(name, v) for v in text.split(","))
+        sets[name] = values
+    return sets
+
+
 def build_plan(args):
     """(env, groups, trainers, out) after every check; nothing traced yet."""
     from ate_jax import sweep
-    from experiments.train import build_env
+    from envs.registry import build_env
 
     registry.check_env_name(args.env)
     if args.native_eval:
@@ -123,7 +144,7 @@ def build_plan(args):
         raise UsageError(f"--seeds {args.seeds}: must be >= 1")
     if args.checkpoint_every is not None and args.checkpoint_every <= 0:
         raise UsageError(f"--checkpoint-every {args.checkpoint_every}: must be > 0")
-    sets = sweep.parse_sets(args.sets)
+    sets = parse_sets(args.sets)
     changes = {}
     if args.reference_mode:
         changes["reference_mode"] = True
@@ -233,6 +254,33 @@ def native_eval(summaries: list[dict], groups, trainers, episodes: int, workers:
         s["native"] = evaluate_run(Path(s["run_dir"]), trainer_of[s["group"].label], s["params"], s["seed"], "native", episodes, workers)
 
 
+def native_markdown(t: dict) -> str:
+    """The native section of table.md: per task native success, and MJX minus native (deterministic)."""
+    from ate_jax import sweep
+
+    lines = [
+        "## Native metaworld evaluation",
+        "",
+        "Deterministic policy through the bridge (`experiments.evaluate --backend native`); success as "
+        "metaworld.evaluation counts it; mean +- std over seeds. Gap: MJX success minus native success. "
+        "Returns are whole-episode means (native over the native episodes, MJX over the sweep's eval_episodes).",
+        "",
+        "| run | episodes / task | " + " | ".join(t["tasks"]) + " | mean | gap (MJX - native) | native return | MJX return |",
+        "|---|---|" + "---|" * (len(t["tasks"]) + 4),
+    ]
+    for label, e in t["cells"].items():
+        nat = e.get("native_success")
+        if not nat:
+            continue
+        mjx = e["eval"]["deterministic"]["success"]["mean"]
+        gap = f"{mjx - nat['success']['mean']:+.2f}" if mjx is not None else "-"
+        lines.append(
+            f"| {label} | {nat['episodes']} | " + " | ".join(sweep._fmt(nat["per_task"][k]["success"]) for k in t["tasks"])
+            + f" | {sweep._fmt(nat['success'])} | {gap} | {sweep._fmt(nat['return'])} | {sweep._fmt(e['eval']['deterministic']['return'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: StopControl, exports=None) -> int:
     from ate_jax import sweep
 
@@ -271,7 +319,7 @@ def run_sweep(args, env, groups, trainers, out: Path, argv: list[str], stop: Sto
         columns["native_success"] = sweep.native_columns(summaries, env.tasks.names)
     table = sweep.table(args.env, args.protocol, summaries, env.tasks.names, columns)
     if args.native_eval:
-        sections.insert(0, sweep.native_markdown(table))
+        sections.insert(0, native_markdown(table))
     table["wall_s"] = time.perf_counter() - t0
     sweep.write_table(out, table, command, sections)
     print((out / "table.md").read_text())

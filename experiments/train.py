@@ -30,6 +30,7 @@ from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
+from envs.registry import build_env
 
 EPILOG_FIELDS = "\n".join(f"  {name:24s} {cfg.field_doc(name)} (default {cfg.FIELDS[name].default})" for name in cfg.FIELDS if name not in ("env", "algo"))
 
@@ -104,14 +105,6 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
     if args.checkpoint_every is not None and args.checkpoint_every <= 0:
         raise UsageError(f"--checkpoint-every {args.checkpoint_every}: must be > 0")
     return config
-
-
-def build_env(config: cfg.Config):
-    """The env named by the config with its `env_options`, in the config's variant where the env has variants."""
-    options = registry.parse_options(config.env, config.env_options)
-    if "variant" in registry.env_fields(config.env):
-        options.setdefault("variant", cfg.resolve(config).env_variant)
-    return registry.make(config.env, **options)
 
 
 def prepare_run_dir(args: argparse.Namespace) -> Path:

@@ -71,8 +71,8 @@ def plan(args):
     """(source (trainer, params, config, seed), target trainer, group, out) after every check."""
     from ate_jax import sweep
     from ate_jax.train import make_trainer
+    from envs.registry import build_env
     from experiments.analyze import load_run
-    from experiments.train import build_env
 
     registry.check_env_name(args.task)
     source_dir = Path(args.source)

@@ -4,9 +4,8 @@ import math
 
 import pytest
 
-from ate_jax import brax_peer
 from ate_jax import config as cfg
-from experiments import bench
+from experiments import bench, brax_peer
 
 # a PointMass batch of one episode per task, one epoch of one minibatch per update
 TINY = ["batch_size=400", "opt_epochs=1", "pr_batch_size=4", "ad_batch_size=4", "inf_batch_size=4"]

@@ -15,12 +15,12 @@ import pytest
 
 from ate_jax import checkpoint
 from ate_jax import config as cfg
-from ate_jax.evaluate import PolicyAgent, evaluate_native, make_host_policy
 from ate_jax.runner import checkpoint_meta, seed_keys, write_run_config
 from ate_jax.train import make_trainer
 from envs.metaworld import catalog, native
+from envs.registry import build_env
 from experiments import evaluate as cli
-from experiments.train import build_env
+from experiments.native_eval import PolicyAgent, evaluate_native, make_host_policy
 
 pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
 

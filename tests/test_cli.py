@@ -8,6 +8,7 @@ import pytest
 
 from ate_jax import checkpoint, config as cfg
 from ate_jax import train as train_mod
+from envs.registry import build_env
 from experiments import train as cli
 
 TINY = ["--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=2", "--set", "opt_epochs=1", "--set", "eval_episodes=2"]
@@ -76,10 +77,10 @@ def test_env_options_reach_the_env():
     args = cli.parse_args(["--env", "navigation", "--env-option", "variant=reference", "--set", "env_variant=paper"])
     config = cli.build_config(args)
     assert config.env_options == "variant=reference"
-    assert cli.build_env(config).variant == "reference"  # an explicit env option wins over env_variant
+    assert build_env(config).variant == "reference"  # an explicit env option wins over env_variant
     config = cli.build_config(cli.parse_args(["--env", "push-wall", "--env-option", "n_variations=3", "--env-option", "variation_seed=2"]))
     assert config.env_options == "n_variations=3,variation_seed=2"
-    env = cli.build_env(config)  # builds the task description only (no MJX until reset)
+    env = build_env(config)  # builds the task description only (no MJX until reset)
     assert (env.n_variations, env.variation_seed) == (3, 2)
 
 
@@ -88,8 +89,8 @@ def test_meta_world_tasks_train_with_the_mt5_table():
     for name in ("push", "push-wall", "faucet-open"):
         config = cfg.preset(f"{name}/te-ppo")
         assert config.env == name and config.replace(env="mt5") == mt5
-    assert cli.build_env(cfg.preset("push-wall/te-ppo")).n_variations == 50  # transfer tasks: 50 goals
-    assert cli.build_env(cfg.preset("push/te-ppo")).n_variations == 1
+    assert build_env(cfg.preset("push-wall/te-ppo")).n_variations == 50  # transfer tasks: 50 goals
+    assert build_env(cfg.preset("push/te-ppo")).n_variations == 1
 
 
 def test_every_preset_is_valid():
@@ -122,7 +123,7 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
 
     # the checkpoint holds the whole train state and restores to the same values
     config = cfg.from_dict(saved["config"])
-    trainer = train_mod.make_trainer(config, cli.build_env(config))
+    trainer = train_mod.make_trainer(config, build_env(config))
     like = trainer.init(jax.random.PRNGKey(0))
     state, meta = checkpoint.restore(out / "checkpoints", like, {"env": "pointmass", "algo": "ate-ppo"})
     assert int(state.iteration) == 4 and int(state.env_steps) == 3200

@@ -11,6 +11,7 @@ from ate_jax import config as cfg
 from ate_jax import train as train_mod
 from ate_jax.train import make_trainer
 from envs import make
+from envs.registry import build_env
 from experiments import sweep as sweep_cli
 from experiments import train as train_cli
 
@@ -22,7 +23,7 @@ def _sets(extra=()):
 
 
 def _params(run_dir, config):
-    trainer = make_trainer(config, train_cli.build_env(config))
+    trainer = make_trainer(config, build_env(config))
     state, _ = checkpoint.restore(run_dir / "checkpoints", trainer.init(jax.random.PRNGKey(0)), {"env": config.env})
     return state.params
 
@@ -83,7 +84,7 @@ def test_table_has_the_promised_keys_and_shapes(small_sweep):
 
 
 def test_shape_fields_make_separate_groups_and_bad_sets_fail_early(capsys, tmp_path):
-    groups = sweep.plan("pointmass", ["te-ppo"], [0, 1], sweep.parse_sets(["latent_length=2,3", "pr_lr=1e-3,1e-4", "n_epochs=3"]))
+    groups = sweep.plan("pointmass", ["te-ppo"], [0, 1], sweep_cli.parse_sets(["latent_length=2,3", "pr_lr=1e-3,1e-4", "n_epochs=3"]))
     assert [g.label for g in groups] == ["te-ppo/latent_length=2", "te-ppo/latent_length=3"]
     assert all(len(g.members) == 4 and g.config.n_epochs == 3 for g in groups)
     matched = sweep.plan("navigation", ["te-ppo"], [0], {}, "matched")[0].config
@@ -154,7 +155,7 @@ def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
     assert cell["success"]["mean"] == pytest.approx(0.5) and cell["success"]["std"] == pytest.approx(0.25)
     assert cell["per_task"]["push"]["success"]["n"] == 2
     t = sweep.table("push", "paper", summaries, ["push"], columns)
-    text = sweep.native_markdown(t)
+    text = sweep_cli.native_markdown(t)
     assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 | 1.00 +- 0.00 | 0.00 +- 0.00 |" in text, text  # MJX 0.75 - native 0.50
     assert "| 1 of " in sweep.table_markdown(t, "cmd")
 

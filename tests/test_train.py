@@ -9,7 +9,7 @@ from ate_jax.config import preset
 from ate_jax.rollout import observation_windows, rollout
 from ate_jax.train import PolicyData, make_train, make_trainer
 from envs import make
-from experiments.train import build_env
+from envs.registry import build_env
 
 TINY = dict(batch_size=800, n_epochs=3, opt_epochs=2, log_every=3, pr_batch_size=4, ad_batch_size=4, inf_batch_size=4)
 

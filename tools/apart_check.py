@@ -86,7 +86,7 @@ def main() -> None:
     from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import _stack
     from ate_jax.train import make_trainer
-    from experiments.train import build_env
+    from envs.registry import build_env
 
     config = preset(f"{a.env}/ate-ppo").replace(env=a.env, opt_epochs=1)
     env = build_env(config)
