@@ -17,7 +17,7 @@ PAPER_ENVS ?= pointmass,navigation
 # (CI has 2); --dist loadfile keeps a file's tests, and its module fixtures, on one worker.
 TEST_WORKERS ?= 2
 
-.PHONY: train test test-fast sweep paper transfer install clean
+.PHONY: train lint test test-fast sweep paper transfer install clean
 
 # Re-install whenever pyproject.toml changes.
 $(VENV)/.installed: pyproject.toml
@@ -45,11 +45,16 @@ transfer: $(VENV)/.installed
 	done; done
 
 # CPU only, tiny batches (CI has no GPU and 2 cores).
-test: $(VENV)/.installed
+# ruff (pyproject.toml: format and lint, line length 120) before the tests
+lint: $(VENV)/.installed
+	$(PY) -m ruff format --check .
+	$(PY) -m ruff check .
+
+test: lint
 	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
 # The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes) or slow (pyproject.toml's markers).
-test-fast: $(VENV)/.installed
+test-fast: lint
 	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not mjx and not slow"
 
 clean:

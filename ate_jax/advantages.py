@@ -2,6 +2,7 @@
 
 All functions take one trajectory ([T]) unless said otherwise; callers vmap.
 """
+
 from __future__ import annotations
 
 import jax

@@ -9,6 +9,7 @@ reference code's variant (one rollout per alpha, L2 norm of the raw returns)
 is `reference=True`. Every (latent, alpha) uses the same rollout keys (common
 random numbers), so a latent the policy ignores gets exactly zero ACE.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -48,7 +49,9 @@ def make_intervention_rollout(networks: Networks, env: Env, rollouts_per_task: i
 
     def run(params: Params, latents: jax.Array, key: jax.Array) -> Batch:
         per_slot = latents[batched.task_ids]  # task-major slots
-        return rollout(networks, params, batched, key, sample_latent=False, sample_action=True, latent_override=per_slot)
+        return rollout(
+            networks, params, batched, key, sample_latent=False, sample_action=True, latent_override=per_slot
+        )
 
     return run
 

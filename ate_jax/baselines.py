@@ -1,4 +1,5 @@
 """Value baselines: the reference code's linear feature fit and an MLP critic."""
+
 from __future__ import annotations
 
 import jax

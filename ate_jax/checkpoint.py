@@ -8,6 +8,7 @@ is refused with a clear message. Orbax writes each step to a temporary folder
 and renames it when complete, so a crash never leaves a half-written step.
 Everything is read as arrays or JSON: nothing is unpickled.
 """
+
 from __future__ import annotations
 
 import os
@@ -40,7 +41,9 @@ def _rows_array(rows: list[dict[str, float]]) -> tuple[list[str], np.ndarray]:
     return columns, np.asarray([[row[c] for c in columns] for row in rows], np.float64).reshape(len(rows), len(columns))
 
 
-def save(directory: str | os.PathLike, step: int, state: Any, meta: dict, rows: list[dict[str, float]] | None = None) -> None:
+def save(
+    directory: str | os.PathLike, step: int, state: Any, meta: dict, rows: list[dict[str, float]] | None = None
+) -> None:
     """Saves `state` (and the metric `rows` of iterations 1..step) as step `step`; blocks until written.
 
     Arrays are saved from the host, without their device placement, so a checkpoint written on a GPU
@@ -54,7 +57,9 @@ def save(directory: str | os.PathLike, step: int, state: Any, meta: dict, rows: 
     manager = _manager(directory)
     columns, values = _rows_array(rows or [])
     meta = {**meta, "schema_version": SCHEMA_VERSION, "step": int(step), "metric_columns": columns}
-    items = dict(state=ocp.args.StandardSave(state), rows=ocp.args.StandardSave({"rows": values}), meta=ocp.args.JsonSave(meta))
+    items = dict(
+        state=ocp.args.StandardSave(state), rows=ocp.args.StandardSave({"rows": values}), meta=ocp.args.JsonSave(meta)
+    )
     manager.save(step, args=ocp.args.Composite(**items), force=True)
     manager.wait_until_finished()
     manager.close()
@@ -87,7 +92,9 @@ def read_meta(directory: str | os.PathLike, expect: dict, step: int | None = Non
         manager.close()
     if not isinstance(meta, dict) or meta.get("schema_version") != SCHEMA_VERSION:
         version = meta.get("schema_version") if isinstance(meta, dict) else None
-        raise CheckpointError(f"checkpoint {directory}/{step}: schema version {version}, expected {SCHEMA_VERSION} (written by another version of ate-jax)")
+        raise CheckpointError(
+            f"checkpoint {directory}/{step}: schema version {version}, expected {SCHEMA_VERSION} (written by another version of ate-jax)"
+        )
     for key, value in expect.items():
         if meta.get(key) != value:
             if key == "config" and isinstance(meta.get(key), dict):
@@ -109,7 +116,9 @@ def restore(directory: str | os.PathLike, like: Any, expect: dict, step: int | N
     try:
         state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))).state
     except Exception as e:
-        raise CheckpointError(f"checkpoint {directory}/{step}: state unreadable or of another shape ({type(e).__name__})") from None
+        raise CheckpointError(
+            f"checkpoint {directory}/{step}: state unreadable or of another shape ({type(e).__name__})"
+        ) from None
     finally:
         manager.close()
     return state, meta
@@ -120,12 +129,16 @@ def restore_rows(directory: str | os.PathLike, meta: dict) -> list[dict[str, flo
     manager = _manager(directory)
     step = meta["step"]
     try:
-        values = np.asarray(manager.restore(step, args=ocp.args.Composite(rows=ocp.args.StandardRestore())).rows["rows"])
+        values = np.asarray(
+            manager.restore(step, args=ocp.args.Composite(rows=ocp.args.StandardRestore())).rows["rows"]
+        )
     except Exception as e:
         raise CheckpointError(f"checkpoint {directory}/{step}: metric rows unreadable ({type(e).__name__})") from None
     finally:
         manager.close()
     columns = meta["metric_columns"]
     if values.shape != (values.shape[0], len(columns)) or values.shape[0] != step:
-        raise CheckpointError(f"checkpoint {directory}/{step}: {values.shape[0]} metric rows of {values.shape[-1]} columns, expected {step} of {len(columns)}")
+        raise CheckpointError(
+            f"checkpoint {directory}/{step}: {values.shape[0]} metric rows of {values.shape[-1]} columns, expected {step} of {len(columns)}"
+        )
     return [{c: (int(v) if c in INT_COLUMNS else float(v)) for c, v in zip(columns, row)} for row in values]

@@ -1,10 +1,11 @@
 """What every entry point shares: one-line errors (exit 2) before anything is traced."""
+
 from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 import traceback
+from pathlib import Path
 from typing import Callable, NoReturn
 
 from ate_jax.stopping import EXIT_USAGE
@@ -29,7 +30,9 @@ def number(kind: type, minimum=0, strict: bool = True) -> Callable[[str], object
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected {'an integer' if kind is int else 'a number'}") from None
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: expected {'an integer' if kind is int else 'a number'}"
+            ) from None
         if not (value == value and abs(value) != float("inf")) or (value <= minimum if strict else value < minimum):
             raise argparse.ArgumentTypeError(f"{text}: must be {'>' if strict else '>='} {minimum}")
         return value

@@ -4,16 +4,21 @@ Field names follow the paper tables' `argument_name`s. Every field carries a
 one-line doc and its allowed range; `validate` checks them all (and the sizes
 derived from the env) before anything is traced.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 ALGOS = ("te-ppo", "ate-ppo")
-PROGRAMS = ("auto", "fused", "split")  # how a chunk of iterations compiles (ate_jax.programs): not a field, the numbers don't depend on it
+PROGRAMS = (
+    "auto",
+    "fused",
+    "split",
+)  # how a chunk of iterations compiles (ate_jax.programs): not a field, the numbers don't depend on it
 
 
 class ConfigError(ValueError):
@@ -29,13 +34,26 @@ class Config:
     # --- what to train
     env: str = _f("pointmass", "registered env name (envs.registry)")
     algo: str = _f("ate-ppo", "te-ppo or ate-ppo", choices=ALGOS)
-    env_variant: str = _f("paper", "paper (default) or reference: the env variant of REFERENCE.md", choices=("paper", "reference"))
-    env_options: str = _f("", "the env's own options as KEY=VALUE[,KEY=VALUE], e.g. n_variations=50 (Meta-World); checked by envs.registry.parse_options")
+    env_variant: str = _f(
+        "paper", "paper (default) or reference: the env variant of REFERENCE.md", choices=("paper", "reference")
+    )
+    env_options: str = _f(
+        "",
+        "the env's own options as KEY=VALUE[,KEY=VALUE], e.g. n_variations=50 (Meta-World); checked by envs.registry.parse_options",
+    )
     # --- general (paper tables)
     discount: float = _f(0.99, "discount gamma", gt=0.0, le=1.0)
     gae_lambda: float = _f(0.98, "GAE lambda (reference code: 0.98)", ge=0.0, le=1.0)
-    batch_size: int = _f(4000, "env steps per update (per iteration x rollouts_per_iteration) = episodes x max episode length; a whole number of episodes per task", gt=0)
-    n_epochs: int = _f(600, "training iterations (garage's n_epochs); --total-steps sets it to total_steps // (batch_size * rollouts_per_iteration)", gt=0)
+    batch_size: int = _f(
+        4000,
+        "env steps per update (per iteration x rollouts_per_iteration) = episodes x max episode length; a whole number of episodes per task",
+        gt=0,
+    )
+    n_epochs: int = _f(
+        600,
+        "training iterations (garage's n_epochs); --total-steps sets it to total_steps // (batch_size * rollouts_per_iteration)",
+        gt=0,
+    )
     rollouts_per_iteration: int = _f(
         1,
         "paper batches collected by one rollout (GPU presets, <env>/<algo>/gpu: a GPU rollout is latency-bound): an iteration "
@@ -56,7 +74,10 @@ class Config:
     embedding_init_std: float = _f(0.1, "encoder initial std", gt=0.0)
     embedding_max_std: float = _f(0.2, "encoder max std (reference: the std is pinned here)", gt=0.0)
     embedding_min_std: float = _f(1e-6, "encoder min std (learnable std only)", gt=0.0)
-    learn_encoder_std: bool = _f(True, "learnable encoder std (paper; needed for the MI term); False pins it at embedding_max_std as the reference code")
+    learn_encoder_std: bool = _f(
+        True,
+        "learnable encoder std (paper; needed for the MI term); False pins it at embedding_max_std as the reference code",
+    )
     policy_init_std: float = _f(1.0, "policy initial std", gt=0.0)
     policy_max_std: float = _f(2.0, "policy max std", gt=0.0)
     policy_min_std: float = _f(1e-6, "policy min std", gt=0.0)
@@ -70,20 +91,38 @@ class Config:
         choices=("learned", "tanh"),
     )
     # --- objective
-    policy_latent: str = _f("mean", "latent fed to the policy in the PPO loss: mean (reference: encoder mean) or reparameterized (mu + std * the rollout's eps)", choices=("mean", "reparameterized"))
+    policy_latent: str = _f(
+        "mean",
+        "latent fed to the policy in the PPO loss: mean (reference: encoder mean) or reparameterized (mu + std * the rollout's eps)",
+        choices=("mean", "reparameterized"),
+    )
     lr_clip_range: float = _f(0.2, "PPO likelihood-ratio clip epsilon", gt=0.0, le=1.0)
     policy_ent_coeff: float = _f(1e-3, "policy entropy bonus in the augmented reward", ge=0.0)
     enc_ent_coeff: float = _f(1e-3, "encoder entropy bonus in the protagonist loss", ge=0.0)
-    inf_ent_coeff: float = _f(5e-2, "inference cross-entropy penalty in the augmented reward (the reference's inference_ce_coeff)", ge=0.0)
+    inf_ent_coeff: float = _f(
+        5e-2, "inference cross-entropy penalty in the augmented reward (the reference's inference_ce_coeff)", ge=0.0
+    )
     # --- ATE-PPO adversary
-    ad_mi_coeff: float = _f(1e-3, "alpha' on H(z) - H(z|task) in the adversary loss (the reference uses enc_ent_coeff's value)", ge=0.0)
+    ad_mi_coeff: float = _f(
+        1e-3, "alpha' on H(z) - H(z|task) in the adversary loss (the reference uses enc_ent_coeff's value)", ge=0.0
+    )
     adversary_steps: int = _f(1, "adversary updates (each opt_epochs epochs) per iteration", ge=0)
     protagonist_steps: int = _f(1, "protagonist updates (each opt_epochs epochs) per iteration", gt=0)
     mi_stop_gradient: bool = _f(False, "stop the MI term's gradient (reference code: True, so it has no effect)")
-    protagonist_old_policy: str = _f("post-adversary", "which policy is 'old' in the protagonist's ratio: post-adversary (paper) or rollout (reference)", choices=("post-adversary", "rollout"))
+    protagonist_old_policy: str = _f(
+        "post-adversary",
+        "which policy is 'old' in the protagonist's ratio: post-adversary (paper) or rollout (reference)",
+        choices=("post-adversary", "rollout"),
+    )
     clamp_log_ratio: bool = _f(False, "clamp log-ratio at log(1+eps) before the clip (reference code)")
-    adversary_trust_region: bool = _f(True, "adversary minimises E[max(rA, clip(r)A)], bounded in the clip range; False minimises the protagonist's min(...) as the reference code")
-    reference_mode: bool = _f(False, "reproduce the authors' code: sets mi_stop_gradient, pinned encoder std, rollout old policy, clamp_log_ratio, no adversary trust region, the tanh inference std and the reference env variant")
+    adversary_trust_region: bool = _f(
+        True,
+        "adversary minimises E[max(rA, clip(r)A)], bounded in the clip range; False minimises the protagonist's min(...) as the reference code",
+    )
+    reference_mode: bool = _f(
+        False,
+        "reproduce the authors' code: sets mi_stop_gradient, pinned encoder std, rollout old policy, clamp_log_ratio, no adversary trust region, the tanh inference std and the reference env variant",
+    )
     # --- optimisation
     opt_epochs: int = _f(10, "epochs over the batch per update (garage max_optimization_epochs)", gt=0)
     pr_batch_size: int = _f(64, "protagonist minibatch, in episodes", gt=0)
@@ -93,7 +132,9 @@ class Config:
     ad_lr: float = _f(1e-4, "adversary (encoder) Adam learning rate", gt=0.0)
     inf_lr: float = _f(1e-3, "inference network Adam learning rate", gt=0.0)
     # --- baseline
-    baseline: str = _f("linear", "linear (reference: ridge on [obs, task, latent] features) or mlp critic", choices=("linear", "mlp"))
+    baseline: str = _f(
+        "linear", "linear (reference: ridge on [obs, task, latent] features) or mlp critic", choices=("linear", "mlp")
+    )
     baseline_reg: float = _f(1e-5, "ridge coefficient of the linear baseline", gt=0.0)
     vf_hidden_sizes: tuple[int, ...] = _f((32, 32), "MLP critic hidden sizes")
     vf_lr: float = _f(1e-3, "MLP critic Adam learning rate", gt=0.0)
@@ -160,14 +201,20 @@ def _check_value(name: str, value: Any) -> None:
         raise ConfigError(f"{name}={value!r}: expected {_type_name(hint)}")
     if meta["choices"] is not None and value not in meta["choices"]:
         raise ConfigError(f"{name}={value!r}: expected one of {', '.join(meta['choices'])}")
-    for bound, test, word in (("gt", lambda v, b: v > b, ">"), ("ge", lambda v, b: v >= b, ">="), ("le", lambda v, b: v <= b, "<=")):
+    for bound, test, word in (
+        ("gt", lambda v, b: v > b, ">"),
+        ("ge", lambda v, b: v >= b, ">="),
+        ("le", lambda v, b: v <= b, "<="),
+    ):
         b = meta[bound]
         if b is not None and not test(value, b):
             raise ConfigError(f"{name}={value!r}: must be {word} {b}")
 
 
 def _type_name(hint) -> str:
-    return {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}.get(hint, "comma-separated positive integers, e.g. 32,16")
+    return {bool: "true or false", int: "an integer", float: "a finite number", str: "a string"}.get(
+        hint, "comma-separated positive integers, e.g. 32,16"
+    )
 
 
 @dataclass(frozen=True)
@@ -201,8 +248,12 @@ def validate(config: Config, n_tasks: int, episode_length: int) -> Derived:
     for lo, hi in (("embedding_min_std", "embedding_max_std"), ("policy_min_std", "policy_max_std")):
         if getattr(config, lo) > getattr(config, hi):
             raise ConfigError(f"{lo}={getattr(config, lo)}: must be <= {hi}={getattr(config, hi)}")
-    if config.learn_encoder_std and not (config.embedding_min_std <= config.embedding_init_std <= config.embedding_max_std):
-        raise ConfigError(f"embedding_init_std={config.embedding_init_std}: must lie in [embedding_min_std, embedding_max_std]")
+    if config.learn_encoder_std and not (
+        config.embedding_min_std <= config.embedding_init_std <= config.embedding_max_std
+    ):
+        raise ConfigError(
+            f"embedding_init_std={config.embedding_init_std}: must lie in [embedding_min_std, embedding_max_std]"
+        )
     return Derived(n_tasks, episode_length, n_episodes, n_episodes // n_tasks, config.rollouts_per_iteration)
 
 
@@ -235,16 +286,33 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
     "pointmass": {
         "common": dict(batch_size=4000, n_epochs=600, policy_ent_coeff=1e-3, enc_ent_coeff=1e-3, inf_ent_coeff=5e-2),
         "te-ppo": dict(latent_length=2, pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
-        "ate-ppo": dict(latent_length=4, pr_batch_size=64, ad_batch_size=64, inf_batch_size=64, pr_lr=1e-3, ad_lr=1e-4, inf_lr=1e-3),
+        "ate-ppo": dict(
+            latent_length=4, pr_batch_size=64, ad_batch_size=64, inf_batch_size=64, pr_lr=1e-3, ad_lr=1e-4, inf_lr=1e-3
+        ),
     },
     "navigation": {
-        "common": dict(batch_size=3000, n_epochs=400, latent_length=4, policy_ent_coeff=1e-3, enc_ent_coeff=1e-3, inf_ent_coeff=5e-2),
+        "common": dict(
+            batch_size=3000,
+            n_epochs=400,
+            latent_length=4,
+            policy_ent_coeff=1e-3,
+            enc_ent_coeff=1e-3,
+            inf_ent_coeff=5e-2,
+        ),
         "te-ppo": dict(pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
         "ate-ppo": dict(pr_batch_size=64, ad_batch_size=32, inf_batch_size=64, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
     },
     "mt5": {
-        "common": dict(batch_size=25000, n_epochs=1000, latent_length=4, policy_ent_coeff=2e-2, enc_ent_coeff=2e-2, inf_ent_coeff=5e-2,
-                       policy_min_std=0.5, policy_max_std=1.5),
+        "common": dict(
+            batch_size=25000,
+            n_epochs=1000,
+            latent_length=4,
+            policy_ent_coeff=2e-2,
+            enc_ent_coeff=2e-2,
+            inf_ent_coeff=5e-2,
+            policy_min_std=0.5,
+            policy_max_std=1.5,
+        ),
         "te-ppo": dict(pr_batch_size=256, inf_batch_size=256, pr_lr=1e-3, inf_lr=1e-3),
         "ate-ppo": dict(pr_batch_size=256, ad_batch_size=256, inf_batch_size=256, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
     },
@@ -285,7 +353,9 @@ def preset(name: str) -> Config:
     algo, _, variant = rest.partition("/")
     table_name = _table_name(env)
     if table_name is None or algo not in ALGOS or variant not in ("", GPU_SUFFIX):
-        raise ConfigError(f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>[/gpu])")
+        raise ConfigError(
+            f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>[/gpu])"
+        )
     table = _TABLES[table_name]
     values = {**table["common"], **table[algo]}
     # the adversary's alpha' defaults to the encoder entropy coefficient, as in the reference

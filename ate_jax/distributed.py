@@ -11,6 +11,7 @@ devices), every process runs the same host loop on the same (seed-derived) initi
 come back to each host with `to_host` (a collective where an array is not fully addressable), and
 only process 0 writes files (`is_writer`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,10 +25,16 @@ NUM_PROCESSES_ENV, PROCESS_ID_ENV = "JAX_NUM_PROCESSES", "JAX_PROCESS_ID"
 
 
 def add_distributed_args(parser: argparse.ArgumentParser) -> None:
-    g = parser.add_argument_group("several hosts (jax.distributed; all three flags, or JAX_COORDINATOR_ADDRESS with JAX_NUM_PROCESSES and JAX_PROCESS_ID)")
-    g.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="address of process 0's coordinator service")
+    g = parser.add_argument_group(
+        "several hosts (jax.distributed; all three flags, or JAX_COORDINATOR_ADDRESS with JAX_NUM_PROCESSES and JAX_PROCESS_ID)"
+    )
+    g.add_argument(
+        "--coordinator", default=None, metavar="HOST:PORT", help="address of process 0's coordinator service"
+    )
     g.add_argument("--num-processes", type=int, default=None, metavar="N", help="processes in the job (one per host)")
-    g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process's index, 0..N-1 (0 writes the files)")
+    g.add_argument(
+        "--process-id", type=int, default=None, metavar="I", help="this process's index, 0..N-1 (0 writes the files)"
+    )
 
 
 def _check_address(text: str, source: str) -> str | None:
@@ -46,8 +53,16 @@ def distributed_settings(args: argparse.Namespace, environ=None) -> tuple[dict |
     if any(v is not None for v in given.values()):
         missing = [k for k, v in given.items() if v is None]
         if missing:
-            return None, f"{', '.join(k for k, v in given.items() if v is not None)} also needs {', '.join(missing)} (give all three or none)"
-        address, n, i, source = args.coordinator, args.num_processes, args.process_id, ("--coordinator", "--num-processes", "--process-id")
+            return (
+                None,
+                f"{', '.join(k for k, v in given.items() if v is not None)} also needs {', '.join(missing)} (give all three or none)",
+            )
+        address, n, i, source = (
+            args.coordinator,
+            args.num_processes,
+            args.process_id,
+            ("--coordinator", "--num-processes", "--process-id"),
+        )
     elif environ.get(COORDINATOR_ENV):
         source = (COORDINATOR_ENV, NUM_PROCESSES_ENV, PROCESS_ID_ENV)
         address = environ[COORDINATOR_ENV]
@@ -157,7 +172,9 @@ def place(tree: Any, sharding) -> Any:
     if jax.process_count() == 1:
         return jax.device_put(tree, sharding)
     host = to_host(tree)
-    return jax.tree.map(lambda x: jax.make_array_from_callback(np.shape(x), sharding, lambda index: np.asarray(x)[index]), host)
+    return jax.tree.map(
+        lambda x: jax.make_array_from_callback(np.shape(x), sharding, lambda index: np.asarray(x)[index]), host
+    )
 
 
 def to_host(tree: Any) -> Any:

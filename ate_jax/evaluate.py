@@ -2,6 +2,7 @@
 
 `summarise_episodes` also summarises episodes run elsewhere (a host-side simulator, one env at a time).
 """
+
 from __future__ import annotations
 
 import functools
@@ -27,7 +28,9 @@ class EvalResult:
 
 def summarise(batch: Batch, n_tasks: int) -> EvalResult:
     per_task = lambda x: x.reshape(n_tasks, -1)
-    return summarise_episodes(per_task(batch.rewards.sum(axis=1)), per_task(batch.success.any(axis=1)), per_task(batch.valid.sum(axis=1)))
+    return summarise_episodes(
+        per_task(batch.rewards.sum(axis=1)), per_task(batch.success.any(axis=1)), per_task(batch.valid.sum(axis=1))
+    )
 
 
 def summarise_episodes(returns, success, lengths) -> EvalResult:
@@ -40,7 +43,9 @@ def summarise_episodes(returns, success, lengths) -> EvalResult:
     )
 
 
-def evaluation_rollout(networks: Networks, batched: BatchPart, params: Params, key: jax.Array, deterministic, members: bool = False) -> Batch:
+def evaluation_rollout(
+    networks: Networks, batched: BatchPart, params: Params, key: jax.Array, deterministic, members: bool = False
+) -> Batch:
     """One episode per slot of `batched` (a composed batch, or one of its parts); deterministic (a
     bool, may be traced: one compile serves both modes): encoder mean and policy mean action;
     otherwise latent and actions are sampled as in training. `members`: as `rollout`'s (a leading
@@ -79,9 +84,14 @@ def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, membe
 
     def evaluate(params: Params, key: jax.Array, deterministic) -> tuple[EvalResult, Batch]:
         args = (params, key, jnp.asarray(deterministic))  # compiled programs take arrays, not Python bools
-        signature = tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in jax.tree.leaves(args)), jax.tree.structure(args)
+        signature = (
+            tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in jax.tree.leaves(args)),
+            jax.tree.structure(args),
+        )
         if signature not in compiled:
-            compiled[signature], _ = compile_in_order([(str(i), lambda done, r=r: r.lower(*args)) for i, r in enumerate(rollouts)])
+            compiled[signature], _ = compile_in_order(
+                [(str(i), lambda done, r=r: r.lower(*args)) for i, r in enumerate(rollouts)]
+            )
         batch = concatenate([program(*args) for program in compiled[signature]], axis=int(members))
         return summary(batch, env.tasks.n_tasks), batch
 

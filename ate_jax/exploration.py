@@ -3,6 +3,7 @@
 Per task: how close the episodes came to their own goal, and how much of the arena they covered.
 First discovery (the first iteration with a success) is read from the logged per-task success.
 """
+
 from __future__ import annotations
 
 import jax
@@ -36,7 +37,9 @@ def visited_cells(env: PlanarGoals, obs: jax.Array, valid: jax.Array) -> jax.Arr
     return hits[:, :-1]
 
 
-def exploration_metrics(env, obs: jax.Array, valid: jax.Array, task_id: jax.Array, n_tasks: int) -> dict[str, jax.Array]:
+def exploration_metrics(
+    env, obs: jax.Array, valid: jax.Array, task_id: jax.Array, n_tasks: int
+) -> dict[str, jax.Array]:
     """Per task [K]: mean closest distance to the goal and the fraction of arena cells this batch visited.
     Empty for an env that is not planar (Meta-World), so its metrics keep their shape."""
     if not isinstance(env, PlanarGoals):

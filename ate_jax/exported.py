@@ -16,6 +16,7 @@ config names it. Programs go in and out as flat leaf lists (their tree structure
 output's is pickled beside the module and read back by an unpickler that admits only pytree node
 classes). An entry that cannot be read is traced again and rewritten.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -37,7 +38,12 @@ import numpy as np
 FORMAT = 1
 _PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "metaworld", "flax", "optax", "numpy")
 # jax settings that change what a trace produces
-_JAX_SETTINGS = ("jax_enable_x64", "jax_default_matmul_precision", "jax_threefry_partitionable", "jax_default_prng_impl")
+_JAX_SETTINGS = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_threefry_partitionable",
+    "jax_default_prng_impl",
+)
 _SOURCE_PACKAGES = ("ate_jax", "envs")
 # how long `ProgramExports.export_apart` waits for its workers: an MT5 part traces in 10-14 s on the H100 host and in
 # 42-46 s with four at once on two CPU cores (docs/benchmarks.md)
@@ -99,7 +105,10 @@ class _TreeUnpickler(pickle.Unpickler):
 
 
 def _abstract(leaves) -> list[jax.ShapeDtypeStruct]:
-    return [jax.ShapeDtypeStruct(np.shape(x), jax.dtypes.result_type(x), weak_type=bool(getattr(x, "weak_type", False))) for x in leaves]
+    return [
+        jax.ShapeDtypeStruct(np.shape(x), jax.dtypes.result_type(x), weak_type=bool(getattr(x, "weak_type", False)))
+        for x in leaves
+    ]
 
 
 @dataclasses.dataclass
@@ -152,7 +161,9 @@ class ProgramExports:
         self.folder = Path(folder)
         self.environment = environment()
         self.source = source_digest()
-        self.hits: list[str] = []  # names of the programs loaded rather than traced, in order (those traced apart aside)
+        self.hits: list[
+            str
+        ] = []  # names of the programs loaded rather than traced, in order (those traced apart aside)
         self.traced_apart: set[str] = set()  # names of the programs `export_apart` traced
         self._apart_unread: set[Path] = set()  # their entries not lowered yet: the first lowering of each is no hit
         self.failures: dict[str, str] = {}  # programs that could not be exported: why
@@ -162,7 +173,10 @@ class ProgramExports:
         identity = {
             "name": name,
             "config": config,
-            "constants": {k: [str(v.dtype), list(v.shape), hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest()] for k, v in sorted(constants.items())},
+            "constants": {
+                k: [str(v.dtype), list(v.shape), hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest()]
+                for k, v in sorted(constants.items())
+            },
             "in_tree": str(tree),
             "in_avals": [[list(a.shape), str(a.dtype), a.weak_type] for a in _abstract(leaves)],
             "environment": self.environment,
@@ -172,9 +186,14 @@ class ProgramExports:
 
     def path(self, name: str, args: tuple, config: dict, constants: dict[str, np.ndarray] | None = None) -> Path:
         """Where the entry of `name` with these inputs, config and constants is kept."""
-        return self.folder / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}-{self.key(name, config, constants or {}, args)}.exported"
+        return (
+            self.folder
+            / f"{re.sub(r'[^A-Za-z0-9_.-]', '_', name)}-{self.key(name, config, constants or {}, args)}.exported"
+        )
 
-    def lower(self, name: str, program: Callable, args: tuple, config: dict, constants: dict[str, np.ndarray] | None = None):
+    def lower(
+        self, name: str, program: Callable, args: tuple, config: dict, constants: dict[str, np.ndarray] | None = None
+    ):
         """`program(*args)` (a jitted function; args: arrays or ShapeDtypeStructs) lowered from its
         exported module: read from the folder under its key, else traced, exported and written there.
         A program jax cannot export (a custom call it does not vouch for) is lowered as it is."""
@@ -186,7 +205,9 @@ class ProgramExports:
                 entry = self._export(program, in_tree, leaves)
             except Exception as e:  # noqa: BLE001 - whatever stops the export, the plain lowering still serves
                 self.failures[name] = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
-                warnings.warn(f"ate_jax.exported: {name} not exported ({self.failures[name]}); it is traced in every process")
+                warnings.warn(
+                    f"ate_jax.exported: {name} not exported ({self.failures[name]}); it is traced in every process"
+                )
                 return program.lower(*args)
             self._write(path, entry)
         elif path in self._apart_unread:
@@ -196,7 +217,9 @@ class ProgramExports:
         exported, out_tree = entry
         return FlatLowered(jax.jit(exported.call).lower(*leaves), out_tree)
 
-    def export_apart(self, jobs: list[ApartJob], processes: int, timeout_s: float = APART_TIMEOUT_S) -> dict[str, float]:
+    def export_apart(
+        self, jobs: list[ApartJob], processes: int, timeout_s: float = APART_TIMEOUT_S
+    ) -> dict[str, float]:
         """Traces and writes at once, in up to `processes` spawned worker processes, the entries of `jobs`
         the folder lacks, so that `lower` then finds them. Tracing holds the GIL, so threads would trace
         one program at a time; processes trace one each. Returns each traced program's seconds in its
@@ -209,24 +232,36 @@ class ProgramExports:
             return {}
         import multiprocessing
 
-        settings = {name: getattr(jax.config, name) for name in (*_JAX_SETTINGS, "jax_platforms") if getattr(jax.config, name, None) is not None}
+        settings = {
+            name: getattr(jax.config, name)
+            for name in (*_JAX_SETTINGS, "jax_platforms")
+            if getattr(jax.config, name, None) is not None
+        }
         seconds = {}
         deadline = time.monotonic() + timeout_s
         context = multiprocessing.get_context("spawn")  # jax's threads make a fork unsafe
-        with context.Pool(min(processes, len(todo)), _init_worker, (settings,)) as pool:  # leaving it terminates the workers
+        with context.Pool(
+            min(processes, len(todo)), _init_worker, (settings,)
+        ) as pool:  # leaving it terminates the workers
             results, paths = {}, {job.name: path for job, path in todo}
             for job, path in todo:
                 leaves, in_tree = jax.tree.flatten(job.args)
-                results[job.name] = pool.apply_async(_export_in_worker, (job.build, in_tree, _abstract(leaves), str(path)))
+                results[job.name] = pool.apply_async(
+                    _export_in_worker, (job.build, in_tree, _abstract(leaves), str(path))
+                )
             for name, result in results.items():
                 try:
                     seconds[name] = result.get(max(0.0, deadline - time.monotonic()))
                     self.traced_apart.add(name)
                     self._apart_unread.add(paths[name])
                 except multiprocessing.TimeoutError:
-                    warnings.warn(f"ate_jax.exported: {name} not traced apart (no result in {timeout_s:.0f} s); traced here")
+                    warnings.warn(
+                        f"ate_jax.exported: {name} not traced apart (no result in {timeout_s:.0f} s); traced here"
+                    )
                 except Exception as e:  # noqa: BLE001 - lower traces it here instead
-                    warnings.warn(f"ate_jax.exported: {name} not traced apart ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); traced here")
+                    warnings.warn(
+                        f"ate_jax.exported: {name} not traced apart ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); traced here"
+                    )
         return seconds
 
     @staticmethod

@@ -1,4 +1,5 @@
 """Metric sinks (CSV, TensorBoard) and progress lines, fed between jitted chunks."""
+
 from __future__ import annotations
 
 import csv
@@ -88,8 +89,12 @@ class TensorBoardSink:
         if self._writer is None:
             return
         for row in rows:
-            values = [self._summary.Value(tag=k, simple_value=v) for k, v in row.items() if k != step_key and math.isfinite(v)]
-            self._writer.add_event(self._event(wall_time=time.time(), step=int(row[step_key]), summary=self._summary(value=values)))
+            values = [
+                self._summary.Value(tag=k, simple_value=v) for k, v in row.items() if k != step_key and math.isfinite(v)
+            ]
+            self._writer.add_event(
+                self._event(wall_time=time.time(), step=int(row[step_key]), summary=self._summary(value=values))
+            )
         self._writer.flush()
 
     def close(self) -> None:

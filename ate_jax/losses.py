@@ -2,6 +2,7 @@
 
 Each returns (loss, metrics) where metrics is a typed pytree.
 """
+
 from __future__ import annotations
 
 import math
@@ -9,7 +10,6 @@ import math
 import jax
 import jax.numpy as jnp
 from flax import struct
-
 
 MAX_LOG_RATIO = 20.0
 
@@ -93,7 +93,9 @@ def task_latent_mutual_information(mean: jax.Array, log_std: jax.Array) -> jax.A
     when they are far apart, deterministic and differentiable.
     """
     k = mean.shape[0]
-    pair = jax.vmap(lambda ma, sa: jax.vmap(lambda mb, sb: _bhattacharyya(ma, sa, mb, sb))(mean, log_std))(mean, log_std)
+    pair = jax.vmap(lambda ma, sa: jax.vmap(lambda mb, sb: _bhattacharyya(ma, sa, mb, sb))(mean, log_std))(
+        mean, log_std
+    )
     return -jnp.mean(jax.nn.logsumexp(-pair, axis=1) - math.log(k))
 
 

@@ -4,6 +4,7 @@ Each Gaussian MLP is one tanh trunk whose last layer outputs mean and log-std
 together (garage's `std_share_network=True`); the log-std bias starts at
 log(init_std) and the log-std is clipped to [log(min_std), log(max_std)].
 """
+
 from __future__ import annotations
 
 import math
@@ -156,7 +157,12 @@ def make_networks(config: Config, n_tasks: int, obs_size: int, action_size: int)
         activation=act,
     )
     policy = GaussianMLP(
-        config.pol_hidden_sizes, action_size, config.policy_init_std, config.policy_min_std, config.policy_max_std, activation=act
+        config.pol_hidden_sizes,
+        action_size,
+        config.policy_init_std,
+        config.policy_min_std,
+        config.policy_max_std,
+        activation=act,
     )
     inference = GaussianMLP(
         config.inf_hidden_sizes,
@@ -168,4 +174,6 @@ def make_networks(config: Config, n_tasks: int, obs_size: int, action_size: int)
         std_mode=config.inference_std,
         activation=act,
     )
-    return Networks(encoder, policy, inference, n_tasks, obs_size, action_size, config.latent_length, config.inference_window)
+    return Networks(
+        encoder, policy, inference, n_tasks, obs_size, action_size, config.latent_length, config.inference_window
+    )

@@ -1,4 +1,5 @@
 """Matplotlib figures written into run folders."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -47,7 +48,9 @@ def learning_curves_band(curves: dict[str, dict[str, np.ndarray]], path: Path, t
     _save_curves(fig, ax_ret, ax_succ, title, path)
 
 
-def trajectories(panels: dict[str, dict], goals: np.ndarray, goal_radius: float, task_names, path: Path, title: str) -> None:
+def trajectories(
+    panels: dict[str, dict], goals: np.ndarray, goal_radius: float, task_names, path: Path, title: str
+) -> None:
     """The paper's trajectory plot: per panel (algo) the x-y paths of each task's rollouts, goals as circles.
 
     panels: label -> {"obs": [E, T, O], "valid": [E, T], "task_id": [E]}.
@@ -94,7 +97,9 @@ def importance_bars(importance: dict[str, np.ndarray], path: Path, title: str) -
     for n, (label, values) in enumerate(importance.items()):
         values = np.atleast_2d(values)
         x = np.arange(values.shape[1]) + n * width
-        ax.bar(x, values.mean(axis=0), width, yerr=values.std(axis=0), capsize=3, label=f"{label} ({len(values)} seeds)")
+        ax.bar(
+            x, values.mean(axis=0), width, yerr=values.std(axis=0), capsize=3, label=f"{label} ({len(values)} seeds)"
+        )
     d = max(np.atleast_2d(v).shape[1] for v in importance.values())
     ax.set_xticks(np.arange(d) + width * (len(importance) - 1) / 2, [f"z{i + 1}" for i in range(d)])
     ax.set(ylabel="normalised importance", title=title)
@@ -104,7 +109,9 @@ def importance_bars(importance: dict[str, np.ndarray], path: Path, title: str) -
     plt.close(fig)
 
 
-def perturbation_grid(obs: np.ndarray, valid: np.ndarray, task_id: np.ndarray, alphas, task_names, path: Path, title: str) -> None:
+def perturbation_grid(
+    obs: np.ndarray, valid: np.ndarray, task_id: np.ndarray, alphas, task_names, path: Path, title: str
+) -> None:
     """Input perturbation: rows = latents, columns = tasks; lines = alpha (obs dims 0, 1 as x, y)."""
     d, a = obs.shape[:2]
     k = len(task_names)
@@ -116,7 +123,13 @@ def perturbation_grid(obs: np.ndarray, valid: np.ndarray, task_id: np.ndarray, a
             for ai in range(a):
                 for e in np.flatnonzero(task_id == j):
                     n = int(valid[i, ai, e].sum())
-                    ax.plot(obs[i, ai, e, :n, 0], obs[i, ai, e, :n, 1], lw=0.8, color=cmap(ai / max(a - 1, 1)), label=f"{alphas[ai]:+g}" if e == np.flatnonzero(task_id == j)[0] else None)
+                    ax.plot(
+                        obs[i, ai, e, :n, 0],
+                        obs[i, ai, e, :n, 1],
+                        lw=0.8,
+                        color=cmap(ai / max(a - 1, 1)),
+                        label=f"{alphas[ai]:+g}" if e == np.flatnonzero(task_id == j)[0] else None,
+                    )
             ax.set(title=f"z{i + 1}, {task_names[j]}", aspect="equal")
             ax.tick_params(labelsize=6)
     axes[0][-1].legend(title="alpha", fontsize=6)

@@ -17,6 +17,7 @@ devices (`Trainer.env_sharding`), else fused.
 With `exports` (`ate_jax.exported.ProgramExports`), the split programs are lowered from modules
 exported by an earlier process with the same key, so a resume skips tracing them.
 """
+
 from __future__ import annotations
 
 import concurrent.futures
@@ -41,7 +42,9 @@ def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
         raise ValueError(f"programs={programs!r}: expected one of {', '.join(PROGRAMS)}")
     split_possible = trainer.env_sharding is None
     if programs == "split" and not split_possible:
-        raise ValueError("programs=split: the env axis is sharded over devices (train on several devices without --no-shard); use programs=fused")
+        raise ValueError(
+            "programs=split: the env axis is sharded over devices (train on several devices without --no-shard); use programs=fused"
+        )
     if programs == "auto":
         return "split" if split_possible and len(trainer.env.parts) > 1 else "fused"
     return programs
@@ -114,13 +117,23 @@ class ChunkRunner:
     otherwise the first call compiles. The fused program is called through jit unless compiled ahead, so
     a state whose sharding moved between chunks is placed again rather than refused."""
 
-    def __init__(self, trainer: Trainer, programs: str = "auto", members: bool = False, adversary_on: jax.Array | None = None,
-                 exports: ProgramExports | None = None, trace_workers: int | None = None):
+    def __init__(
+        self,
+        trainer: Trainer,
+        programs: str = "auto",
+        members: bool = False,
+        adversary_on: jax.Array | None = None,
+        exports: ProgramExports | None = None,
+        trace_workers: int | None = None,
+    ):
         self.program = resolve_programs(trainer, programs)
         self._trainer, self._members = trainer, members
         # what the exported programs' keys hold besides their inputs (ate_jax.exported)
         self._exports = exports
-        self._identity = (to_dict(trainer.config), {} if adversary_on is None else {"adversary_on": np.asarray(adversary_on)})
+        self._identity = (
+            to_dict(trainer.config),
+            {} if adversary_on is None else {"adversary_on": np.asarray(adversary_on)},
+        )
         self.compile_seconds: dict[str, dict[str, float]] = {}  # split: filled by compile
         self.loaded: list[str] = []  # split with exports: the programs compile lowered from exported traces
         # split with exports: the parts traced in worker processes (`trace_processes(parts, trace_workers)` of
@@ -129,13 +142,20 @@ class ChunkRunner:
         self.traced_apart: dict[str, float] = {}
         self.apart_s = 0.0
         if self.program == "fused":
-            self._run = jax.jit(lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s), static_argnums=1)
+            self._run = jax.jit(
+                lambda s, n: _per_member(lambda x, on: trainer.run(x, n, on), members, adversary_on)(s),
+                static_argnums=1,
+            )
             self._fused: dict[int, Callable] = {}
         else:
             parts = trainer.env.parts
             # members: the env steps every member's envs as one batch (Trainer.collect), not vmapped
             self._collect = [collect_program(trainer, i, members) for i in range(len(parts))]
-            self._update = jax.jit(_per_member(lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on))
+            self._update = jax.jit(
+                _per_member(
+                    lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on
+                )
+            )
             self._split: tuple[list[Callable], Callable] | None = None
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
 
@@ -148,16 +168,23 @@ class ChunkRunner:
             return
         if self._split is not None:
             return
-        if not _on_one_device(state):  # members spread over devices: jit places the rollouts' outputs; compiles serially
+        if not _on_one_device(
+            state
+        ):  # members spread over devices: jit places the rollouts' outputs; compiles serially
             self._split = (self._collect, self._update)
             return
         names = [f"collect-{i}-{label}" for i, label in enumerate(self.part_labels)]
         if self._exports is not None:
             self._trace_apart(names, state)
         lower = self._lower if self._exports is not None else lambda name, program, *args: program.lower(*args)
-        lowerings = [(label, lambda done, c=c, name=name: lower(name, c, state)) for label, c, name in zip(self.part_labels, self._collect, names)]
+        lowerings = [
+            (label, lambda done, c=c, name=name: lower(name, c, state))
+            for label, c, name in zip(self.part_labels, self._collect, names)
+        ]
         # the update is lowered from the parts' output shapes (it would trace them again from the state)
-        lowerings.append(("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done])))
+        lowerings.append(
+            ("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done]))
+        )
         loaded_before = len(self._exports.hits) if self._exports is not None else 0
         compiled, self.compile_seconds = compile_in_order(lowerings)
         self.loaded = self._exports.hits[loaded_before:] if self._exports is not None else []
@@ -176,8 +203,14 @@ class ChunkRunner:
             return None
         trace_s = sum(t["trace_s"] for t in self.compile_seconds.values())
         loaded = f", {len(self.loaded)} loaded from exported traces" if self._exports is not None else ""
-        apart = f", {len(self.traced_apart)} traced in worker processes in {self.apart_s:.1f} s" if self.traced_apart else ""
-        return f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded}{apart})"
+        apart = (
+            f", {len(self.traced_apart)} traced in worker processes in {self.apart_s:.1f} s"
+            if self.traced_apart
+            else ""
+        )
+        return (
+            f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded}{apart})"
+        )
 
     def _export_name(self, name: str) -> str:
         return f"{name}{'-members' if self._members else ''}"
@@ -194,8 +227,16 @@ class ChunkRunner:
         if processes == 0:
             return
         config, constants = self._identity
-        jobs = [ApartJob(self._export_name(name), functools.partial(collect_program, self._trainer, i, self._members), (state,), config, constants)
-                for i, name in enumerate(names)]
+        jobs = [
+            ApartJob(
+                self._export_name(name),
+                functools.partial(collect_program, self._trainer, i, self._members),
+                (state,),
+                config,
+                constants,
+            )
+            for i, name in enumerate(names)
+        ]
         t0 = time.perf_counter()
         self.traced_apart = self._exports.export_apart(jobs, processes)
         self.apart_s = time.perf_counter() - t0 if self.traced_apart else 0.0

@@ -4,6 +4,7 @@ Every iteration resets all n_tasks * episodes_per_task envs and runs
 max_episode_steps steps; steps after an episode's end are masked by `valid`
 (garage's padded paths). The latent is sampled once per episode.
 """
+
 from __future__ import annotations
 
 import jax
@@ -92,9 +93,17 @@ def rollout(
     per_member = (lambda f, in_axes=0: jax.vmap(f, in_axes=in_axes)) if members else (lambda f, in_axes=0: f)
     # [M, E, ..] <-> [M * E, ..] between the policy's view (per member) and the env's (one batch); no -1:
     # MJX has empty leaves
-    flat = (lambda t: jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), t)) if members else (lambda t: t)
+    flat = (
+        (lambda t: jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), t))
+        if members
+        else (lambda t: t)
+    )
     m = key.shape[0]  # members, where members
-    unflat = (lambda t: jax.tree.map(lambda x: x.reshape((m, x.shape[0] // m) + x.shape[1:]), t)) if members else (lambda t: t)
+    unflat = (
+        (lambda t: jax.tree.map(lambda x: x.reshape((m, x.shape[0] // m) + x.shape[1:]), t))
+        if members
+        else (lambda t: t)
+    )
     k_reset, k_latent, k_steps = per_member(lambda k: tuple(jax.random.split(k, 3)))(key)
     state = constrain(_depending_on(flat(per_member(env.reset)(k_reset)), k_reset), sharding)
     embedding = per_member(networks.embed, (0, None))(params.encoder, env.task_ids)
@@ -112,9 +121,13 @@ def rollout(
     def step(state, step_key):
         obs = unflat(state.obs)
         dist = per_member(networks.act)(params.policy, obs, latent)
-        action = dist.mean + dist.std * per_member(normal)(step_key, dist.mean) * jnp.asarray(sample_action, dist.mean.dtype)
+        action = dist.mean + dist.std * per_member(normal)(step_key, dist.mean) * jnp.asarray(
+            sample_action, dist.mean.dtype
+        )
         next_state = constrain(env.step(state, flat(action)), sharding)
-        out = _StepOut(obs, action, *unflat((next_state.reward, next_state.terminated, next_state.truncated, next_state.success)))
+        out = _StepOut(
+            obs, action, *unflat((next_state.reward, next_state.terminated, next_state.truncated, next_state.success))
+        )
         return next_state, out
 
     keys = per_member(lambda k: jax.random.split(k, env.max_episode_steps))(k_steps)

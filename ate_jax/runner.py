@@ -1,4 +1,5 @@
 """The host loop: jitted chunks of iterations, with metrics, progress and checkpoints between them."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -65,7 +66,9 @@ class LoopEnd:
     stopped: str | None  # None: finished; "time limit" / "SIGINT" / "SIGTERM": resumable; "non-finite": failed
 
 
-def train_in_chunks(run_chunk, state, start: int, n_epochs: int, log_every: int, every: int, on_chunk, save, stop: StopControl | None) -> LoopEnd:
+def train_in_chunks(
+    run_chunk, state, start: int, n_epochs: int, log_every: int, every: int, on_chunk, save, stop: StopControl | None
+) -> LoopEnd:
     """The host loop shared by single runs and sweeps: jitted chunks of `log_every` iterations from `start`.
 
     `on_chunk(host metrics, done before the chunk)` writes the rows and returns True when the
@@ -98,7 +101,11 @@ FINITE_WORDS = {"rollout": "from the env", "loss": "loss", "grad": "gradient", "
 
 def non_finite_quantities(row: dict[str, float]) -> list[str]:
     """Names of the quantities flagged non-finite in a metric row, cause first: 'reward from the env', ..., 'policy parameters'."""
-    flagged = [key.split("/")[1:] for key, value in row.items() if key.startswith("finite/") and key.count("/") == 2 and not value]
+    flagged = [
+        key.split("/")[1:]
+        for key, value in row.items()
+        if key.startswith("finite/") and key.count("/") == 2 and not value
+    ]
     order = list(FINITE_WORDS)
     flagged.sort(key=lambda parts: order.index(parts[0]) if parts[0] in order else len(order))
     return [f"{name} {FINITE_WORDS.get(group, group)}" for group, name in flagged]
@@ -113,7 +120,9 @@ def first_non_finite(rows: list[dict[str, float]]) -> tuple[int, str] | None:
     return None
 
 
-def resume_rows(out: Path, like: TrainState, expect: dict, step: int | None = None) -> tuple[TrainState, list[dict[str, float]]]:
+def resume_rows(
+    out: Path, like: TrainState, expect: dict, step: int | None = None
+) -> tuple[TrainState, list[dict[str, float]]]:
     """The checkpoint of run folder `out` at `step` (default the latest) and its metric rows; metrics.csv rewritten to match."""
     state, meta = checkpoint.restore(out / "checkpoints", like, expect, step)
     rows = checkpoint.restore_rows(out / "checkpoints", meta)
@@ -185,7 +194,9 @@ def run_training(
     if note:
         print(note, flush=True)
     try:
-        end = train_in_chunks(run, state, len(rows), c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
+        end = train_in_chunks(
+            run, state, len(rows), c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop
+        )
     finally:
         csv_sink.close()
         tb_sink.close()
@@ -193,7 +204,9 @@ def run_training(
     stopped = failure[0] if end.stopped == "non-finite" else end.stopped
     if distributed.is_writer():
         plots.learning_curve(rows, names, out / "learning_curve.png", f"{c.env} {c.algo} seed {seed}")
-    params = distributed.to_host(end.state.params) if jax.process_count() > 1 else end.state.params  # each host evaluates on its own devices
+    params = (
+        distributed.to_host(end.state.params) if jax.process_count() > 1 else end.state.params
+    )  # each host evaluates on its own devices
     evaluation = evaluate_policy(trainer, params, k_eval) if end.stopped is None else None
     return write_summary(out, c, seed, rows, wall_s, stopped, evaluation, {"status": run_status(end.stopped)})
 
@@ -227,7 +240,13 @@ def seed_keys(seed: int) -> tuple[jax.Array, jax.Array]:
 
 def write_run_config(out: Path, trainer: Trainer, meta: dict, extra: dict | None = None) -> None:
     names = trainer.base_env.tasks.names
-    info = {**meta, "derived": dataclasses.asdict(trainer.derived), "tasks": list(names), "jax": jax.__version__, "backend": jax.default_backend()}
+    info = {
+        **meta,
+        "derived": dataclasses.asdict(trainer.derived),
+        "tasks": list(names),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+    }
     if jax.process_count() > 1:
         info["processes"] = jax.process_count()
     if not distributed.is_writer():
@@ -250,7 +269,16 @@ def metric_rows(metrics, names, done: int, wall_s: float) -> list[dict[str, floa
     return rows
 
 
-def write_summary(out: Path, c, seed: int, rows: list[dict], wall_s: float, stopped: str | None, evaluation: dict | None, extra: dict | None = None) -> dict:
+def write_summary(
+    out: Path,
+    c,
+    seed: int,
+    rows: list[dict],
+    wall_s: float,
+    stopped: str | None,
+    evaluation: dict | None,
+    extra: dict | None = None,
+) -> dict:
     summary = {
         "run_dir": str(out),
         "env": c.env,
@@ -259,7 +287,11 @@ def write_summary(out: Path, c, seed: int, rows: list[dict], wall_s: float, stop
         "iterations": int(rows[-1]["iteration"]) if rows else 0,
         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
         "wall_s": wall_s,
-        "machine": {"backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind), "host": platform.node()},
+        "machine": {
+            "backend": jax.default_backend(),
+            "device": str(jax.devices()[0].device_kind),
+            "host": platform.node(),
+        },
         "stopped": stopped,
         "train_return_mean": rows[-1]["train_return/mean"] if rows else None,
         "train_success_mean": rows[-1]["train_success/mean"] if rows else None,

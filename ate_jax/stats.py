@@ -4,6 +4,7 @@ Seeds are the unit of replication: a per-seed figure (a return, a success rate) 
 Welch's t-test compares per-seed means; Fisher's exact test compares pooled success counts (episodes
 as samples, which ignores the seed-to-seed spread: read it beside Welch's, never alone).
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass

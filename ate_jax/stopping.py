@@ -7,6 +7,7 @@ after the current chunk and checkpoint; a second one exits the process at
 once. Orbax writes each checkpoint to a temporary folder and renames it when
 complete, so exiting mid-save leaves the last complete checkpoint intact.
 """
+
 from __future__ import annotations
 
 import os
@@ -73,7 +74,11 @@ def run_interruptible(fn: Callable[[], T], stop: StopControl, poll_s: float = 0.
         name = signal.Signals(signum).name
         if stop.signum is None:
             stop.request(signum)
-            print(f"{name}: finishing the current chunk, then a checkpoint (send it again to exit at once)", file=sys.stderr, flush=True)
+            print(
+                f"{name}: finishing the current chunk, then a checkpoint (send it again to exit at once)",
+                file=sys.stderr,
+                flush=True,
+            )
             return
         print(f"{name} again: exiting now; the last complete checkpoint is kept", file=sys.stderr, flush=True)
         os._exit(signal_exit_code(signum))

@@ -6,6 +6,7 @@ A *group* is one compile: one algorithm and one value of every shape-changing
 axis. A member is trained exactly as the single-run trainer with seed s and the
 same config would train it (same keys), and gets the same run folder.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -44,9 +45,15 @@ PROTOCOLS = ("paper", "matched", "gpu")
 
 # What the paper printed (REFERENCE.md "Headline figures"): (mean, std) or a value.
 PAPER = {
-    "navigation": {"return": {"te-ppo": (-170.03, 47.98), "ate-ppo": (-102.39, 44.44)}, "embedding_efficiency": {"te-ppo": 1.97e-1, "ate-ppo": 8.13e-1}},
+    "navigation": {
+        "return": {"te-ppo": (-170.03, 47.98), "ate-ppo": (-102.39, 44.44)},
+        "embedding_efficiency": {"te-ppo": 1.97e-1, "ate-ppo": 8.13e-1},
+    },
     "pointmass": {"embedding_efficiency": {"te-ppo": 5.88e-15, "ate-ppo": 1.87e-2}},
-    "mt5": {"success": {"te-ppo": (0.20, 0.01), "ate-ppo": (0.41, 0.08)}, "embedding_efficiency": {"te-ppo": 4.99e-16, "ate-ppo": 8.95e-8}},
+    "mt5": {
+        "success": {"te-ppo": (0.20, 0.01), "ate-ppo": (0.41, 0.08)},
+        "embedding_efficiency": {"te-ppo": 4.99e-16, "ate-ppo": 8.95e-8},
+    },
 }
 # the paper's transfer table: average return after 10 fine-tuning epochs, by the source model's algorithm
 PAPER_TRANSFER = {
@@ -103,7 +110,14 @@ def base_config(env: str, algo: str, protocol: str) -> cfg.Config:
     return cfg.preset(f"{env}/{source}{suffix}").replace(algo=algo)
 
 
-def plan(env: str, algos: Sequence[str], seeds: Sequence[int], sets: dict[str, tuple], protocol: str = "paper", changes: dict | None = None) -> list[Group]:
+def plan(
+    env: str,
+    algos: Sequence[str],
+    seeds: Sequence[int],
+    sets: dict[str, tuple],
+    protocol: str = "paper",
+    changes: dict | None = None,
+) -> list[Group]:
     """The groups of a sweep. A field given one value is a plain override; given several, a traced
     field becomes a member axis of each group, any other field separate groups."""
     fixed = {n: v[0] for n, v in sets.items() if len(v) == 1}
@@ -146,7 +160,9 @@ def place_members(tree, n_members: int):
     n = jax.device_count()
     if n < 2 or n_members % n:
         return tree
-    return distributed.place(tree, jax.sharding.NamedSharding(distributed.mesh("members"), jax.sharding.PartitionSpec("members")))
+    return distributed.place(
+        tree, jax.sharding.NamedSharding(distributed.mesh("members"), jax.sharding.PartitionSpec("members"))
+    )
 
 
 def _stack(trees):
@@ -155,7 +171,9 @@ def _stack(trees):
 
 def init_members(group: "Group", trainer: Trainer) -> TrainState:
     """The group's fresh member states stacked on the members axis (each member's seed and traced values)."""
-    return _init_states([m.seed for m in group.members], [cfg.resolve(group.member_config(m)) for m in group.members], trainer)
+    return _init_states(
+        [m.seed for m in group.members], [cfg.resolve(group.member_config(m)) for m in group.members], trainer
+    )
 
 
 def _init_states(seeds: Sequence[int], configs: Sequence[cfg.Config], trainer: Trainer) -> TrainState:
@@ -165,7 +183,13 @@ def _init_states(seeds: Sequence[int], configs: Sequence[cfg.Config], trainer: T
 
 # Fields only the adversary step reads: a TE-PPO group may differ from an ATE-PPO group in these
 # (and in traced fields) and still share its compiled program.
-ADVERSARY_ONLY_FIELDS = ("adversary_steps", "ad_batch_size", "mi_stop_gradient", "protagonist_old_policy", "adversary_trust_region")
+ADVERSARY_ONLY_FIELDS = (
+    "adversary_steps",
+    "ad_batch_size",
+    "mi_stop_gradient",
+    "protagonist_old_policy",
+    "adversary_trust_region",
+)
 
 
 def _program_key(config: cfg.Config) -> cfg.Config:
@@ -176,7 +200,9 @@ def _program_key(config: cfg.Config) -> cfg.Config:
     return cfg.resolve(config).replace(**{n: getattr(default, n) for n in drop})
 
 
-def fuse_groups(groups: Sequence[Group], trainers: Sequence[Trainer]) -> list[tuple[list[Group], list[Trainer], Trainer]]:
+def fuse_groups(
+    groups: Sequence[Group], trainers: Sequence[Trainer]
+) -> list[tuple[list[Group], list[Trainer], Trainer]]:
     """Batches of groups that run as one vmapped program: each TE-PPO group joins the ATE-PPO group
     of the same static point (same `_program_key`), whose program it runs with its adversary step's
     results discarded (`Trainer.update_on_batch`'s `adversary_on`). Returns (groups, their trainers,
@@ -277,7 +303,9 @@ def run_groups(
     run = ChunkRunner(program, programs, members=True, adversary_on=flags, exports=exports)
 
     dirs = [root / g.label / m.label for (g, _), m in zip(owners, members)]
-    metas = [{"env": c.env, "algo": mc.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)]
+    metas = [
+        {"env": c.env, "algo": mc.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)
+    ]
     rows: list[list[dict]] = [[] for _ in members]
     failures: list[str | None] = [None] * len(members)
     if resume and all((d / "config.json").is_file() for d in dirs):
@@ -315,7 +343,10 @@ def run_groups(
             csv_sink.write(chunk)
             tb_sink.write(chunk)
         live = [r for r, f in zip(rows, failures) if f is None] or rows
-        mean_row = {k: float(np.mean([r[-1][k] for r in live])) for k in ("env_steps", "train_return/mean", "train_success/mean")}
+        mean_row = {
+            k: float(np.mean([r[-1][k] for r in live]))
+            for k in ("env_steps", "train_return/mean", "train_success/mean")
+        }
         progress.update(done + jax.tree.leaves(metrics)[0].shape[1], mean_row)  # leaves: [members, chunk, ...]
         return all(f is not None for f in failures)
 
@@ -330,19 +361,26 @@ def run_groups(
     if note:
         print(prefix + note, flush=True)
     try:
-        end = train_in_chunks(run, state, start, end_epoch, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop)
+        end = train_in_chunks(
+            run, state, start, end_epoch, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop
+        )
     finally:
         for csv_sink, tb_sink in sinks:
             csv_sink.close()
             tb_sink.close()
     wall_s = time.perf_counter() - t_start
-    state = end.state if jax.process_count() == 1 else distributed.to_host(end.state)  # hosts: each evaluates on its own devices
+    state = (
+        end.state if jax.process_count() == 1 else distributed.to_host(end.state)
+    )  # hosts: each evaluates on its own devices
     if end.stopped not in (None, "non-finite"):
         return None, end.stopped
 
     # the evaluation compiles a program of its own (minutes for MJX scenes): say so before the wait
-    print(f"{prefix}evaluating {len(members)} members after {end.done} iterations: {c.eval_episodes} episodes, "
-          f"{' and '.join(mode for mode, _ in EVAL_MODES)}", flush=True)
+    print(
+        f"{prefix}evaluating {len(members)} members after {end.done} iterations: {c.eval_episodes} episodes, "
+        f"{' and '.join(mode for mode, _ in EVAL_MODES)}",
+        flush=True,
+    )
     evaluate = evaluate_program(program.networks, program.base_env, c.eval_episodes, members=True)
     reports, trajectories = [{} for _ in members], None
     for mode, deterministic in EVAL_MODES:
@@ -371,7 +409,16 @@ def run_groups(
             "encoder_means": np.asarray(embeddings.mean[i]).tolist(),
             "encoder_stds": np.asarray(embeddings.std[i]).tolist(),
         }
-        summary = write_summary(d, mc, m.seed, rows[i], prior_wall[i] + wall_s, stopped, reports[i] if not stopped else None, {**extra, "status": "failed" if stopped else "done"})
+        summary = write_summary(
+            d,
+            mc,
+            m.seed,
+            rows[i],
+            prior_wall[i] + wall_s,
+            stopped,
+            reports[i] if not stopped else None,
+            {**extra, "status": "failed" if stopped else "done"},
+        )
         summaries.append({**summary, "rows": rows[i], "params": _member(state.params, i), "member": m, "group": group})
     return summaries, None
 
@@ -393,7 +440,9 @@ def cells(summaries: list[dict]) -> dict[str, list[dict]]:
     return out
 
 
-def table(env: str, protocol: str, summaries: list[dict], task_names, extra_columns: dict[str, dict] | None = None) -> dict:
+def table(
+    env: str, protocol: str, summaries: list[dict], task_names, extra_columns: dict[str, dict] | None = None
+) -> dict:
     """table.json: per cell, mean +- std over seeds of the final evaluation and the last training batch."""
     result = {"env": env, "protocol": protocol, "tasks": list(task_names), "cells": {}}
     for label, runs in cells(summaries).items():
@@ -421,7 +470,10 @@ def table(env: str, protocol: str, summaries: list[dict], task_names, extra_colu
                 "return": _mean_std(r["rows"][-1]["train_return/mean"] for r in runs),
                 "success": _mean_std(r["rows"][-1]["train_success/mean"] for r in runs),
                 "per_task": {
-                    t: {"return": _mean_std(r["rows"][-1][f"train_return/{t}"] for r in runs), "success": _mean_std(r["rows"][-1][f"train_success/{t}"] for r in runs)}
+                    t: {
+                        "return": _mean_std(r["rows"][-1][f"train_return/{t}"] for r in runs),
+                        "success": _mean_std(r["rows"][-1][f"train_success/{t}"] for r in runs),
+                    }
                     for t in task_names
                 },
             },
@@ -483,7 +535,11 @@ def table_markdown(t: dict, command: str) -> str:
     lines += ["| run | " + " | ".join(t["tasks"]) + " |", "|---|" + "---|" * len(t["tasks"])]
     for label, e in t["cells"].items():
         per = e["eval"]["deterministic"]["per_task"]
-        lines.append(f"| {label} | " + " | ".join(f"{_fmt(per[k]['return'], 1)} / {_fmt(per[k]['success'])}" for k in t["tasks"]) + " |")
+        lines.append(
+            f"| {label} | "
+            + " | ".join(f"{_fmt(per[k]['return'], 1)} / {_fmt(per[k]['success'])}" for k in t["tasks"])
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 

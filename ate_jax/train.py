@@ -10,11 +10,11 @@ Everything after the rollout is `Trainer.update_on_batch`. With
 into k slices of the paper's layout, each updated in turn (a lax.scan).
 The host runs `Trainer.run(state, n)` (a lax.scan of n iterations) in chunks.
 """
+
 from __future__ import annotations
 
 import collections
 import functools
-import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -177,7 +177,9 @@ def minibatch_sgd(
 
         return jax.lax.scan(update, carry, (perm.reshape(n_mb, size), weight.reshape(n_mb, size)))
 
-    (trainable, opt_state), (metrics, grads_finite) = jax.lax.scan(epoch, (trainable, opt_state), jax.random.split(key, n_epochs))
+    (trainable, opt_state), (metrics, grads_finite) = jax.lax.scan(
+        epoch, (trainable, opt_state), jax.random.split(key, n_epochs)
+    )
     return trainable, opt_state, jax.tree.map(lambda m: m[-1].mean(axis=0), metrics), jnp.all(grads_finite)
 
 
@@ -247,7 +249,12 @@ class Trainer:
         rates given here matter only at init (`hyper`; the config's when None)."""
         h = hyper_from_config(self.config) if hyper is None else hyper
         adam = optax.inject_hyperparams(optax.adam)
-        return dict(pr=adam(learning_rate=h.pr_lr), ad=adam(learning_rate=h.ad_lr), inf=adam(learning_rate=h.inf_lr), vf=adam(learning_rate=h.vf_lr))
+        return dict(
+            pr=adam(learning_rate=h.pr_lr),
+            ad=adam(learning_rate=h.ad_lr),
+            inf=adam(learning_rate=h.inf_lr),
+            vf=adam(learning_rate=h.vf_lr),
+        )
 
     def critic(self):
         return baselines.make_critic(self.config.vf_hidden_sizes, self.config.hidden_nonlinearity)
@@ -288,14 +295,20 @@ class Trainer:
     def all_task_embeddings(self, encoder: dict):
         return self.networks.embed(encoder, jnp.arange(self.derived.n_tasks))
 
-    def augmented_rewards(self, h: Hyper, params: Params, batch: Batch, windows: jax.Array, key: jax.Array) -> jax.Array:
+    def augmented_rewards(
+        self, h: Hyper, params: Params, batch: Batch, windows: jax.Array, key: jax.Array
+    ) -> jax.Array:
         """[E, T] stop-gradient augmented reward with a fresh encoder sample per step."""
         embedding = self.networks.embed(params.encoder, batch.task_id)  # [E, D]
         shape = batch.rewards.shape + (self.networks.latent_size,)
         z_step = embedding.mean[:, None] + embedding.std[:, None] * jax.random.normal(key, shape)
         inference_ce = -self.networks.infer(params.inference, windows).log_prob(z_step)
-        neg_logp = -self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
-        reward = advantages.augmented_reward(batch.rewards, inference_ce, neg_logp, batch.valid, h.inf_ent_coeff, h.policy_ent_coeff)
+        neg_logp = -self.policy_logp(
+            params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+        )
+        reward = advantages.augmented_reward(
+            batch.rewards, inference_ce, neg_logp, batch.valid, h.inf_ent_coeff, h.policy_ent_coeff
+        )
         return jax.lax.stop_gradient(reward)
 
     def value_features(self, batch: Batch) -> jax.Array:
@@ -314,7 +327,9 @@ class Trainer:
         encoder, policy = trainable
         c = self.config
         logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id, mb.latent_noise)
-        objective, sm = losses.clipped_surrogate(logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], h.lr_clip_range, c.clamp_log_ratio)
+        objective, sm = losses.clipped_surrogate(
+            logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], h.lr_clip_range, c.clamp_log_ratio
+        )
         entropy = self.all_task_embeddings(encoder).entropy().mean()
         return losses.protagonist_loss(objective, sm, entropy, h.enc_ent_coeff)
 
@@ -322,7 +337,13 @@ class Trainer:
         c = self.config
         logp = self.policy_logp(encoder, policy, mb.obs, mb.actions, mb.task_id, mb.latent_noise)
         objective, sm = losses.adversary_surrogate(
-            logp, mb.old_logp, mb.advantage, mb.valid * weight[:, None], h.lr_clip_range, c.clamp_log_ratio, c.adversary_trust_region
+            logp,
+            mb.old_logp,
+            mb.advantage,
+            mb.valid * weight[:, None],
+            h.lr_clip_range,
+            c.clamp_log_ratio,
+            c.adversary_trust_region,
         )
         emb = self.all_task_embeddings(encoder)
         mi = losses.task_latent_mutual_information(emb.mean, emb.log_std)
@@ -363,23 +384,43 @@ class Trainer:
             trainable, o, m, grads_finite = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
             return (trainable, o), (m, grads_finite)
 
-        ((encoder, policy), pr_opt), metrics = self._repeat(c.protagonist_steps, one, ((params.encoder, params.policy), pr_opt), key)
+        ((encoder, policy), pr_opt), metrics = self._repeat(
+            c.protagonist_steps, one, ((params.encoder, params.policy), pr_opt), key
+        )
         return params.replace(encoder=encoder, policy=policy), pr_opt, metrics
 
     def inference_update(self, h: Hyper, params: Params, inf_opt, data: InferenceData, key):
         c = self.config
         inference, inf_opt, (loss, loglik), grads_finite = minibatch_sgd(
-            functools.partial(self._inference_loss, h), params.inference, inf_opt, self.optimizers()["inf"], data, c.opt_epochs, c.inf_batch_size, key
+            functools.partial(self._inference_loss, h),
+            params.inference,
+            inf_opt,
+            self.optimizers()["inf"],
+            data,
+            c.opt_epochs,
+            c.inf_batch_size,
+            key,
         )
         return params.replace(inference=inference), inf_opt, (loss, loglik), grads_finite
 
-    def refit_baseline(self, h: Hyper, baseline: baselines.BaselineState, data: ValueData, key) -> baselines.BaselineState:
+    def refit_baseline(
+        self, h: Hyper, baseline: baselines.BaselineState, data: ValueData, key
+    ) -> baselines.BaselineState:
         c = self.config
         if c.baseline == "linear":
             f = data.features.reshape(-1, data.features.shape[-1])
             coeffs = baselines.fit_linear(f, data.target.reshape(-1), data.valid.reshape(-1), h.baseline_reg)
             return baseline.replace(linear=coeffs)
-        critic, opt, _, _ = minibatch_sgd(self._value_loss, baseline.critic, baseline.critic_opt, self.optimizers()["vf"], data, c.opt_epochs, c.vf_batch_size, key)
+        critic, opt, _, _ = minibatch_sgd(
+            self._value_loss,
+            baseline.critic,
+            baseline.critic_opt,
+            self.optimizers()["vf"],
+            data,
+            c.opt_epochs,
+            c.vf_batch_size,
+            key,
+        )
         return baseline.replace(critic=critic, critic_opt=opt)
 
     def _zero_adversary_metrics(self, h: Hyper, data: PolicyData, params: Params) -> losses.AdversaryMetrics:
@@ -404,7 +445,9 @@ class Trainer:
         k_roll = jax.vmap(lambda s: self.iteration_keys(s)[1])(state)
         return rollout(self.networks, state.params, part, k_roll, members=True)
 
-    def iteration(self, state: TrainState, adversary_on: jax.Array | None = None, batch: Batch | None = None) -> tuple[TrainState, Metrics]:
+    def iteration(
+        self, state: TrainState, adversary_on: jax.Array | None = None, batch: Batch | None = None
+    ) -> tuple[TrainState, Metrics]:
         """Rollout of rollouts_per_iteration * batch_size env steps, then `update_on_batch` per slice.
 
         `batch`: this iteration's rollout, collected already (`collect` on every part, concatenated);
@@ -420,14 +463,27 @@ class Trainer:
         else:
             slices = split_rollout(batch, self.derived.n_tasks, n_slices)
             # every slice's PPO ratio is taken against the rollout's policy (state.params), which acted
-            new_state, metrics = jax.lax.scan(lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params, adversary_on=adversary_on), state, (slices, update_keys))
+            new_state, metrics = jax.lax.scan(
+                lambda s, xs: self.update_on_batch(s, *xs, behaviour=state.params, adversary_on=adversary_on),
+                state,
+                (slices, update_keys),
+            )
             train_return, train_success = self.task_returns_and_success(batch)  # over all the rollout's episodes
-            explored = exploration.exploration_metrics(self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks)
-            metrics = combine_slice_metrics(metrics).replace(train_return=train_return, train_success=train_success, exploration=explored)
+            explored = exploration.exploration_metrics(
+                self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks
+            )
+            metrics = combine_slice_metrics(metrics).replace(
+                train_return=train_return, train_success=train_success, exploration=explored
+            )
         return new_state.replace(key=key, iteration=state.iteration + 1), metrics
 
     def update_on_batch(
-        self, state: TrainState, batch: Batch, keys: jax.Array, behaviour: Params | None = None, adversary_on: jax.Array | None = None
+        self,
+        state: TrainState,
+        batch: Batch,
+        keys: jax.Array,
+        behaviour: Params | None = None,
+        adversary_on: jax.Array | None = None,
     ) -> tuple[TrainState, Metrics]:
         """The paper's update on one batch (batch_size env steps, task-major): augmented reward,
         baseline prediction, GAE, centring, [adversary], protagonist, inference, baseline refit.
@@ -451,25 +507,48 @@ class Trainer:
         reward = self.augmented_rewards(h, params, batch, windows, k_aug)
         features = self.value_features(batch)
         values = self.predict_values(state.baseline, features)
-        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(reward, values, batch.valid, h.discount, h.gae_lambda)
+        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(
+            reward, values, batch.valid, h.discount, h.gae_lambda
+        )
         adv = advantages.center_per_timestep(adv, batch.valid)
-        old_logp = self.policy_logp(behaviour.encoder, behaviour.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+        old_logp = self.policy_logp(
+            behaviour.encoder, behaviour.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+        )
         data = PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old_logp, batch.valid)
 
         ad_opt = state.ad_opt
         if self.use_adversary:
             params_0, ad_opt_0, old_logp_0 = params, ad_opt, data.old_logp  # what a TE-PPO member keeps
-            params, ad_opt, (adversary_metrics, adversary_grads_finite) = self.adversary_update(h, params, ad_opt, data, k_adv)
+            params, ad_opt, (adversary_metrics, adversary_grads_finite) = self.adversary_update(
+                h, params, ad_opt, data, k_adv
+            )
             if c.protagonist_old_policy == "post-adversary":
-                data = data.replace(old_logp=self.policy_logp(params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise))
+                data = data.replace(
+                    old_logp=self.policy_logp(
+                        params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+                    )
+                )
             if adversary_on is not None:  # a fused sweep's TE-PPO member: what the adversary step changed is dropped
                 ran = (params, ad_opt, data.old_logp, adversary_metrics, adversary_grads_finite)
-                skipped = (params_0, ad_opt_0, old_logp_0, self._zero_adversary_metrics(h, data, params_0), jnp.ones((), bool))
-                params, ad_opt, old_logp, adversary_metrics, adversary_grads_finite = jax.tree.map(lambda a, b: jnp.where(adversary_on, a, b), ran, skipped)
+                skipped = (
+                    params_0,
+                    ad_opt_0,
+                    old_logp_0,
+                    self._zero_adversary_metrics(h, data, params_0),
+                    jnp.ones((), bool),
+                )
+                params, ad_opt, old_logp, adversary_metrics, adversary_grads_finite = jax.tree.map(
+                    lambda a, b: jnp.where(adversary_on, a, b), ran, skipped
+                )
                 data = data.replace(old_logp=old_logp)
         else:
-            adversary_metrics, adversary_grads_finite = self._zero_adversary_metrics(h, data, params), jnp.ones((), bool)
-        params, pr_opt, (protagonist_metrics, protagonist_grads_finite) = self.protagonist_update(h, params, state.pr_opt, data, k_pro)
+            adversary_metrics, adversary_grads_finite = (
+                self._zero_adversary_metrics(h, data, params),
+                jnp.ones((), bool),
+            )
+        params, pr_opt, (protagonist_metrics, protagonist_grads_finite) = self.protagonist_update(
+            h, params, state.pr_opt, data, k_pro
+        )
         params, inf_opt, (inf_loss, inf_loglik), inference_grads_finite = self.inference_update(
             h, params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf
         )
@@ -479,7 +558,19 @@ class Trainer:
         returns = jax.vmap(advantages.discounted_returns, in_axes=(0, 0, None))(refit_reward, batch.valid, h.discount)
         baseline = self.refit_baseline(h, state.baseline, ValueData(features, returns, batch.valid), k_vf)
 
-        metrics = self._metrics(state, params, batch, reward, values, returns, data, protagonist_metrics, adversary_metrics, inf_loss, inf_loglik)
+        metrics = self._metrics(
+            state,
+            params,
+            batch,
+            reward,
+            values,
+            returns,
+            data,
+            protagonist_metrics,
+            adversary_metrics,
+            inf_loss,
+            inf_loglik,
+        )
         finite = {
             "rollout": {"reward": _all_finite(batch.rewards), "obs": _all_finite(batch.obs)},
             "loss": {
@@ -487,7 +578,11 @@ class Trainer:
                 "protagonist": _all_finite(protagonist_metrics.loss),
                 "inference": _all_finite(inf_loss),
             },
-            "grad": {"adversary": adversary_grads_finite, "protagonist": protagonist_grads_finite, "inference": inference_grads_finite},
+            "grad": {
+                "adversary": adversary_grads_finite,
+                "protagonist": protagonist_grads_finite,
+                "inference": inference_grads_finite,
+            },
             "params": {
                 "encoder": _all_finite(params.encoder),
                 "policy": _all_finite(params.policy),
@@ -495,7 +590,9 @@ class Trainer:
                 "baseline": _all_finite(baseline.linear if c.baseline == "linear" else baseline.critic),
             },
         }
-        metrics = metrics.replace(finite=finite, all_finite=metrics.all_finite & jnp.all(jnp.stack(jax.tree.leaves(finite))))
+        metrics = metrics.replace(
+            finite=finite, all_finite=metrics.all_finite & jnp.all(jnp.stack(jax.tree.leaves(finite)))
+        )
         new_state = state.replace(
             params=params,
             pr_opt=pr_opt,
@@ -520,7 +617,11 @@ class Trainer:
         old_pi = self.networks.act(state.params.policy, batch.obs, bcast(old_mu))
         new_pi = self.networks.act(params.policy, batch.obs, bcast(new_mu))
         kl = jnp.sum(
-            new_pi.log_std - old_pi.log_std + (old_pi.std**2 + (old_pi.mean - new_pi.mean) ** 2) / (2 * new_pi.std**2) - 0.5, axis=-1
+            new_pi.log_std
+            - old_pi.log_std
+            + (old_pi.std**2 + (old_pi.mean - new_pi.mean) ** 2) / (2 * new_pi.std**2)
+            - 0.5,
+            axis=-1,
         )
         emb = self.all_task_embeddings(params.encoder)
         m = Metrics(
@@ -538,13 +639,17 @@ class Trainer:
             encoder_std=emb.std.mean(),
             mutual_information=losses.task_latent_mutual_information(emb.mean, emb.log_std),
             baseline_explained_variance=advantages.explained_variance(values, returns, batch.valid),
-            exploration=exploration.exploration_metrics(self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks),
+            exploration=exploration.exploration_metrics(
+                self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks
+            ),
             finite={},
             all_finite=jnp.zeros((), bool),
         )
         return m.replace(all_finite=_all_finite(m))  # the parameters' flags join in `iteration` (Metrics.finite)
 
-    def run(self, state: TrainState, n_iterations: int, adversary_on: jax.Array | None = None) -> tuple[TrainState, Metrics]:
+    def run(
+        self, state: TrainState, n_iterations: int, adversary_on: jax.Array | None = None
+    ) -> tuple[TrainState, Metrics]:
         """`n_iterations` iterations in one lax.scan; metrics stacked [n]. `adversary_on`: as `update_on_batch`."""
         return jax.lax.scan(lambda s, _: self.iteration(s, adversary_on), state, None, length=n_iterations)
 

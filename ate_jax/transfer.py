@@ -5,6 +5,7 @@ layer takes a one-hot of the task id, so its kernel is [n_tasks, hidden].
 Every other leaf (policy, inference network, the rest of the encoder) has the
 same path and shape and is copied; the rest keep the target's initial values.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

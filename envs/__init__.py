@@ -1,4 +1,5 @@
 """Pure-JAX multi-task environments (no dependency on ate_jax)."""
+
 from envs.base import Env, EnvState, TaskSet
 from envs.registry import ENV_NAMES, make
 

@@ -4,6 +4,7 @@ An environment is a pair of pure functions over an `EnvState` pytree. Task
 identity is data (an integer indexing arrays of goals), so a batch of tasks is
 one `vmap`, never a Python loop.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -12,6 +12,7 @@ Variants (REFERENCE.md):
 The paper gives the corridor's width, not its length: both variants use the
 reference code's x < 0.5.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

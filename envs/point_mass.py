@@ -8,6 +8,7 @@ Variants (REFERENCE.md):
   paper      sparse reward: only the completion bonus (the paper calls the task sparse)
   reference  dense reward: -distance to goal, plus the completion bonus (garage)
 """
+
 from __future__ import annotations
 
 import math

@@ -4,6 +4,7 @@ Meta-World tasks are built lazily (mujoco and metaworld are imported only
 when one is made). `paper_table(name)` says which of the paper's
 hyperparameter tables (preset family, `ate_jax.config.preset`) an env trains with.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,7 +42,9 @@ _PAPER_TABLES: dict[str, str] = {
 ENV_NAMES: tuple[str, ...] = tuple(_REGISTRY)
 
 
-def register(name: str, constructor: Callable[..., Env], options: dict[str, type], paper_table: str | None = None) -> None:
+def register(
+    name: str, constructor: Callable[..., Env], options: dict[str, type], paper_table: str | None = None
+) -> None:
     """Adds an env family; `paper_table`: the paper table its presets take (None: no preset)."""
     _REGISTRY[name] = (constructor, options)
     if paper_table is None:

@@ -5,6 +5,7 @@ AutoReset(EpisodeLimit(env)) vmapped over a flat axis of
 n_tasks * episodes_per_task instances, task-major, so every batch holds the
 same number of episodes of each task.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

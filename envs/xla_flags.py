@@ -1,4 +1,5 @@
 """XLA flags our environments need, set before jax starts its backend."""
+
 import glob
 import os
 

@@ -6,6 +6,7 @@ Loads DIR's latest checkpoint and writes into DIR: analysis.json (ACE per
 latent x alpha x task, normalised importance, det(Z Z^T), singular values and
 log-volume of the encoder means), ace.png, perturbation.png.
 """
+
 from __future__ import annotations
 
 from envs.xla_flags import set_mjx_cpu_flags
@@ -56,17 +57,25 @@ class RunAnalyzer:
 
         names = list(self.trainer.base_env.tasks.names)
         k_ace, k_perturb = jax.random.split(key)
-        result = analysis.ace_from_returns(self.alphas, jax.device_get(self.ace(params, k_ace, self.alphas)), self.reference)
+        result = analysis.ace_from_returns(
+            self.alphas, jax.device_get(self.ace(params, k_ace, self.alphas)), self.reference
+        )
         means = jax.device_get(self.trainer.all_task_embeddings(params.encoder).mean)
         eff = analysis.embedding_efficiency(means)
         report = {
             "tasks": names,
             "alphas": result.alphas.tolist(),
-            "ace_variant": "reference (1 rollout per alpha, L2 of raw returns)" if self.reference else "paper (L1 of ACE)",
+            "ace_variant": "reference (1 rollout per alpha, L2 of raw returns)"
+            if self.reference
+            else "paper (L1 of ACE)",
             "intervention_returns": result.returns.tolist(),  # [latent, alpha, task]
             "ace": result.ace.tolist(),
             "importance": result.importance.tolist(),
-            "embedding_efficiency": {"det_gram": eff.det_gram, "singular_values": eff.singular_values, "log_volume": eff.log_volume},
+            "embedding_efficiency": {
+                "det_gram": eff.det_gram,
+                "singular_values": eff.singular_values,
+                "log_volume": eff.log_volume,
+            },
             "encoder_means": np.asarray(means).tolist(),
         }
         if out is not None:
@@ -74,7 +83,15 @@ class RunAnalyzer:
             (out / "analysis.json").write_text(json.dumps(report, indent=1))
             plots.ace_curves(result.alphas, result.ace, names, out / "ace.png", f"ACE {title}")
             obs, valid, task_id = jax.device_get(self.perturbation(params, k_perturb, self.perturb_alphas))
-            plots.perturbation_grid(obs, valid, task_id, np.asarray(self.perturb_alphas).tolist(), names, out / "perturbation.png", f"input perturbation {title}")
+            plots.perturbation_grid(
+                obs,
+                valid,
+                task_id,
+                np.asarray(self.perturb_alphas).tolist(),
+                names,
+                out / "perturbation.png",
+                f"input perturbation {title}",
+            )
         return report
 
 
@@ -96,11 +113,17 @@ def load_run(run: Path, flag: str = "--run"):
 
 
 def main(argv=None) -> int:
-    p = OneLineParser(prog="python -m experiments.analyze", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(
+        prog="python -m experiments.analyze", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--run", required=True, help="a run folder (experiments.train or a sweep member)")
     p.add_argument("--rollouts", type=int, default=5, help="rollouts per task per alpha (default 5)")
     p.add_argument("--alphas", default="-3,3,13", help="LO,HI,N: the alpha grid in encoder stds (default -3,3,13)")
-    p.add_argument("--reference-ace", action="store_true", help="the reference code's ACE: one rollout per alpha, L2 of raw returns")
+    p.add_argument(
+        "--reference-ace",
+        action="store_true",
+        help="the reference code's ACE: one rollout per alpha, L2 of raw returns",
+    )
     p.add_argument("--seed", type=int, default=0, help="rollout key (default 0)")
     p.add_argument("--debug", action="store_true")
     args = p.parse_args(argv)
@@ -115,8 +138,14 @@ def main(argv=None) -> int:
         return report(e, args.debug)
     import jax
 
-    result = RunAnalyzer(trainer, args.rollouts, alphas, args.reference_ace)(params, jax.random.PRNGKey(args.seed), Path(args.run), Path(args.run).name)
-    print(json.dumps({"importance": result["importance"], "embedding_efficiency": result["embedding_efficiency"]}, indent=1))
+    result = RunAnalyzer(trainer, args.rollouts, alphas, args.reference_ace)(
+        params, jax.random.PRNGKey(args.seed), Path(args.run), Path(args.run).name
+    )
+    print(
+        json.dumps(
+            {"importance": result["importance"], "embedding_efficiency": result["embedding_efficiency"]}, indent=1
+        )
+    )
     return 0
 
 

@@ -35,6 +35,7 @@ tasks: `--jobs N` compiles N env benchmarks at once in separate processes, while
 file lock lets only one of them run on the device at a time, so the timed
 figures are those of a device used alone (compile times are then contended).
 """
+
 from __future__ import annotations
 
 from envs.xla_flags import set_mjx_cpu_flags
@@ -89,7 +90,9 @@ def env_spec(spec: str) -> tuple[str, dict]:
     return name, registry.parse_options(name, text.replace(";", ",")) if text else {}
 
 
-def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str | None = None, profile: bool = False) -> dict:
+def env_throughput(
+    name: str, n_envs: int, steps: int, seed: int = 0, lock: str | None = None, profile: bool = False
+) -> dict:
     """Random-action env-steps/s of `name` (an `env_spec`) with n_envs instances (per task), after compile.
 
     Compilation runs outside `lock`; the warm-up and the timed run inside it. With `profile`, a
@@ -116,7 +119,13 @@ def env_throughput(name: str, n_envs: int, steps: int, seed: int = 0, lock: str 
         t0 = time.perf_counter()
         jax.block_until_ready(fn(jax.random.PRNGKey(seed + 1)))
         run_s = time.perf_counter() - t0
-    row = {"env": name, "n_envs": batch.n_envs, "steps": steps, "compile_s": compile_s, "steps_per_s": batch.n_envs * steps / run_s}
+    row = {
+        "env": name,
+        "n_envs": batch.n_envs,
+        "steps": steps,
+        "compile_s": compile_s,
+        "steps_per_s": batch.n_envs * steps / run_s,
+    }
     if profile and name in catalog.TASKS:
         row["profile"] = stage_profile.stage_times(env, batch.n_envs, lock=device_lock(lock))
     return row
@@ -129,11 +138,23 @@ def env_throughputs_parallel(jobs_list: list[tuple[str, int, bool]], steps: int,
 
     def one(job):
         name, n, profile = job
-        cmd = [sys.executable, "-m", "experiments.bench", "--worker", f"{name}:{n}", "--steps", str(steps), "--lock", lock] + ["--profile"] * profile
+        cmd = [
+            sys.executable,
+            "-m",
+            "experiments.bench",
+            "--worker",
+            f"{name}:{n}",
+            "--steps",
+            str(steps),
+            "--lock",
+            lock,
+        ] + ["--profile"] * profile
         done = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
         if done.returncode != 0:
             last = [line for line in done.stderr.strip().splitlines() if line.strip("* ")][-1:]
-            why = [f"killed by signal {-done.returncode}"] if done.returncode < 0 else last or [f"exit {done.returncode}"]
+            why = (
+                [f"killed by signal {-done.returncode}"] if done.returncode < 0 else last or [f"exit {done.returncode}"]
+            )
             row = {"env": name, "n_envs": n, "steps": steps, "error": why}
         else:
             row = json.loads(done.stdout.strip().splitlines()[-1])
@@ -210,7 +231,9 @@ def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int
     for name in envs:
         registry.check_env_name(name)
         if not cfg.has_preset(name):
-            raise cfg.ConfigError(f"--train-envs {name}: has no paper preset (expected one of {', '.join(TRAIN_ENVS)} or a Meta-World task)")
+            raise cfg.ConfigError(
+                f"--train-envs {name}: has no paper preset (expected one of {', '.join(TRAIN_ENVS)} or a Meta-World task)"
+            )
     plans: list[tuple[list[str], list]] = []
     for name in envs:
         groups = sweep.plan(name, algos, range(seeds), {k: (v,) for k, v in overrides.items()}, "paper")
@@ -227,8 +250,15 @@ def plan_train(envs: list[str], algos: list[str], presets: list[str], seeds: int
     return targets
 
 
-def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None,
-                     trace_processes: int | None = None) -> dict:
+def train_throughput(
+    target: TrainTarget,
+    iterations: int,
+    shard: bool = True,
+    repeats: int = 1,
+    programs: str = "auto",
+    exports=None,
+    trace_processes: int | None = None,
+) -> dict:
     """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
     warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
     the median call's seconds; every call's in `wall_s_all`). Mirrors `sweep.run_group`'s setup."""
@@ -247,7 +277,12 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     runner.compile(state, iterations)
     compile_s = time.perf_counter() - t0
     per_program = runner.compile_seconds  # split: each program's trace and compile seconds
-    print(json.dumps({"preset": target.preset, "programs": runner.program, "compiled_s": compile_s, "per_program": per_program}), flush=True)  # kept if a limit cuts the row
+    print(
+        json.dumps(
+            {"preset": target.preset, "programs": runner.program, "compiled_s": compile_s, "per_program": per_program}
+        ),
+        flush=True,
+    )  # kept if a limit cuts the row
     # split programs are each waited for (ChunkRunner timed): an MT5 program runs for seconds, so waiting costs
     # nothing measurable and tells where an iteration's time goes
     timed = runner.program == "split"
@@ -292,7 +327,9 @@ def train_throughput(target: TrainTarget, iterations: int, shard: bool = True, r
     batch = trainer.config.env_steps_per_iteration
     counted = np.asarray(state.env_steps) - before
     if not np.all(counted == batch * iterations * repeats):
-        raise RuntimeError(f"{target.preset}: the timed chunks simulated {counted.tolist()} env steps per member, expected {batch * iterations * repeats}")
+        raise RuntimeError(
+            f"{target.preset}: the timed chunks simulated {counted.tolist()} env steps per member, expected {batch * iterations * repeats}"
+        )
     steps = len(members) * batch * iterations
     return {
         **row,
@@ -328,7 +365,13 @@ def peer_row(config: cfg.Config, iterations: int) -> dict:
 
 
 def run_train_suite(
-    targets: list[TrainTarget], iterations: int, peer_config: cfg.Config | None, shard: bool = True, repeats: int = 1, programs: str = "auto", exports=None,
+    targets: list[TrainTarget],
+    iterations: int,
+    peer_config: cfg.Config | None,
+    shard: bool = True,
+    repeats: int = 1,
+    programs: str = "auto",
+    exports=None,
     trace_processes: int | None = None,
 ) -> list[dict]:
     rows = []
@@ -337,8 +380,17 @@ def run_train_suite(
             rows.append(train_throughput(t, iterations, shard, repeats, programs, exports, trace_processes))
         except Exception as e:  # e.g. out of device memory: that row fails, the others run
             c = t.trainer.config
-            rows.append({"preset": t.preset, "env": c.env, "algo": c.algo, "members": len(t.group.members),
-                         "batch_size": c.env_steps_per_iteration, "iterations": iterations, "error": _one_line(e)})
+            rows.append(
+                {
+                    "preset": t.preset,
+                    "env": c.env,
+                    "algo": c.algo,
+                    "members": len(t.group.members),
+                    "batch_size": c.env_steps_per_iteration,
+                    "iterations": iterations,
+                    "error": _one_line(e),
+                }
+            )
         print(json.dumps(rows[-1]), flush=True)
     if peer_config is not None:
         rows.append(peer_row(peer_config, iterations))
@@ -351,8 +403,15 @@ def run_train_suite(
 
 def machine() -> dict:
     dev = jax.devices()[0]
-    return {"backend": jax.default_backend(), "device": dev.device_kind, "devices": len(jax.devices()), "cpu_cores": os.cpu_count(), "jax": jax.__version__, "host": platform.node(),
-            "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    return {
+        "backend": jax.default_backend(),
+        "device": dev.device_kind,
+        "devices": len(jax.devices()),
+        "cpu_cores": os.cpu_count(),
+        "jax": jax.__version__,
+        "host": platform.node(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
 
 
 def machine_line(info: dict) -> str:
@@ -374,7 +433,11 @@ def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> li
     for r in rows:
         nat, ok = native.get(r["env"]), "error" not in r
         native_cells = f"{nat['one_core']:,.0f} | {nat['all_cores']:,.0f}" if nat else "- | -"
-        ratios = f"{r['steps_per_s'] / nat['one_core']:,.1f} | {r['steps_per_s'] / nat['all_cores']:,.1f}" if nat and ok else "- | -"
+        ratios = (
+            f"{r['steps_per_s'] / nat['one_core']:,.1f} | {r['steps_per_s'] / nat['all_cores']:,.1f}"
+            if nat and ok
+            else "- | -"
+        )
         ours = f"{r['steps_per_s']:,.0f} | {r['compile_s']:.0f}" if ok else f"failed: {r['error'][0]} | -"
         lines.append(f"| {r['env']} | {r['n_envs']} | {ours} | {native_cells} | {ratios} |")
     return lines + profile_table([r for r in rows if "profile" in r])
@@ -389,7 +452,9 @@ def profile_table(rows: list[dict]) -> list[str]:
         "Where a physics step's time goes (`--profile`: each stage of `mjx.step` jitted and vmapped alone, median ms per call;",
         "an env step is 5 mjx.steps and one kinematics pass; stages add up to more than the fused step):",
         "",
-        "| env | envs | contact slots | contacts found | MJX constraint rows | " + " | ".join(f"{s} ms" for s in stage_profile.STAGES) + " | mjx.step ms | largest |",
+        "| env | envs | contact slots | contacts found | MJX constraint rows | "
+        + " | ".join(f"{s} ms" for s in stage_profile.STAGES)
+        + " | mjx.step ms | largest |",
         "|---|---|---|---|---|" + "---|" * len(stage_profile.STAGES) + "---|---|",
     ]
     for r in rows:
@@ -419,10 +484,14 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
         apart = f", {len(r['programs_traced_apart'])} traced apart" if r.get("programs_traced_apart") else ""
         split = f" (split{loaded}{apart})" if r.get("programs") == "split" else ""
         if "error" in r:
-            lines.append(f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |")
+            lines.append(
+                f"| {r['preset']} | {algo} | {r.get('members', '-')} | {r.get('batch_size', '-')} | {r['iterations']} | {r['error']} | - | - | - |"
+            )
             continue
         if r.get("repeats") == 0:
-            lines.append(f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | - (compile only) | {r['compile_s']:.1f}{split} | - | - | - |")
+            lines.append(
+                f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | - (compile only) | {r['compile_s']:.1f}{split} | - | - | - |"
+            )
             continue
         lines.append(
             f"| {r['preset']} | {algo} | {r['members']} | {r['batch_size']:,} | {r['iterations']} | {r['compile_s']:.1f}{split} "
@@ -440,14 +509,22 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
     ]
     for r in rows:  # split rows: each program's trace and compile seconds, and the timed calls' seconds by program
         if r.get("compile_s_per_program"):
-            parts = ", ".join(f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items())
-            lines.append(f"{r['preset']}, trace (one program after another) + compile (in parallel threads) seconds by program: {parts}.")
+            parts = ", ".join(
+                f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items()
+            )
+            lines.append(
+                f"{r['preset']}, trace (one program after another) + compile (in parallel threads) seconds by program: {parts}."
+            )
         if r.get("programs_traced_apart"):
             parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["programs_traced_apart"].items())
-            lines.append(f"{r['preset']}, traced in worker processes at once, {r['trace_apart_s']:.3g} s in all, seconds in each worker: {parts}.")
+            lines.append(
+                f"{r['preset']}, traced in worker processes at once, {r['trace_apart_s']:.3g} s in all, seconds in each worker: {parts}."
+            )
         if r.get("program_s_per_iteration"):
             parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["program_s_per_iteration"].items())
-            lines.append(f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}.")
+            lines.append(
+                f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}."
+            )
     if any(r["preset"].startswith("brax-ppo") for r in rows):
         lines.append(
             "brax ppo: Brax's PPO trainer (`brax.training.agents.ppo.train`) on our PointMass (task one-hot in the observation, "
@@ -469,28 +546,94 @@ def _names(text: str) -> list[str]:
 
 
 def main(argv=None) -> int:
-    p = OneLineParser(prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--suite", default="envs", choices=("envs", "train", "all"), help="what to measure: env steps, end-to-end training, or both")
-    p.add_argument("--envs", default="push", help="envs suite: comma-separated env names, each optionally NAME@KEY=VALUE[;KEY=VALUE] with the env's options (e.g. mt5@physics_batches=scene)")
+    p = OneLineParser(
+        prog="python -m experiments.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--suite",
+        default="envs",
+        choices=("envs", "train", "all"),
+        help="what to measure: env steps, end-to-end training, or both",
+    )
+    p.add_argument(
+        "--envs",
+        default="push",
+        help="envs suite: comma-separated env names, each optionally NAME@KEY=VALUE[;KEY=VALUE] with the env's options (e.g. mt5@physics_batches=scene)",
+    )
     p.add_argument("--batch-sizes", default="256,2048,8192", help="envs suite: comma-separated numbers of envs")
     p.add_argument("--steps", type=int, default=100, help="envs suite: steps per timed run")
-    p.add_argument("--native-steps", type=int, default=2000, help="envs suite: native steps per process (0: skip native)")
-    p.add_argument("--jobs", type=int, default=1, help="envs suite: benchmarks compiled at once, each in its own process (timed runs never overlap)")
-    p.add_argument("--train-envs", default=",".join(TRAIN_ENVS), help="train suite: envs whose paper presets are trained (default %(default)s)")
-    p.add_argument("--train-algos", default="te-ppo,ate-ppo", help="train suite: algorithms per env (default %(default)s)")
-    p.add_argument("--train-presets", default="", help="train suite: further comma-separated preset names (any name ate_jax.config.preset accepts)")
+    p.add_argument(
+        "--native-steps", type=int, default=2000, help="envs suite: native steps per process (0: skip native)"
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="envs suite: benchmarks compiled at once, each in its own process (timed runs never overlap)",
+    )
+    p.add_argument(
+        "--train-envs",
+        default=",".join(TRAIN_ENVS),
+        help="train suite: envs whose paper presets are trained (default %(default)s)",
+    )
+    p.add_argument(
+        "--train-algos", default="te-ppo,ate-ppo", help="train suite: algorithms per env (default %(default)s)"
+    )
+    p.add_argument(
+        "--train-presets",
+        default="",
+        help="train suite: further comma-separated preset names (any name ate_jax.config.preset accepts)",
+    )
     p.add_argument("--seeds", type=int, default=5, help="train suite: seeds vmapped per preset (default 5)")
-    p.add_argument("--train-iterations", type=int, default=10, help="train suite: iterations per timed chunk (default 10)")
-    p.add_argument("--train-repeats", type=int, default=1, help="train suite: timed calls of the chunk after the warm-up; the median is reported (default 1; 0: compile only, no warm-up or timing)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE", help="train suite: override a config field of every preset (repeatable)")
-    p.add_argument("--profile", action="store_true", help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size")
+    p.add_argument(
+        "--train-iterations", type=int, default=10, help="train suite: iterations per timed chunk (default 10)"
+    )
+    p.add_argument(
+        "--train-repeats",
+        type=int,
+        default=1,
+        help="train suite: timed calls of the chunk after the warm-up; the median is reported (default 1; 0: compile only, no warm-up or timing)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="train suite: override a config field of every preset (repeatable)",
+    )
+    p.add_argument(
+        "--profile",
+        action="store_true",
+        help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size",
+    )
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
-    p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="train suite: how the chunk compiles (ate_jax.programs: fused, split, auto = split for MT5)")
-    p.add_argument("--trace-processes", type=int, default=None, metavar="N", help="train suite, with --compile-cache: trace the split programs in N worker processes at once (0: all in this process; default: one per program on hosts of 8+ cores, else 0; ate_jax.programs.trace_processes)")
-    p.add_argument("--compile-cache", default=None, metavar="DIR", help="train suite: keep compiled programs, and the split programs' traces (ate_jax.exported), in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)")
+    p.add_argument(
+        "--programs",
+        default="auto",
+        choices=cfg.PROGRAMS,
+        help="train suite: how the chunk compiles (ate_jax.programs: fused, split, auto = split for MT5)",
+    )
+    p.add_argument(
+        "--trace-processes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="train suite, with --compile-cache: trace the split programs in N worker processes at once (0: all in this process; default: one per program on hosts of 8+ cores, else 0; ate_jax.programs.trace_processes)",
+    )
+    p.add_argument(
+        "--compile-cache",
+        default=None,
+        metavar="DIR",
+        help="train suite: keep compiled programs, and the split programs' traces (ate_jax.exported), in DIR/.jax-cache (off by default, so compile s is a cold compile; a second run with the same DIR shows the cache's effect)",
+    )
     p.add_argument("--out", default=None, help="Markdown output; JSON beside it (default BENCHMARKS-<suite>.md)")
-    p.add_argument("--check", action="store_true", help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="check the arguments and print what would be measured, then exit (nothing compiles: plan device time with it)",
+    )
     p.add_argument("--worker", help=argparse.SUPPRESS)  # NAME:N_ENVS, one benchmark in this process
     p.add_argument("--lock", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -539,7 +682,12 @@ def main(argv=None) -> int:
     if out.is_dir():
         p.error(f"--out {out}: is a folder")
     if args.check:
-        plan = {"envs": [f"{n}:{b}" for n in names for b in sizes], "train": [t.preset for t in targets], "peer": peer_config is not None, "out": str(out)}
+        plan = {
+            "envs": [f"{n}:{b}" for n in names for b in sizes],
+            "train": [t.preset for t in targets],
+            "peer": peer_config is not None,
+            "out": str(out),
+        }
         print(json.dumps(plan))
         return 0
 
@@ -569,13 +717,25 @@ def main(argv=None) -> int:
         sections.append(envs_section(info, command, rows, {}))
         write()  # the MJX rows are kept if the native runs are cut short
         native_names = [n for n in names if n in catalog.TASKS]
-        native = native_throughputs(native_names, args.native_steps, os.cpu_count() or 1) if args.native_steps and native_names else {}
+        native = (
+            native_throughputs(native_names, args.native_steps, os.cpu_count() or 1)
+            if args.native_steps and native_names
+            else {}
+        )
         result.update(native=native)
         sections[-1] = envs_section(info, command, rows, native)
         write()
     if do_train:
-        rows = run_train_suite(targets, args.train_iterations, peer_config, shard=not args.no_shard, repeats=args.train_repeats, programs=args.programs, exports=exports,
-                               trace_processes=args.trace_processes)
+        rows = run_train_suite(
+            targets,
+            args.train_iterations,
+            peer_config,
+            shard=not args.no_shard,
+            repeats=args.train_repeats,
+            programs=args.programs,
+            exports=exports,
+            trace_processes=args.trace_processes,
+        )
         result["train"] = rows
         sections.append(train_section(info, command, rows))
         write()

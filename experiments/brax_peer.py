@@ -34,6 +34,7 @@ removed, and relies on implicit rank promotion (which this project's tests make
 an error); `_jax_compat` lends an equivalent function to `jax` and allows rank
 promotion for the duration of the training call only.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -78,7 +79,9 @@ def brax_version() -> str | None:
 
 def _device_put_replicated(x, devices):
     """What jax.device_put_replicated did (removed in jax 0.10): x stacked once per device, one slice each."""
-    sharding = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("i",)), jax.sharding.PartitionSpec("i"))
+    sharding = jax.sharding.NamedSharding(
+        jax.sharding.Mesh(np.asarray(devices), ("i",)), jax.sharding.PartitionSpec("i")
+    )
     return jax.tree.map(lambda a: jax.device_put(jnp.stack([jnp.asarray(a)] * len(devices)), sharding), x)
 
 
@@ -124,11 +127,23 @@ def make_brax_env(env: PointMass | None = None, single_task: bool = False):
         def reset(self, rng: jax.Array) -> State:
             task = jnp.zeros((), jnp.int32) if self.single_task else jax.random.randint(rng, (), 0, n_tasks)
             s = self.base.reset(rng, task)
-            return State(pipeline_state=s, obs=self._obs(s), reward=s.reward, done=s.terminated.astype(jnp.float32), metrics={"success": s.success.astype(jnp.float32)})
+            return State(
+                pipeline_state=s,
+                obs=self._obs(s),
+                reward=s.reward,
+                done=s.terminated.astype(jnp.float32),
+                metrics={"success": s.success.astype(jnp.float32)},
+            )
 
         def step(self, state: State, action: jax.Array) -> State:
             s = self.base.step(state.pipeline_state, action)
-            return state.replace(pipeline_state=s, obs=self._obs(s), reward=s.reward, done=s.terminated.astype(jnp.float32), metrics={"success": s.success.astype(jnp.float32)})
+            return state.replace(
+                pipeline_state=s,
+                obs=self._obs(s),
+                reward=s.reward,
+                done=s.terminated.astype(jnp.float32),
+                metrics={"success": s.success.astype(jnp.float32)},
+            )
 
         @property
         def observation_size(self) -> int:
@@ -148,7 +163,9 @@ def make_brax_env(env: PointMass | None = None, single_task: bool = False):
 def peer_settings(config: cfg.Config, episode_length: int = PointMass.max_episode_steps) -> dict[str, Any]:
     """Brax PPO arguments matching `config` (our PointMass preset, with any overrides) in batch shape and sizes."""
     if config.batch_size % episode_length:
-        raise cfg.ConfigError(f"batch_size={config.batch_size}: must be a multiple of the episode length {episode_length}")
+        raise cfg.ConfigError(
+            f"batch_size={config.batch_size}: must be a multiple of the episode length {episode_length}"
+        )
     num_envs = config.batch_size // episode_length
     return dict(
         num_envs=num_envs,
@@ -168,7 +185,9 @@ def peer_settings(config: cfg.Config, episode_length: int = PointMass.max_episod
     )
 
 
-def ppo_throughput(config: cfg.Config, iterations: int, seed: int = 0, single_task: bool = False, env: PointMass | None = None) -> dict:
+def ppo_throughput(
+    config: cfg.Config, iterations: int, seed: int = 0, single_task: bool = False, env: PointMass | None = None
+) -> dict:
     """Brax PPO env-steps/s on PointMass after compile, `iterations` training steps timed.
 
     Returns a bench row: settings, compile_s, wall_s_per_iteration, steps_per_s (our own clock
@@ -224,7 +243,9 @@ def ppo_throughput(config: cfg.Config, iterations: int, seed: int = 0, single_ta
     warm, timed = t1 - t0, t2 - t1
     steps = s2 - s1
     if steps != iterations * steps_per_iteration:
-        raise RuntimeError(f"brax ran {steps} env steps in the timed epoch, expected {iterations * steps_per_iteration}")
+        raise RuntimeError(
+            f"brax ran {steps} env steps in the timed epoch, expected {iterations * steps_per_iteration}"
+        )
     return {
         "preset": "brax-ppo/pointmass" + ("-single-task" if single_task else ""),
         "algo": "brax ppo",

@@ -18,6 +18,7 @@ DIR/<variant>` writes); the table gives each variant's deterministic evaluation 
 interval, Welch's test against each --against variant, success, and the last iteration's MI, policy entropy,
 encoder std and adversary clip fraction (mean over seeds).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,13 +45,31 @@ DIAGNOSTICS = (
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = OneLineParser(prog="python -m experiments.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(
+        prog="python -m experiments.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--sweep", help="a sweep folder with te-ppo/s*/ and ate-ppo/s*/ members")
-    which.add_argument("--ablation", metavar="DIR", help="a folder of sweeps, one variant each (DIR/<variant>/<algo>/s*/): a table of every variant against --against")
-    p.add_argument("--against", default="", metavar="V1,V2", help="--ablation: the variants every other one is tested against (Welch over seeds)")
-    p.add_argument("--out", default=None, help="--ablation: the table's Markdown file (default DIR/ablation.md; JSON beside it)")
-    p.add_argument("--paper-success", default="", metavar="ALGO=X,...", help="the paper's success figure per algorithm, for the table")
+    which.add_argument(
+        "--ablation",
+        metavar="DIR",
+        help="a folder of sweeps, one variant each (DIR/<variant>/<algo>/s*/): a table of every variant against --against",
+    )
+    p.add_argument(
+        "--against",
+        default="",
+        metavar="V1,V2",
+        help="--ablation: the variants every other one is tested against (Welch over seeds)",
+    )
+    p.add_argument(
+        "--out", default=None, help="--ablation: the table's Markdown file (default DIR/ablation.md; JSON beside it)"
+    )
+    p.add_argument(
+        "--paper-success",
+        default="",
+        metavar="ALGO=X,...",
+        help="the paper's success figure per algorithm, for the table",
+    )
     p.add_argument("--debug", action="store_true")
     return p.parse_args(argv)
 
@@ -79,7 +98,9 @@ def read_evaluations(run: Path) -> dict[str, dict[str, dict]]:
     if "mjx" not in out and (run / "summary.json").exists():
         ev = json.loads((run / "summary.json").read_text())["eval"]
         episodes = json.loads((run / "config.json").read_text())["config"]["eval_episodes"]
-        out["mjx"] = {mode: {**ev[mode], "episodes": episodes, "source": "summary.json"} for mode in MODES if mode in ev}
+        out["mjx"] = {
+            mode: {**ev[mode], "episodes": episodes, "source": "summary.json"} for mode in MODES if mode in ev
+        }
     return out
 
 
@@ -100,7 +121,10 @@ def compare_cell(evals: dict[str, list[dict]], task: str | None, mode: str, back
     cell["welch_p"] = stats.welch_p(values["te-ppo"], values["ate-ppo"])
     if mode == "stochastic":
         n_tasks = 1 if task is not None else len(per_algo["te-ppo"][0]["per_task"])
-        counts = {algo: (round(sum(v) * rows[0]["episodes"] * n_tasks), len(v) * rows[0]["episodes"] * n_tasks) for (algo, v), rows in zip(values.items(), per_algo.values())}
+        counts = {
+            algo: (round(sum(v) * rows[0]["episodes"] * n_tasks), len(v) * rows[0]["episodes"] * n_tasks)
+            for (algo, v), rows in zip(values.items(), per_algo.values())
+        }
         cell["fisher_p"] = stats.fisher_p(*counts["te-ppo"], *counts["ate-ppo"])
         cell["pooled"] = {algo: {"successes": c[0], "episodes": c[1]} for algo, c in counts.items()}
     return cell
@@ -110,18 +134,36 @@ def comparison(evals: dict[str, list[dict]], tasks: list[str]) -> dict:
     out = {}
     for backend in ("native", "mjx"):
         for mode in MODES:
-            cells = {name: compare_cell(evals, task, mode, backend) for name, task in [(t, t) for t in tasks] + [("mean", None)]}
+            cells = {
+                name: compare_cell(evals, task, mode, backend)
+                for name, task in [(t, t) for t in tasks] + [("mean", None)]
+            }
             if all(c is not None for c in cells.values()):
                 out.setdefault(backend, {})[mode] = cells
     if "native" in out and "mjx" in out:
         gaps = {}
         for mode in set(out["native"]) & set(out["mjx"]):
-            gaps[mode] = {name: {algo: out["mjx"][mode][name][algo]["mean"] - out["native"][mode][name][algo]["mean"] for algo in ALGOS} for name in out["native"][mode]}
+            gaps[mode] = {
+                name: {
+                    algo: out["mjx"][mode][name][algo]["mean"] - out["native"][mode][name][algo]["mean"]
+                    for algo in ALGOS
+                }
+                for name in out["native"][mode]
+            }
         out["mjx_minus_native"] = gaps
     return out
 
 
-def markdown(comp: dict, tasks: list[str], seeds: dict[str, int], episodes: dict, paper: dict[str, float], sweep: Path, found: dict, diag: dict) -> str:
+def markdown(
+    comp: dict,
+    tasks: list[str],
+    seeds: dict[str, int],
+    episodes: dict,
+    paper: dict[str, float],
+    sweep: Path,
+    found: dict,
+    diag: dict,
+) -> str:
     lines = [f"# TE-PPO against ATE-PPO: {sweep.name}", ""]
     lines.append(
         f"Success over {seeds['te-ppo']} TE-PPO and {seeds['ate-ppo']} ATE-PPO seeds: mean over seeds with a 95 % bootstrap interval "
@@ -148,17 +190,40 @@ def markdown(comp: dict, tasks: list[str], seeds: dict[str, int], episodes: dict
         for mode, cells in comp["mjx_minus_native"].items():
             lines += ["", f"## MJX minus native success, {mode}", "", "| task | TE-PPO | ATE-PPO |", "|---|---|---|"]
             lines += [f"| {name} | {g['te-ppo']:+.2f} | {g['ate-ppo']:+.2f} |" for name, g in cells.items()]
-    lines += ["", "## First discovery", "", "The first training batch with a success, per (seed, task); never found counts as censored at the end.", ""]
-    lines += ["| algorithm | (seed, task) pairs found | median env steps to first success (found ones) |", "|---|---|---|"]
+    lines += [
+        "",
+        "## First discovery",
+        "",
+        "The first training batch with a success, per (seed, task); never found counts as censored at the end.",
+        "",
+    ]
+    lines += [
+        "| algorithm | (seed, task) pairs found | median env steps to first success (found ones) |",
+        "|---|---|---|",
+    ]
     for algo in ALGOS:
         f = found[algo]
         hits = [t for t, e in zip(f["env_steps"], f["found"]) if e]
-        lines.append(f"| {algo} | {sum(f['found'])} of {len(f['found'])} | {np.median(hits):,.0f} |" if hits else f"| {algo} | 0 of {len(f['found'])} | - |")
+        lines.append(
+            f"| {algo} | {sum(f['found'])} of {len(f['found'])} | {np.median(hits):,.0f} |"
+            if hits
+            else f"| {algo} | 0 of {len(f['found'])} | - |"
+        )
     lines += ["", f"Log-rank test of the times to first success: {stats.verdict(found['logrank_p'])}."]
-    lines += ["", "## Diagnostics (mean over seeds, first and last logged iteration)", "", "| quantity | TE-PPO | ATE-PPO |", "|---|---|---|"]
+    lines += [
+        "",
+        "## Diagnostics (mean over seeds, first and last logged iteration)",
+        "",
+        "| quantity | TE-PPO | ATE-PPO |",
+        "|---|---|---|",
+    ]
     for key, label in DIAGNOSTICS:
         if all(key in diag[a] for a in ALGOS):
-            lines.append(f"| {label} | " + " | ".join(f"{diag[a][key]['first']:.3g} -> {diag[a][key]['last']:.3g}" for a in ALGOS) + " |")
+            lines.append(
+                f"| {label} | "
+                + " | ".join(f"{diag[a][key]['first']:.3g} -> {diag[a][key]['last']:.3g}" for a in ALGOS)
+                + " |"
+            )
     lines += ["", "![success per task](task_curves.png)", "![diagnostics](diagnostics.png)", ""]
     return "\n".join(lines)
 
@@ -227,7 +292,14 @@ def diagnostics_summary(logs: dict[str, list[dict[str, np.ndarray]]]) -> dict:
     """First and last logged value of each diagnostic, mean over seeds."""
     out = {}
     for algo, runs in logs.items():
-        out[algo] = {key: {"first": float(np.mean([m[key][0] for m in runs])), "last": float(np.mean([m[key][-1] for m in runs]))} for key, _ in DIAGNOSTICS if all(key in m for m in runs)}
+        out[algo] = {
+            key: {
+                "first": float(np.mean([m[key][0] for m in runs])),
+                "last": float(np.mean([m[key][-1] for m in runs])),
+            }
+            for key, _ in DIAGNOSTICS
+            if all(key in m for m in runs)
+        }
     return out
 
 
@@ -235,7 +307,10 @@ ABLATION_DIAGNOSTICS = ("mutual_information", "policy_entropy", "encoder_std", "
 
 
 def variant_runs(folder: Path) -> list[Path]:
-    return sorted((p for p in folder.glob("*/s*") if (p / "summary.json").exists()), key=lambda p: (p.parent.name, int(p.name[1:])))
+    return sorted(
+        (p for p in folder.glob("*/s*") if (p / "summary.json").exists()),
+        key=lambda p: (p.parent.name, int(p.name[1:])),
+    )
 
 
 def variant_row(runs: list[Path]) -> dict:
@@ -259,18 +334,32 @@ def variant_row(runs: list[Path]) -> dict:
 def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
     variants = {p.name: variant_runs(p) for p in sorted(folder.iterdir()) if p.is_dir() and variant_runs(p)}
     if not variants:
-        raise UsageError(f"--ablation {folder}: no variant folders with finished runs (<variant>/<algo>/s<seed>/summary.json)")
+        raise UsageError(
+            f"--ablation {folder}: no variant folders with finished runs (<variant>/<algo>/s<seed>/summary.json)"
+        )
     missing = [a for a in against if a not in variants]
     if missing:
         raise UsageError(f"--against {','.join(missing)}: not among the variants {', '.join(variants)}")
     rows = {name: variant_row(runs) for name, runs in variants.items()}
     for name, row in rows.items():
-        row["welch_p_return"] = {a: stats.welch_p(row["eval_return"], rows[a]["eval_return"]) for a in against if a != name}
-    head = "| variant | algo | seeds | eval return (det.), mean [95 % CI] | success (det.) | success (stoch.) | " + " | ".join(f"Welch vs {a}" for a in against)
+        row["welch_p_return"] = {
+            a: stats.welch_p(row["eval_return"], rows[a]["eval_return"]) for a in against if a != name
+        }
+    head = (
+        "| variant | algo | seeds | eval return (det.), mean [95 % CI] | success (det.) | success (stoch.) | "
+        + " | ".join(f"Welch vs {a}" for a in against)
+    )
     head += " | MI | policy entropy | encoder std | adversary clip fraction |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for name, row in rows.items():
-        cells = [name, row["algo"], str(row["seeds"]), stats.summarize(row["eval_return"]).text(), f"{np.mean(row['eval_success']):.2f}", f"{np.mean(row['stochastic_success']):.2f}"]
+        cells = [
+            name,
+            row["algo"],
+            str(row["seeds"]),
+            stats.summarize(row["eval_return"]).text(),
+            f"{np.mean(row['eval_success']):.2f}",
+            f"{np.mean(row['stochastic_success']):.2f}",
+        ]
         cells += [stats.verdict(row["welch_p_return"][a]) if a in row["welch_p_return"] else "-" for a in against]
         cells += [f"{np.mean(row[k]):.3g}" if k in row else "-" for k in ABLATION_DIAGNOSTICS]
         lines.append("| " + " | ".join(cells) + " |")
@@ -297,7 +386,11 @@ def main(argv=None) -> int:
         if not sweep.is_dir():
             raise UsageError(f"--sweep {sweep}: no such folder")
         runs_of = members(sweep)
-        paper = {k: float(v) for k, v in (item.split("=") for item in args.paper_success.split(",") if item)} if args.paper_success else {}
+        paper = (
+            {k: float(v) for k, v in (item.split("=") for item in args.paper_success.split(",") if item)}
+            if args.paper_success
+            else {}
+        )
     except (ValueError, UsageError) as e:
         return report(e, args.debug)
     evals = {algo: [read_evaluations(run) for run in runs] for algo, runs in runs_of.items()}
@@ -310,9 +403,21 @@ def main(argv=None) -> int:
     diag = diagnostics_summary(logs)
     found = first_success(logs, tasks)
     (sweep / "comparison.json").write_text(
-        json.dumps({"seeds": seeds, "tasks": tasks, "paper_success": paper, "comparison": comp, "first_success": found, "diagnostics": diag}, indent=1)
+        json.dumps(
+            {
+                "seeds": seeds,
+                "tasks": tasks,
+                "paper_success": paper,
+                "comparison": comp,
+                "first_success": found,
+                "diagnostics": diag,
+            },
+            indent=1,
+        )
     )
-    (sweep / "evaluations.json").write_text(json.dumps({algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}, indent=1))
+    (sweep / "evaluations.json").write_text(
+        json.dumps({algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}, indent=1)
+    )
     plot(logs, tasks, sweep)
     text = markdown(comp, tasks, seeds, episodes, paper, sweep, found, diag)
     (sweep / "comparison.md").write_text(text)

@@ -21,6 +21,7 @@ with --stochastic, so the two modes sit side by side) and prints a Markdown
 table; with both, also MJX success minus native success per task.
 Exit codes: 0 done; 1 native and MJX reset observations differ; 2 bad input.
 """
+
 from __future__ import annotations
 
 from envs.xla_flags import set_mjx_cpu_flags
@@ -43,12 +44,25 @@ SUCCESS_DEFINITION = "success at any step of the episode (metaworld.evaluation's
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = OneLineParser(prog="python -m experiments.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(
+        prog="python -m experiments.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--run", required=True, help="a run folder (experiments.train or a sweep member)")
-    p.add_argument("--backend", choices=BACKENDS, default="native", help="native metaworld, MJX, or both (default native)")
+    p.add_argument(
+        "--backend", choices=BACKENDS, default="native", help="native metaworld, MJX, or both (default native)"
+    )
     p.add_argument("--episodes", type=number(int), default=50, help="episodes per task id (default 50)")
-    p.add_argument("--workers", type=number(int), default=1, help="native: host processes running episodes (default 1: in this process)")
-    p.add_argument("--stochastic", action="store_true", help="sample the latent (per episode) and the actions instead of taking means")
+    p.add_argument(
+        "--workers",
+        type=number(int),
+        default=1,
+        help="native: host processes running episodes (default 1: in this process)",
+    )
+    p.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="sample the latent (per episode) and the actions instead of taking means",
+    )
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     return p.parse_args(argv)
 
@@ -113,7 +127,11 @@ def run_native(trainer, params, episodes: int, workers: int, key, stochastic: bo
         result = evaluate_native(trainer.networks, params, tasks, n_tasks, episodes, workers, stochastic, key, tick)
     finally:
         close()
-    return {"reset_obs_max_err": reset_err, "reset_obs_tol": native.RESET_OBS_TOL, **eval_report(result, env.tasks.names)}
+    return {
+        "reset_obs_max_err": reset_err,
+        "reset_obs_tol": native.RESET_OBS_TOL,
+        **eval_report(result, env.tasks.names),
+    }
 
 
 def _success(result: dict, name: str) -> float:
@@ -141,7 +159,9 @@ def eval_file_name(backend: str, stochastic: bool) -> str:
     return f"eval-{backend}{'-stochastic' if stochastic else ''}.json"
 
 
-def evaluate_run(run: Path, trainer, params, seed: int, backend: str, episodes: int, workers: int = 1, stochastic: bool = False) -> dict:
+def evaluate_run(
+    run: Path, trainer, params, seed: int, backend: str, episodes: int, workers: int = 1, stochastic: bool = False
+) -> dict:
     """One backend's evaluation of a run's `params`, written to run/eval-<backend>.json and returned.
     Native raises ResetMismatch when the native envs differ from the run's."""
     from ate_jax.checkpoint import latest_step
@@ -184,7 +204,9 @@ def main(argv=None) -> int:
     results = {}
     for backend in backends(args.backend):
         try:
-            results[backend] = evaluate_run(run, trainer, params, seed, backend, args.episodes, args.workers, args.stochastic)
+            results[backend] = evaluate_run(
+                run, trainer, params, seed, backend, args.episodes, args.workers, args.stochastic
+            )
         except ResetMismatch as e:
             print(f"error: {e}", file=sys.stderr)
             return EXIT_FAILED

@@ -6,6 +6,7 @@ policy acts as the MJX rollout does, `PolicyAgent` is its `metaworld.evaluation`
 `evaluate_native` runs the episodes, in this process or a spawn-context pool of CPU workers, into
 the per-task `ate_jax.evaluate.EvalResult`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -18,7 +19,6 @@ import numpy as np
 
 from ate_jax.evaluate import EvalResult, summarise_episodes
 from ate_jax.networks import Networks, Params
-
 
 # ---------------------------------------------------------------- host side: one env at a time (native metaworld)
 
@@ -37,7 +37,9 @@ def make_host_policy(networks: Networks, params: Params, stochastic: bool = Fals
         embedding = networks.embed(params.encoder, task_id)
         latent = embedding.mean + embedding.std * jax.random.normal(episode_key, embedding.mean.shape) * scale
         dist = networks.act(params.policy, obs.astype(jnp.float32), latent)
-        return dist.mean + dist.std * jax.random.normal(jax.random.fold_in(episode_key, step + 1), dist.mean.shape) * scale
+        return (
+            dist.mean + dist.std * jax.random.normal(jax.random.fold_in(episode_key, step + 1), dist.mean.shape) * scale
+        )
 
     return jax.jit(policy)
 
@@ -61,13 +63,17 @@ class PolicyAgent:
     def reset(self, env_mask) -> None:
         mask = np.asarray(env_mask, bool)
         self._keys = jnp.where(
-            jnp.asarray(mask)[:, None], jax.vmap(jax.random.fold_in)(self._slot_keys, jnp.asarray(self._episodes)), self._keys
+            jnp.asarray(mask)[:, None],
+            jax.vmap(jax.random.fold_in)(self._slot_keys, jnp.asarray(self._episodes)),
+            self._keys,
         )
         self._episodes += mask
         self._steps[mask] = 0
 
     def eval_action(self, observations) -> np.ndarray:
-        actions = self._policy(jnp.asarray(observations, jnp.float32), self.task_ids, self._keys, jnp.asarray(self._steps))
+        actions = self._policy(
+            jnp.asarray(observations, jnp.float32), self.task_ids, self._keys, jnp.asarray(self._steps)
+        )
         self._steps += 1
         return np.asarray(actions, np.float64)
 

@@ -6,18 +6,21 @@ Runs `experiments.sweep --env <env> --out <out>/<env>-<protocol>` for each env
 (replacing earlier results) and writes <out>/paper.md: every table.md and its figures.
 MT5 (`--envs ...,mt5`) needs a GPU.
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
 
-from experiments import sweep
 from envs import registry
+from experiments import sweep
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m experiments.paper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.paper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--envs", default="pointmass,navigation", help="comma-separated envs (default pointmass,navigation)")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--protocol", default="paper", choices=("paper", "matched"))
@@ -32,7 +35,20 @@ def main(argv=None) -> int:
     sections = ["# The paper's experiments, reproduced", ""]
     for e in envs:
         out = root / f"{e}-{args.protocol}"
-        code = sweep.main(["--env", e, "--seeds", str(args.seeds), "--protocol", args.protocol, "--out", str(out), "--overwrite", *rest])
+        code = sweep.main(
+            [
+                "--env",
+                e,
+                "--seeds",
+                str(args.seeds),
+                "--protocol",
+                args.protocol,
+                "--out",
+                str(out),
+                "--overwrite",
+                *rest,
+            ]
+        )
         if code:
             return code
         sections += [(out / "table.md").read_text().replace("\n# ", "\n## ", 1).replace("# ", "## ", 1), ""]

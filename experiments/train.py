@@ -12,6 +12,7 @@ Exit codes: 0 done; 1 stopped on a non-finite quantity (last good checkpoint
 kept); 2 bad input; 3 --max-minutes reached (resumable); 130 / 143 stopped by
 SIGINT / SIGTERM after checkpointing (resumable).
 """
+
 from __future__ import annotations
 
 from envs.xla_flags import set_mjx_cpu_flags
@@ -32,10 +33,25 @@ from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptibl
 from envs import registry
 from envs.registry import build_env
 
-EPILOG_FIELDS = "\n".join(f"  {name:24s} {cfg.field_doc(name)} (default {cfg.FIELDS[name].default})" for name in cfg.FIELDS if name not in ("env", "algo"))
+EPILOG_FIELDS = "\n".join(
+    f"  {name:24s} {cfg.field_doc(name)} (default {cfg.FIELDS[name].default})"
+    for name in cfg.FIELDS
+    if name not in ("env", "algo")
+)
 
 
-RUN_FLAGS = ("env", "algo", "seed", "total_steps", "out", "overwrite", "overrides", "env_options", "reference_mode", "gpu")  # fixed by a resumed run
+RUN_FLAGS = (
+    "env",
+    "algo",
+    "seed",
+    "total_steps",
+    "out",
+    "overwrite",
+    "overrides",
+    "env_options",
+    "reference_mode",
+    "gpu",
+)  # fixed by a resumed run
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -48,25 +64,83 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--env", default=None, help=f"environment: {', '.join(registry.env_names())} (default pointmass)")
     p.add_argument("--algo", default=None, help="te-ppo or ate-ppo (default ate-ppo)")
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--total-steps", type=int, default=None, help="env steps to train; sets n_epochs = total_steps // (batch_size x rollouts_per_iteration) (default: the preset's n_epochs)")
-    p.add_argument("--gpu", action="store_true", help="the <env>/<algo>/gpu preset: rollouts_per_iteration paper batches per rollout, n_epochs / rollouts_per_iteration (same total env steps, same per-update batch; README 'GPU presets')")
+    p.add_argument(
+        "--total-steps",
+        type=int,
+        default=None,
+        help="env steps to train; sets n_epochs = total_steps // (batch_size x rollouts_per_iteration) (default: the preset's n_epochs)",
+    )
+    p.add_argument(
+        "--gpu",
+        action="store_true",
+        help="the <env>/<algo>/gpu preset: rollouts_per_iteration paper batches per rollout, n_epochs / rollouts_per_iteration (same total env steps, same per-update batch; README 'GPU presets')",
+    )
     p.add_argument("--out", default=None, help="run folder (default runs/<env>-<algo>-s<seed>-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out folder")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE", help="override a config field (repeatable); see the list below")
-    p.add_argument("--env-option", dest="env_options", action="append", default=[], metavar="KEY=VALUE", help="an option of the env itself, e.g. n_variations=50 (repeatable; same as --set env_options=...)")
-    p.add_argument("--reference-mode", action="store_true", help="the authors' code variants (same as --set reference_mode=true)")
-    p.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default: every 10 chunks); one is always written at the end")
-    p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in folder DIR from its last checkpoint, with its own config")
-    p.add_argument("--max-minutes", type=number(float), default=None, metavar="M", help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)")
-    p.add_argument("--no-compile-cache", action="store_true", help="don't keep compiled programs and exported traces in <out's parent>/.jax-cache (jax's persistent compilation cache, ate_jax.exported)")
-    p.add_argument("--no-shard", action="store_true", help="keep the run on the first device (default: the rollout's episodes spread over all devices where they divide evenly, params replicated)")
-    p.add_argument("--programs", default="auto", choices=cfg.PROGRAMS, help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a config field (repeatable); see the list below",
+    )
+    p.add_argument(
+        "--env-option",
+        dest="env_options",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option of the env itself, e.g. n_variations=50 (repeatable; same as --set env_options=...)",
+    )
+    p.add_argument(
+        "--reference-mode", action="store_true", help="the authors' code variants (same as --set reference_mode=true)"
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        help="iterations between checkpoints (default: every 10 chunks); one is always written at the end",
+    )
+    p.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="continue the run in folder DIR from its last checkpoint, with its own config",
+    )
+    p.add_argument(
+        "--max-minutes",
+        type=number(float),
+        default=None,
+        metavar="M",
+        help="stop cleanly at the first chunk boundary after M minutes, with a checkpoint (exit code 3)",
+    )
+    p.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="don't keep compiled programs and exported traces in <out's parent>/.jax-cache (jax's persistent compilation cache, ate_jax.exported)",
+    )
+    p.add_argument(
+        "--no-shard",
+        action="store_true",
+        help="keep the run on the first device (default: the rollout's episodes spread over all devices where they divide evenly, params replicated)",
+    )
+    p.add_argument(
+        "--programs",
+        default="auto",
+        choices=cfg.PROGRAMS,
+        help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)",
+    )
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     add_distributed_args(p)
     args = p.parse_args(argv)
     check_distributed_args(p, args)
     if args.resume is not None:
-        given = [f"--{name.replace('_', '-')}" for name in RUN_FLAGS if getattr(args, name) is not None and getattr(args, name) is not False and getattr(args, name) != []]
+        given = [
+            f"--{name.replace('_', '-')}"
+            for name in RUN_FLAGS
+            if getattr(args, name) is not None and getattr(args, name) is not False and getattr(args, name) != []
+        ]
         if given:
             p.error(f"--resume takes the run's own settings: drop {', '.join(given)}")
     else:
@@ -81,7 +155,11 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
     registry.check_env_name(args.env)
     if args.algo not in cfg.ALGOS:
         raise UsageError(f"unknown algo {args.algo!r}: expected one of {', '.join(cfg.ALGOS)}")
-    config = cfg.preset(f"{args.env}/{args.algo}" + ("/gpu" if args.gpu else "")) if cfg.has_preset(args.env) else cfg.Config(env=args.env, algo=args.algo)
+    config = (
+        cfg.preset(f"{args.env}/{args.algo}" + ("/gpu" if args.gpu else ""))
+        if cfg.has_preset(args.env)
+        else cfg.Config(env=args.env, algo=args.algo)
+    )
     changes = {}
     for item in args.overrides:
         name, sep, text = item.partition("=")
@@ -94,11 +172,15 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
     if args.reference_mode:
         changes["reference_mode"] = True
     if args.env_options:
-        changes["env_options"] = ",".join(filter(None, [changes.get("env_options", config.env_options), *args.env_options]))
+        changes["env_options"] = ",".join(
+            filter(None, [changes.get("env_options", config.env_options), *args.env_options])
+        )
     config = config.replace(**changes)
     if args.total_steps is not None:
         if args.total_steps < config.env_steps_per_iteration:
-            raise UsageError(f"--total-steps {args.total_steps}: must be at least one iteration's {config.env_steps_per_iteration} env steps")
+            raise UsageError(
+                f"--total-steps {args.total_steps}: must be at least one iteration's {config.env_steps_per_iteration} env steps"
+            )
         config = config.replace(n_epochs=args.total_steps // config.env_steps_per_iteration)
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
@@ -136,7 +218,9 @@ def load_resume(run: Path):
 
     saved, config, seed = read_run_config(run, "--resume")
     if saved.get("sweep_group") is not None:
-        raise UsageError(f"--resume {run}: a sweep member; resume its sweep with python -m experiments.sweep --resume {run.parent.parent}")
+        raise UsageError(
+            f"--resume {run}: a sweep member; resume its sweep with python -m experiments.sweep --resume {run.parent.parent}"
+        )
     trainer = make_trainer(config, build_env(config))
     like = jax.eval_shape(trainer.init, seed_keys(seed)[0])  # shapes only: nothing compiled before the checks pass
     return trainer, seed, resume_rows(run, like, checkpoint_meta(trainer, seed))
@@ -165,14 +249,47 @@ def main(argv=None) -> int:
     exports = None if args.no_compile_cache else enable_program_caches(out.absolute().parent)
     stop = StopControl(args.max_minutes)
     summary = run_interruptible(
-        lambda: run_training(trainer, seed, out, args.checkpoint_every, initial=initial, stop=stop, shard=not args.no_shard, programs=args.programs, exports=exports), stop
+        lambda: run_training(
+            trainer,
+            seed,
+            out,
+            args.checkpoint_every,
+            initial=initial,
+            stop=stop,
+            shard=not args.no_shard,
+            programs=args.programs,
+            exports=exports,
+        ),
+        stop,
     )
-    print(json.dumps({k: summary[k] for k in ("run_dir", "status", "iterations", "env_steps", "wall_s", "eval_return_mean", "eval_success_mean")}, indent=1))
+    print(
+        json.dumps(
+            {
+                k: summary[k]
+                for k in (
+                    "run_dir",
+                    "status",
+                    "iterations",
+                    "env_steps",
+                    "wall_s",
+                    "eval_return_mean",
+                    "eval_success_mean",
+                )
+            },
+            indent=1,
+        )
+    )
     if summary["status"] == "failed":
-        print(f"error: training stopped, {summary['stopped']}; the last good checkpoint is kept in {out / 'checkpoints'}", file=sys.stderr)
+        print(
+            f"error: training stopped, {summary['stopped']}; the last good checkpoint is kept in {out / 'checkpoints'}",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     if summary["status"] == "interrupted":
-        print(f"stopped ({summary['stopped']}) after iteration {summary['iterations']}, checkpointed; resume with: python -m experiments.train --resume {out}", file=sys.stderr)
+        print(
+            f"stopped ({summary['stopped']}) after iteration {summary['iterations']}, checkpointed; resume with: python -m experiments.train --resume {out}",
+            file=sys.stderr,
+        )
         return stop.exit_code()
     return EXIT_OK
 

@@ -13,6 +13,7 @@ OUT/table.md and table.json (with the paper's number, which is indexed by the
 source model's algorithm), transfer.json (which leaves were copied) and a run
 folder per seed. Default OUT: results/transfer/<task>-from-<source algo>.
 """
+
 from __future__ import annotations
 
 from envs.xla_flags import set_mjx_cpu_flags
@@ -32,20 +33,51 @@ from envs import registry  # noqa: E402
 
 # fields that shape or parameterise the networks: taken from the source so its weights mean the same
 NETWORK_FIELDS = (
-    "latent_length", "enc_hidden_sizes", "inf_hidden_sizes", "pol_hidden_sizes", "hidden_nonlinearity", "inference_window",
-    "learn_encoder_std", "embedding_max_std", "embedding_min_std", "policy_min_std", "policy_max_std", "inference_min_std",
+    "latent_length",
+    "enc_hidden_sizes",
+    "inf_hidden_sizes",
+    "pol_hidden_sizes",
+    "hidden_nonlinearity",
+    "inference_window",
+    "learn_encoder_std",
+    "embedding_max_std",
+    "embedding_min_std",
+    "policy_min_std",
+    "policy_max_std",
+    "inference_min_std",
 )
 FINE_TUNE_ALGO = "te-ppo"  # the paper fine-tunes both source models with TE-PPO
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = OneLineParser(prog="python -m experiments.transfer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--from", dest="source", required=True, metavar="RUN_DIR", help="the trained source run (experiments.train or a sweep member)")
+    p = OneLineParser(
+        prog="python -m experiments.transfer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--from",
+        dest="source",
+        required=True,
+        metavar="RUN_DIR",
+        help="the trained source run (experiments.train or a sweep member)",
+    )
     p.add_argument("--task", required=True, help=f"the target env: {', '.join(registry.env_names())}")
     p.add_argument("--epochs", type=number(int), default=10, help="fine-tuning iterations (default 10, as the paper)")
     p.add_argument("--seeds", type=number(int), default=5, help="seeds 0..N-1, vmapped (default 5)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE", help="override a target config field (not the network fields, which come from the source)")
-    p.add_argument("--native-episodes", type=number(int, strict=False), default=0, metavar="N", help="also evaluate each seed in native metaworld, N episodes per task id (default 0: MJX only)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a target config field (not the network fields, which come from the source)",
+    )
+    p.add_argument(
+        "--native-episodes",
+        type=number(int, strict=False),
+        default=0,
+        metavar="N",
+        help="also evaluate each seed in native metaworld, N episodes per task id (default 0: MJX only)",
+    )
     p.add_argument("--out", default=None, help="results folder (default results/transfer/<task>-from-<source algo>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out")
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
@@ -147,19 +179,34 @@ def run_transfer(args, source, trainer, group, out: Path, command: str, stop: St
         reports.append(rep)
         return state.replace(params=params)
 
-    summaries, stopped = sweep.run_group(group, trainer, out, f"[transfer {args.task}] ", stop=stop, prepare=prepare, exports=exports)
+    summaries, stopped = sweep.run_group(
+        group, trainer, out, f"[transfer {args.task}] ", stop=stop, prepare=prepare, exports=exports
+    )
     if stopped is not None:
         print(f"stopped ({stopped}); the transfer experiment has no --resume: run it again", file=sys.stderr)
         return stop.exit_code()
     rep = reports[0]
-    (out / "transfer.json").write_text(json.dumps({"source": str(args.source), "source_seed": src_seed, "copied": rep.copied, "kept": rep.kept, "unused": rep.unused}, indent=1))
+    (out / "transfer.json").write_text(
+        json.dumps(
+            {
+                "source": str(args.source),
+                "source_seed": src_seed,
+                "copied": rep.copied,
+                "kept": rep.kept,
+                "unused": rep.unused,
+            },
+            indent=1,
+        )
+    )
     print(rep.summary())
     native = {}
     if args.native_episodes:
         from experiments import evaluate
 
         for s in summaries:
-            code = evaluate.main(["--run", s["run_dir"], "--backend", "native", "--episodes", str(args.native_episodes)])
+            code = evaluate.main(
+                ["--run", s["run_dir"], "--backend", "native", "--episodes", str(args.native_episodes)]
+            )
             if code == EXIT_OK:
                 native[s["seed"]] = json.loads((Path(s["run_dir"]) / "eval-native.json").read_text())
     t = table(args.task, src_trainer.config.algo, summaries, native)

@@ -1,4 +1,5 @@
 """Test setup: CPU only, strict rank promotion, repo root importable."""
+
 import os
 import sys
 

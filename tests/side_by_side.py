@@ -3,15 +3,15 @@ three walks they compare the two on (random actions, the reward port fed native 
 
 Each walk asserts what holds for every task and yields or returns the rest for the test's own, measured, bounds.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator
 
-import numpy as np
-
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from envs.metaworld.native import make_native_env
 from envs.metaworld.sawyer import Readout, SawyerEnv
@@ -41,7 +41,9 @@ def _float32(x) -> jax.Array:
     return jnp.asarray(np.asarray(x), jnp.float32)
 
 
-def random_replay(env_fns, metaworld_name: str, obs_atol: float, reward_atol: float, variation: int = 1, steps: int = 25):
+def random_replay(
+    env_fns, metaworld_name: str, obs_atol: float, reward_atol: float, variation: int = 1, steps: int = 25
+):
     """The same uniform random actions natively and in MJX from the same reset. Asserts obs and reward within the
     tolerances and the same success flag at every step; yields (MJX state, native obs, native info) for more checks."""
     _, reset, step = env_fns
@@ -74,7 +76,9 @@ def reward_on_native_states(env_fns, metaworld_name: str, steps: int, atol: floa
     native, obs = native_env(metaworld_name, 0)
     u = native.unwrapped
     sim = reset(jax.random.PRNGKey(0), 0).sim
-    sim = sim.replace(target_pos=_float32(u._target_pos), obj_init_pos=_float32(u.obj_init_pos), init_tcp=_float32(u.init_tcp))
+    sim = sim.replace(
+        target_pos=_float32(u._target_pos), obj_init_pos=_float32(u.obj_init_pos), init_tcp=_float32(u.init_tcp)
+    )
     reward_fn = jax.jit(env.task.reward)
     policy = expert(metaworld_name)
     for _ in range(steps):

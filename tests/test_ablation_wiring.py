@@ -1,4 +1,5 @@
 """Ablation wiring: ATE-PPO without its adversary is TE-PPO, and the inference network's std modes."""
+
 import math
 
 import jax
@@ -20,11 +21,17 @@ def _train(config):
 def test_ate_ppo_without_adversary_steps_is_te_ppo_bit_for_bit():
     te = cfg.preset("pointmass/te-ppo").replace(**TINY)
     (te_state, te_metrics), (ate_state, ate_metrics) = _train(te), _train(te.replace(algo="ate-ppo", adversary_steps=0))
-    for a, b in zip(jax.tree.leaves((te_state.params, te_state.baseline, te_metrics)), jax.tree.leaves((ate_state.params, ate_state.baseline, ate_metrics))):
+    for a, b in zip(
+        jax.tree.leaves((te_state.params, te_state.baseline, te_metrics)),
+        jax.tree.leaves((ate_state.params, ate_state.baseline, ate_metrics)),
+    ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # and the adversary step, where it runs, changes the result (so the equality above is not vacuous)
     (adv_state, _) = _train(te.replace(algo="ate-ppo"))
-    assert not np.array_equal(np.asarray(adv_state.params.encoder["params"]["Dense_0"]["kernel"]), np.asarray(te_state.params.encoder["params"]["Dense_0"]["kernel"]))
+    assert not np.array_equal(
+        np.asarray(adv_state.params.encoder["params"]["Dense_0"]["kernel"]),
+        np.asarray(te_state.params.encoder["params"]["Dense_0"]["kernel"]),
+    )
 
 
 @pytest.mark.parametrize("mode, lo, hi", [("tanh", math.exp(-1), math.exp(1)), ("learned", 0.0, math.inf)])

@@ -1,9 +1,9 @@
 """Advantages, returns, centring and the augmented reward against numpy."""
+
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from absl.testing import parameterized
 
 from ate_jax import advantages
@@ -111,7 +111,9 @@ class AdvantagesTest(chex.TestCase):
         want = (reward - c_inf * softplus(clipped) + c_pol * softplus(neg_logp)) * valid
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
         # the clip bounds the penalty: ce = 10 is worth the same as ce = 3
-        np.testing.assert_allclose(got[2], 0.5 - c_inf * np.log1p(np.exp(3.0)) + c_pol * np.log1p(np.exp(2.0)), rtol=1e-6)
+        np.testing.assert_allclose(
+            got[2], 0.5 - c_inf * np.log1p(np.exp(3.0)) + c_pol * np.log1p(np.exp(2.0)), rtol=1e-6
+        )
         assert float(got[3]) == 0.0
 
     @chex.variants(with_jit=True, without_jit=True)

@@ -1,4 +1,5 @@
 """Linear baseline features / fit, and the Gaussian networks."""
+
 import math
 
 import jax
@@ -59,7 +60,9 @@ def test_fit_linear_fractional_weights_match_weighted_lstsq():
     x = rng.normal(size=(n, f))
     y = x @ rng.normal(size=f) + 0.3 * rng.normal(size=n)  # not exactly linear
     w = rng.uniform(0.0, 2.0, size=n) * (rng.uniform(size=n) > 0.25)
-    got = baselines.fit_linear(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), jnp.asarray(w, jnp.float32), 1e-5)
+    got = baselines.fit_linear(
+        jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32), jnp.asarray(w, jnp.float32), 1e-5
+    )
     sw = np.sqrt(w)
     want = np.linalg.lstsq(x * sw[:, None], y * sw, rcond=None)[0]
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-3)

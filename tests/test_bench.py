@@ -1,4 +1,5 @@
 """experiments.bench: the envs and train suites on tiny settings, bad input, and the Brax peer (CPU; MT5 never compiled)."""
+
 import json
 import math
 
@@ -21,18 +22,50 @@ def _positive(x) -> bool:
 
 def test_all_suites_write_one_table_and_json(tmp_path):
     out = tmp_path / "B.md"
-    argv = ["--suite", "all", "--envs", "pointmass", "--batch-sizes", "8", "--steps", "5", "--native-steps", "0",
-            "--train-envs", "pointmass", "--train-algos", "te-ppo", "--seeds", "1", "--train-iterations", "2", "--train-repeats", "2", "--no-peer", *_sets(), "--out", str(out)]
+    argv = [
+        "--suite",
+        "all",
+        "--envs",
+        "pointmass",
+        "--batch-sizes",
+        "8",
+        "--steps",
+        "5",
+        "--native-steps",
+        "0",
+        "--train-envs",
+        "pointmass",
+        "--train-algos",
+        "te-ppo",
+        "--seeds",
+        "1",
+        "--train-iterations",
+        "2",
+        "--train-repeats",
+        "2",
+        "--no-peer",
+        *_sets(),
+        "--out",
+        str(out),
+    ]
     assert bench.main(argv) == 0
     data = json.loads(out.with_suffix(".json").read_text())
     assert data["command"] == "python -m experiments.bench " + " ".join(argv)
     assert {"backend", "device", "cpu_cores", "jax"} <= set(data["machine"])
     (row,) = data["train"]
-    assert (row["preset"], row["algo"], row["members"], row["batch_size"], row["iterations"]) == ("pointmass/te-ppo", "te-ppo", 1, 400, 2)
+    assert (row["preset"], row["algo"], row["members"], row["batch_size"], row["iterations"]) == (
+        "pointmass/te-ppo",
+        "te-ppo",
+        1,
+        400,
+        2,
+    )
     for key in ("steps_per_s", "compile_s", "wall_s", "wall_s_per_iteration"):
         assert _positive(row[key]), (key, row[key])
     assert row["steps_per_s"] == pytest.approx(1 * 400 * 2 / row["wall_s"])
-    assert len(row["wall_s_all"]) == 2 and row["wall_s"] == pytest.approx(sum(row["wall_s_all"]) / 2)  # the median of two
+    assert len(row["wall_s_all"]) == 2 and row["wall_s"] == pytest.approx(
+        sum(row["wall_s_all"]) / 2
+    )  # the median of two
     assert row["all_finite"]
     (env_row,) = data["envs"]
     assert env_row["env"] == "pointmass" and _positive(env_row["steps_per_s"])
@@ -45,12 +78,22 @@ def test_all_suites_write_one_table_and_json(tmp_path):
 
 def test_envs_suite_keeps_its_table_and_json(tmp_path):
     out = tmp_path / "E.md"
-    assert bench.main(["--envs", "pointmass", "--batch-sizes", "8", "--steps", "5", "--native-steps", "0", "--out", str(out)]) == 0
+    assert (
+        bench.main(
+            ["--envs", "pointmass", "--batch-sizes", "8", "--steps", "5", "--native-steps", "0", "--out", str(out)]
+        )
+        == 0
+    )
     data = json.loads(out.with_suffix(".json").read_text())
     assert set(data) == {"machine", "command", "envs", "native"}
     lines = out.read_text().splitlines()
-    assert lines[2].startswith("Machine: ") and lines[3].startswith("Command: `python -m experiments.bench --envs pointmass")
-    assert lines[5] == "| env | envs | env-steps/s | compile s | native 1 core | native all cores | x 1 core | x all cores |"
+    assert lines[2].startswith("Machine: ") and lines[3].startswith(
+        "Command: `python -m experiments.bench --envs pointmass"
+    )
+    assert (
+        lines[5]
+        == "| env | envs | env-steps/s | compile s | native 1 core | native all cores | x 1 core | x all cores |"
+    )
     assert lines[7].startswith("| pointmass | 8 | ")
 
 
@@ -113,29 +156,78 @@ def test_compile_cache_flag_fills_the_cache_folder(tmp_path):
     import sys
     from pathlib import Path
 
-    argv = ["--suite", "train", "--train-envs", "pointmass", "--train-algos", "te-ppo", "--seeds", "1", "--train-iterations", "1",
-            "--train-repeats", "0", "--no-peer", *_sets(), "--compile-cache", str(tmp_path), "--out", str(tmp_path / "B.md")]
+    argv = [
+        "--suite",
+        "train",
+        "--train-envs",
+        "pointmass",
+        "--train-algos",
+        "te-ppo",
+        "--seeds",
+        "1",
+        "--train-iterations",
+        "1",
+        "--train-repeats",
+        "0",
+        "--no-peer",
+        *_sets(),
+        "--compile-cache",
+        str(tmp_path),
+        "--out",
+        str(tmp_path / "B.md"),
+    ]
     root = Path(__file__).resolve().parents[1]
-    done = subprocess.run([sys.executable, "-m", "experiments.bench", *argv], cwd=root, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.bench", *argv], cwd=root, capture_output=True, text=True, timeout=600
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     assert any((tmp_path / ".jax-cache").iterdir())
     (row,) = json.loads((tmp_path / "B.json").read_text())["train"]
-    assert _positive(row["compile_s"]) and row["repeats"] == 0 and "wall_s" not in row  # --train-repeats 0: compile only
+    assert (
+        _positive(row["compile_s"]) and row["repeats"] == 0 and "wall_s" not in row
+    )  # --train-repeats 0: compile only
     assert "| pointmass/te-ppo | te-ppo | 1 | 400 | - (compile only) |" in (tmp_path / "B.md").read_text()
 
 
 def test_split_rows_say_where_compile_and_iteration_go():
-    row = {"preset": "mt5/ate-ppo", "algo": "ate-ppo", "members": 2, "batch_size": 2500, "iterations": 1, "compile_s": 120.0,
-           "programs": "split", "repeats": 1, "wall_s_per_iteration": 25.0, "steps_per_s": 200.0,
-           "compile_s_per_program": {"push": {"trace_s": 7.5, "compile_s": 60.25}, "update": {"trace_s": 2.0, "compile_s": 30.0}},
-           "program_s_per_iteration": {"push": 4.79, "update": 0.1}}
+    row = {
+        "preset": "mt5/ate-ppo",
+        "algo": "ate-ppo",
+        "members": 2,
+        "batch_size": 2500,
+        "iterations": 1,
+        "compile_s": 120.0,
+        "programs": "split",
+        "repeats": 1,
+        "wall_s_per_iteration": 25.0,
+        "steps_per_s": 200.0,
+        "compile_s_per_program": {
+            "push": {"trace_s": 7.5, "compile_s": 60.25},
+            "update": {"trace_s": 2.0, "compile_s": 30.0},
+        },
+        "program_s_per_iteration": {"push": 4.79, "update": 0.1},
+    }
     text = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [row]))
     assert "| mt5/ate-ppo | ate-ppo | 2 | 2,500 | 1 | 120.0 (split) | 25 | 200 | 100 |" in text
-    assert "mt5/ate-ppo, trace (one program after another) + compile (in parallel threads) seconds by program: push 7.5 + 60.2, update 2 + 30." in text
+    assert (
+        "mt5/ate-ppo, trace (one program after another) + compile (in parallel threads) seconds by program: push 7.5 + 60.2, update 2 + 30."
+        in text
+    )
     assert "seconds per iteration by program (the timed calls, each program waited for): push 4.79, update 0.1." in text
-    loaded = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [{**row, "programs_loaded": ["collect-0-push", "update"]}]))
+    loaded = "\n".join(
+        bench.train_section(
+            {"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"},
+            "cmd",
+            [{**row, "programs_loaded": ["collect-0-push", "update"]}],
+        )
+    )
     assert "| 120.0 (split, 2 loaded) |" in loaded
     apart = {**row, "programs_traced_apart": {"collect-0-push-members": 40.5}, "trace_apart_s": 47.25}
-    apart = "\n".join(bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [apart]))
+    apart = "\n".join(
+        bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [apart])
+    )
     assert "| 120.0 (split, 1 traced apart) |" in apart
-    assert "mt5/ate-ppo, traced in worker processes at once, 47.2 s in all, seconds in each worker: collect-0-push-members 40.5." in apart
+    assert (
+        "mt5/ate-ppo, traced in worker processes at once, 47.2 s in all, seconds in each worker: collect-0-push-members 40.5."
+        in apart
+    )

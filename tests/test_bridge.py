@@ -6,6 +6,7 @@ MJX compiles (training scan, post-training evaluation). The module compiles
 MJX push once: the vmapped reset of its two variations (shared by the parity
 test and the CLI through native._batched_reset).
 """
+
 import json
 
 import gymnasium as gym
@@ -34,13 +35,17 @@ def write_untrained_run(out, config: cfg.Config, seed: int = 0):
     meta = checkpoint_meta(trainer, seed)
     out.mkdir(parents=True)
     write_run_config(out, trainer, meta)
-    checkpoint.save(out / "checkpoints", 0, state, meta, [{"iteration": 0, "env_steps": 0}])  # orbax saves no empty arrays
+    checkpoint.save(
+        out / "checkpoints", 0, state, meta, [{"iteration": 0, "env_steps": 0}]
+    )  # orbax saves no empty arrays
     return trainer, state.params
 
 
 @pytest.fixture(scope="module")
 def push_run(tmp_path_factory):
-    config = cfg.preset("push/te-ppo").replace(batch_size=500 * PUSH_VARIATIONS, env_options=f"n_variations={PUSH_VARIATIONS}")
+    config = cfg.preset("push/te-ppo").replace(
+        batch_size=500 * PUSH_VARIATIONS, env_options=f"n_variations={PUSH_VARIATIONS}"
+    )
     out = tmp_path_factory.mktemp("bridge") / "push"
     trainer, params = write_untrained_run(out, config)
     return out, trainer, params
@@ -103,7 +108,9 @@ def run_cli(argv, capsys) -> tuple[int, str, str]:
 
 def test_native_tasks_follow_the_trained_task_ids():
     push = native.native_tasks("push", "n_variations=3,variation_seed=1")
-    assert [(t.task_id, t.variation, t.variation_seed, t.name) for t in push] == [(i, i, 1, f"push/{i}") for i in range(3)]
+    assert [(t.task_id, t.variation, t.variation_seed, t.name) for t in push] == [
+        (i, i, 1, f"push/{i}") for i in range(3)
+    ]
     assert {t.metaworld_name for t in push} == {"push-v3"}
     assert len(native.native_tasks("push-wall")) == catalog.DEFAULT_VARIATIONS["push-wall"]
 
@@ -136,7 +143,11 @@ def test_reset_check_names_the_worst_task():
 
 def test_table_gap_is_mjx_minus_native():
     def result(success):
-        return {"success_mean": success, "return_mean": 1.0, "per_task": {"push/0": {"success": success, "return_mean": 1.0, "return_std": 0.5}}}
+        return {
+            "success_mean": success,
+            "return_mean": 1.0,
+            "per_task": {"push/0": {"success": success, "return_mean": 1.0, "return_std": 0.5}},
+        }
 
     text = cli.table({"native": result(0.25), "mjx": result(1.0)}, ["push/0"])
     rows = text.splitlines()
@@ -152,7 +163,9 @@ def test_policy_sees_the_mjx_reset_obs_natively(push_run, push_mjx_obs):
     (1e-3 abs; parity.py measures < 1e-4), also when one env is switched between variations."""
     _, trainer, params = push_run
     tasks = native.tasks_of(trainer.base_env)
-    assert abs(push_mjx_obs[0] - push_mjx_obs[1]).max() > 10 * native.RESET_OBS_TOL  # the variations differ: the check can fail
+    assert (
+        abs(push_mjx_obs[0] - push_mjx_obs[1]).max() > 10 * native.RESET_OBS_TOL
+    )  # the variations differ: the check can fail
     envs = native.NativeEnvs()
     policy = make_host_policy(trainer.networks, params)
     for task in reversed(tasks):  # variation 1 first, then the same env set back to 0
@@ -184,7 +197,9 @@ def test_expert_succeeds_natively_as_metaworld_counts_it():
     envs = gym.vector.SyncVectorEnv([wrapped], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     mean_success, _, per_task, returns = evaluation(ExpertAgent(SawyerPushV3Policy()), envs, num_episodes=1)
     assert per_task == {"push-v3": 1.0} and mean_success == 1.0
-    assert returns["push-v3"][0] < episode.ret  # metaworld's return stops at the success step, ours runs the whole episode
+    assert (
+        returns["push-v3"][0] < episode.ret
+    )  # metaworld's return stops at the success step, ours runs the whole episode
 
 
 def test_native_results_do_not_depend_on_workers(push_run):
@@ -192,7 +207,10 @@ def test_native_results_do_not_depend_on_workers(push_run):
     _, trainer, params = push_run
     tasks = native.tasks_of(trainer.base_env)
     key = jax.random.PRNGKey(3)
-    one, two = (evaluate_native(trainer.networks, params, tasks, PUSH_VARIATIONS, 1, w, stochastic=True, key=key) for w in (1, 2))
+    one, two = (
+        evaluate_native(trainer.networks, params, tasks, PUSH_VARIATIONS, 1, w, stochastic=True, key=key)
+        for w in (1, 2)
+    )
     for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two)):
         np.testing.assert_array_equal(a, b)
     det = evaluate_native(trainer.networks, params, tasks, PUSH_VARIATIONS, 1, 1, stochastic=False, key=key)
@@ -205,15 +223,24 @@ def test_cli_native_writes_eval_json(push_run, push_mjx_obs, capsys):
     assert code == 0, err
     out = json.loads((run / "eval-native.json").read_text())
     names = list(trainer.base_env.tasks.names)
-    assert out["backend"] == "native" and out["mode"] == "deterministic" and out["episodes"] == 2 and out["checkpoint_step"] == 0
+    assert (
+        out["backend"] == "native"
+        and out["mode"] == "deterministic"
+        and out["episodes"] == 2
+        and out["checkpoint_step"] == 0
+    )
     assert 0 <= out["reset_obs_max_err"] <= native.RESET_OBS_TOL
     assert list(out["per_task"]) == names
     for task in out["per_task"].values():
         assert 0.0 <= task["success"] <= 1.0 and task["episode_length"] == 500
-        assert task["return_mean"] > 0 and task["return_std"] == pytest.approx(0.0, abs=1e-9)  # deterministic: both episodes alike
+        assert task["return_mean"] > 0 and task["return_std"] == pytest.approx(
+            0.0, abs=1e-9
+        )  # deterministic: both episodes alike
     assert out["success_mean"] == pytest.approx(np.mean([t["success"] for t in out["per_task"].values()]))
     rows = printed.splitlines()
-    assert rows[0].startswith("| task | native success | native return |") and [r.split(" | ")[0] for r in rows[2:]] == [f"| {n}" for n in names + ["mean"]]
+    assert rows[0].startswith("| task | native success | native return |") and [
+        r.split(" | ")[0] for r in rows[2:]
+    ] == [f"| {n}" for n in names + ["mean"]]
     assert not (run / "eval-mjx.json").exists()
 
 

@@ -1,17 +1,30 @@
 """experiments.train: bad input fails in one line before tracing; a tiny run writes the whole run folder."""
-import json
+
 import csv
+import json
 
 import jax
 import numpy as np
 import pytest
 
-from ate_jax import checkpoint, config as cfg
+from ate_jax import checkpoint
+from ate_jax import config as cfg
 from ate_jax import train as train_mod
 from envs.registry import build_env
 from experiments import train as cli
 
-TINY = ["--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=2", "--set", "opt_epochs=1", "--set", "eval_episodes=2"]
+TINY = [
+    "--set",
+    "batch_size=800",
+    "--set",
+    "n_epochs=4",
+    "--set",
+    "log_every=2",
+    "--set",
+    "opt_epochs=1",
+    "--set",
+    "eval_episodes=2",
+]
 
 BAD_INPUTS = [
     (["--env", "nope"], "unknown env 'nope': expected one of pointmass, navigation, mt5, push, drawer-open"),
@@ -78,7 +91,9 @@ def test_env_options_reach_the_env():
     config = cli.build_config(args)
     assert config.env_options == "variant=reference"
     assert build_env(config).variant == "reference"  # an explicit env option wins over env_variant
-    config = cli.build_config(cli.parse_args(["--env", "push-wall", "--env-option", "n_variations=3", "--env-option", "variation_seed=2"]))
+    config = cli.build_config(
+        cli.parse_args(["--env", "push-wall", "--env-option", "n_variations=3", "--env-option", "variation_seed=2"])
+    )
     assert config.env_options == "n_variations=3,variation_seed=2"
     env = build_env(config)  # builds the task description only (no MJX until reset)
     assert (env.n_variations, env.variation_seed) == (3, 2)
@@ -110,7 +125,15 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
     assert [int(r["env_steps"]) for r in rows] == [800, 1600, 2400, 3200]
-    for column in ("train_return/up", "train_success/left", "protagonist/loss", "adversary/loss", "kl", "policy_entropy", "wall_s"):
+    for column in (
+        "train_return/up",
+        "train_success/left",
+        "protagonist/loss",
+        "adversary/loss",
+        "kl",
+        "policy_entropy",
+        "wall_s",
+    ):
         assert column in rows[0], column
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env"] == "pointmass" and summary["algo"] == "ate-ppo" and summary["seed"] == 1

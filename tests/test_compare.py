@@ -1,4 +1,5 @@
 """ate_jax.stats and experiments.compare on small made-up sweeps."""
+
 import csv
 import json
 
@@ -40,12 +41,25 @@ def _member(folder, algo, seed, success, first_hit):
         w = csv.DictWriter(f, keys)
         w.writeheader()
         for i, s in enumerate(steps):
-            w.writerow({"env_steps": s, **{f"train_success/{t}": float(i >= first_hit) for t in TASKS}, **{k: 0.5 for k, _ in compare.DIAGNOSTICS}})
+            w.writerow(
+                {
+                    "env_steps": s,
+                    **{f"train_success/{t}": float(i >= first_hit) for t in TASKS},
+                    **{k: 0.5 for k, _ in compare.DIAGNOSTICS},
+                }
+            )
     per_task = {t: {"success": success, "return_mean": 1.0} for t in TASKS}
     for mode in ("deterministic", "stochastic"):
         body = {"episodes": 10, "success_mean": success, "return_mean": 1.0, "per_task": per_task}
         (run / f"eval-native{'-stochastic' if mode == 'stochastic' else ''}.json").write_text(json.dumps(body))
-    summary = {"algo": algo, "train_success_mean": success, "eval": {m: {"success_mean": success, "return_mean": 10 * success, "per_task": per_task} for m in ("deterministic", "stochastic")}}
+    summary = {
+        "algo": algo,
+        "train_success_mean": success,
+        "eval": {
+            m: {"success_mean": success, "return_mean": 10 * success, "per_task": per_task}
+            for m in ("deterministic", "stochastic")
+        },
+    }
     (run / "summary.json").write_text(json.dumps(summary))
     (run / "config.json").write_text(json.dumps({"config": {"eval_episodes": 10}}))
 
@@ -59,7 +73,10 @@ def test_sweep_comparison_tables_tests_and_first_discovery(tmp_path):
     stoch = out["comparison"]["native"]["stochastic"]["mean"]
     assert stoch["te-ppo"]["mean"] == pytest.approx(0.9) and stoch["ate-ppo"]["mean"] == pytest.approx(0.1)
     assert stoch["pooled"]["te-ppo"] == {"successes": 54, "episodes": 60} and stoch["fisher_p"] < 1e-6
-    assert out["first_success"]["te-ppo"]["fraction_found"] == 1.0 and out["first_success"]["ate-ppo"]["fraction_found"] == 0.0
+    assert (
+        out["first_success"]["te-ppo"]["fraction_found"] == 1.0
+        and out["first_success"]["ate-ppo"]["fraction_found"] == 0.0
+    )
     assert out["first_success"]["logrank_p"] < 1e-3
     for name in ("comparison.md", "task_curves.png", "diagnostics.png", "evaluations.json"):
         assert (tmp_path / name).stat().st_size > 0

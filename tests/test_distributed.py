@@ -1,5 +1,6 @@
 """Several hosts: the jax.distributed flags (checked before anything compiles), and two local CPU
 processes (gloo collectives) training a sweep / a single run whose parameters equal one process's."""
+
 import argparse
 import json
 import os
@@ -22,12 +23,18 @@ def _args(coordinator=None, num_processes=None, process_id=None):
 @pytest.mark.parametrize(
     "given, message",
     [
-        (dict(coordinator="localhost:1234"), "--coordinator also needs --num-processes, --process-id (give all three or none)"),
+        (
+            dict(coordinator="localhost:1234"),
+            "--coordinator also needs --num-processes, --process-id (give all three or none)",
+        ),
         (dict(num_processes=2, process_id=0), "--num-processes, --process-id also needs --coordinator"),
         (dict(coordinator="localhost", num_processes=2, process_id=0), "--coordinator 'localhost': expected HOST:PORT"),
         (dict(coordinator="localhost:99999", num_processes=2, process_id=0), "port must be an integer in 1..65535"),
         (dict(coordinator="localhost:http", num_processes=2, process_id=0), "port must be an integer in 1..65535"),
-        (dict(coordinator="localhost:1234", num_processes=2, process_id=2), "--process-id 2: must be in 0..1 (--num-processes 2)"),
+        (
+            dict(coordinator="localhost:1234", num_processes=2, process_id=2),
+            "--process-id 2: must be in 0..1 (--num-processes 2)",
+        ),
         (dict(coordinator="localhost:1234", num_processes=0, process_id=0), "--num-processes 0: must be >= 1"),
     ],
 )
@@ -41,10 +48,18 @@ def test_settings_from_flags_and_environment():
     flags = distributed.distributed_settings(_args("10.0.0.1:1234", 4, 3), environ={})
     assert flags == ({"coordinator_address": "10.0.0.1:1234", "num_processes": 4, "process_id": 3}, None)
     env = {"JAX_COORDINATOR_ADDRESS": "host:1234", "JAX_NUM_PROCESSES": "2", "JAX_PROCESS_ID": "1"}
-    assert distributed.distributed_settings(_args(), environ=env) == ({"coordinator_address": "host:1234", "num_processes": 2, "process_id": 1}, None)
-    assert distributed.distributed_settings(_args(), environ={"JAX_COORDINATOR_ADDRESS": "host:1234"}) == ({}, None)  # jax's cluster detection
+    assert distributed.distributed_settings(_args(), environ=env) == (
+        {"coordinator_address": "host:1234", "num_processes": 2, "process_id": 1},
+        None,
+    )
+    assert distributed.distributed_settings(_args(), environ={"JAX_COORDINATOR_ADDRESS": "host:1234"}) == (
+        {},
+        None,
+    )  # jax's cluster detection
     assert "must be in 0..1" in distributed.distributed_settings(_args(), environ={**env, "JAX_PROCESS_ID": "5"})[1]
-    assert distributed.distributed_settings(_args("a:1", 2, 0), environ=env)[0]["coordinator_address"] == "a:1"  # flags win
+    assert (
+        distributed.distributed_settings(_args("a:1", 2, 0), environ=env)[0]["coordinator_address"] == "a:1"
+    )  # flags win
 
 
 @pytest.mark.parametrize("module", ["experiments.train", "experiments.sweep"])
@@ -79,6 +94,7 @@ spread = place_members(np.zeros((2, 3)), 2)
 print(json.dumps({"processes": jax.process_count(), "devices": jax.device_count(), "spread_over_hosts": not getattr(spread, "is_fully_addressable", True)}))
 """
 
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("localhost", 0))
@@ -89,7 +105,17 @@ def _two_processes_and_one(module: str, tmp_path: Path) -> list[dict]:
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     port = str(_free_port())
     runs = [("multi", "0"), ("multi", "1"), ("single", "-")]  # all three at once: the reference needs no coordinator
-    procs = [subprocess.Popen([sys.executable, "-c", WORKER, module, str(tmp_path / name), port, pid], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for name, pid in runs]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", WORKER, module, str(tmp_path / name), port, pid],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for name, pid in runs
+    ]
     results = []
     try:
         for p in procs:
@@ -132,7 +158,14 @@ def test_two_process_single_run_matches_one_process(tmp_path):
     """A single run's episodes spread over two processes' devices (params replicated, gradients all-reduced)."""
     p0, p1, _ = _two_processes_and_one("train", tmp_path)
     assert p0["processes"] == p1["processes"] == 2
-    assert sorted(os.listdir(tmp_path / "multi")) == ["checkpoints", "config.json", "learning_curve.png", "metrics.csv", "summary.json", "tb"]
+    assert sorted(os.listdir(tmp_path / "multi")) == [
+        "checkpoints",
+        "config.json",
+        "learning_curve.png",
+        "metrics.csv",
+        "summary.json",
+        "tb",
+    ]
     gap = _gap([(tmp_path / "multi", tmp_path / "single")])
     print(f"single run, 2 processes vs 1: max |parameter difference| {gap:.3g}")
     assert gap < 1e-5, gap

@@ -1,4 +1,5 @@
 """PointMass, Navigation, the wrappers and the registry."""
+
 import math
 
 import jax

@@ -1,5 +1,6 @@
 """Exported split programs (ate_jax.exported): the traced programs' numbers, loaded by a later runner
 without tracing, keyed by what decides the trace, and traced again over an unreadable entry."""
+
 import json
 
 import jax
@@ -7,7 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ate_jax import exported, train as train_mod
+from ate_jax import exported
+from ate_jax import train as train_mod
 from ate_jax.config import to_dict
 from ate_jax.programs import ChunkRunner
 from ate_jax.sweep import _stack
@@ -112,7 +114,9 @@ def test_sweep_members_with_adversary_flags_load_their_own_programs(tmp_path):
     state = _stack([jax.jit(trainer.init)(jax.random.PRNGKey(s)) for s in (0, 1)])
     results = []
     for flags in ([True, False], [False, True]):
-        run = lambda: ChunkRunner(trainer, "split", members=True, adversary_on=jnp.asarray(flags), exports=exported.ProgramExports(tmp_path))(state, 1)
+        run = lambda: ChunkRunner(
+            trainer, "split", members=True, adversary_on=jnp.asarray(flags), exports=exported.ProgramExports(tmp_path)
+        )(state, 1)
         results.append(run())  # written
         _equal(run(), results[-1])  # loaded
     assert len(list(tmp_path.glob("update-members-*.exported"))) == 2  # the flags are closed over: a program each
@@ -160,7 +164,9 @@ def test_a_program_jax_cannot_export_is_lowered_as_it_is(tmp_path, monkeypatch):
     want = ChunkRunner(trainer, "split")(state, 1)
 
     def refuse(*args, **kwargs):
-        raise ValueError("Cannot serialize code with custom calls whose targets have no compatibility guarantees: some_kernel")
+        raise ValueError(
+            "Cannot serialize code with custom calls whose targets have no compatibility guarantees: some_kernel"
+        )
 
     monkeypatch.setattr(jax.export, "export", refuse)
     exports = exported.ProgramExports(tmp_path)

@@ -1,4 +1,5 @@
 """rollouts_per_iteration and the `<env>/<algo>/gpu` presets: k paper batches per rollout, one update per slice."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -66,7 +67,9 @@ def test_one_rollout_per_iteration_reproduces_the_single_rollout_trainer_bit_for
     # against the recording from 05e98d2, on any host (see SUM_RTOL)
     np.testing.assert_allclose(param_sum(state.params), RECORDED[name], rtol=SUM_RTOL)
     # bit for bit against the single-rollout iteration, compiled in this process with the same flags
-    ref_state, ref_metrics = jax.jit(_single_rollout_train(_config(name), make(name.split("/")[0])))(jax.random.PRNGKey(7))
+    ref_state, ref_metrics = jax.jit(_single_rollout_train(_config(name), make(name.split("/")[0])))(
+        jax.random.PRNGKey(7)
+    )
     assert jax.tree.structure(state) == jax.tree.structure(ref_state)
     assert jax.tree.structure(metrics) == jax.tree.structure(ref_metrics)
     for a, b in zip(jax.tree.leaves((state, metrics)), jax.tree.leaves((ref_state, ref_metrics))):
@@ -109,13 +112,18 @@ def test_an_iteration_updates_on_each_slice_in_turn():
     # slice 1's ratio is against the rollout's policy, not the one slice 0's update left
     after_first, _ = update(state, jax.tree.map(lambda x: x[0], slices), keys[2:8])
     stale, _ = update(after_first, jax.tree.map(lambda x: x[1], slices), keys[8:14])
-    assert any(not np.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(jax.tree.leaves(stale.params.policy), jax.tree.leaves(s.params.policy)))
+    assert any(
+        not np.allclose(a, b, rtol=1e-4, atol=1e-6)
+        for a, b in zip(jax.tree.leaves(stale.params.policy), jax.tree.leaves(s.params.policy))
+    )
     for a, b in zip(jax.tree.leaves(new_state.params), jax.tree.leaves(s.params)):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
     np.testing.assert_array_equal(new_state.key, keys[0])
     assert int(new_state.iteration) == 1 and int(new_state.env_steps) == int(s.env_steps) == k * config.batch_size
     # update figures averaged over the slices; train_return over all the rollout's episodes
-    np.testing.assert_allclose(metrics.protagonist.loss, np.mean([m.protagonist.loss for m in per_slice]), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(
+        metrics.protagonist.loss, np.mean([m.protagonist.loss for m in per_slice]), rtol=1e-4, atol=1e-6
+    )
     np.testing.assert_allclose(metrics.train_return, np.mean([m.train_return for m in per_slice], axis=0), rtol=1e-5)
     np.testing.assert_allclose(metrics.mutual_information, per_slice[-1].mutual_information, rtol=1e-4, atol=1e-6)
 
@@ -163,7 +171,9 @@ def test_a_real_rollout_splits_into_slices_laid_out_as_the_paper_batch():
     for j in range(3):
         np.testing.assert_array_equal(slices.task_id[j], paper.env.task_ids)
     per_task = lambda x: np.asarray(x).reshape(trainer.derived.n_tasks, -1).mean(axis=1)  # as Trainer._metrics
-    np.testing.assert_allclose(per_task(batch.rewards.sum(1)), np.mean([per_task(slices.rewards[j].sum(1)) for j in range(3)], 0), rtol=1e-5)
+    np.testing.assert_allclose(
+        per_task(batch.rewards.sum(1)), np.mean([per_task(slices.rewards[j].sum(1)) for j in range(3)], 0), rtol=1e-5
+    )
 
 
 def test_combine_slice_metrics_averages_figures_requires_flags_everywhere_and_keeps_the_last_state():
@@ -239,8 +249,16 @@ def test_configs_from_before_the_field_restore(tmp_path):
     # a checkpoint whose meta holds the old config restores against the current one (runner.checkpoint_meta's check)
     trainer = make_trainer(cfg.from_dict(old), make("pointmass"))
     state = trainer.init(jax.random.PRNGKey(0))
-    checkpoint.save(tmp_path / "ck", 1, state, {"env": "pointmass", "algo": "ate-ppo", "config": old}, [{"iteration": 1, "env_steps": 800}])
-    restored, _ = checkpoint.restore(tmp_path / "ck", state, {"env": "pointmass", "config": cfg.to_dict(trainer.config)})
+    checkpoint.save(
+        tmp_path / "ck",
+        1,
+        state,
+        {"env": "pointmass", "algo": "ate-ppo", "config": old},
+        [{"iteration": 1, "env_steps": 800}],
+    )
+    restored, _ = checkpoint.restore(
+        tmp_path / "ck", state, {"env": "pointmass", "config": cfg.to_dict(trainer.config)}
+    )
     for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(state)):
         np.testing.assert_array_equal(a, b)
     with pytest.raises(checkpoint.CheckpointError, match="differs in rollouts_per_iteration"):
@@ -255,6 +273,8 @@ def test_sweep_gpu_protocol_uses_the_gpu_presets():
             assert sweep.base_config(env, algo, "paper") == preset(f"{env}/{algo}")
     assert sweep.base_config("navigation", "te-ppo", "matched") == preset("navigation/ate-ppo").replace(algo="te-ppo")
     groups = sweep.plan("mt5", ["te-ppo", "ate-ppo"], [0, 1], {}, "gpu")
-    assert [g.config.rollouts_per_iteration for g in groups] == [20, 20] and all(g.config.n_epochs == 50 for g in groups)
+    assert [g.config.rollouts_per_iteration for g in groups] == [20, 20] and all(
+        g.config.n_epochs == 50 for g in groups
+    )
     with pytest.raises(cfg.ConfigError, match="expected one of paper, matched, gpu"):
         sweep.base_config("mt5", "te-ppo", "fast")

@@ -2,6 +2,7 @@
 
 The fields / values / names of experiments.train are in test_cli.BAD_INPUTS; this table adds the run
 folders, checkpoints, sweep, analysis and benchmark inputs (files made broken on purpose)."""
+
 from __future__ import annotations
 
 import json
@@ -14,7 +15,18 @@ from ate_jax import train as train_mod
 from experiments import analyze, bench, sweep
 from experiments import train as train_cli
 
-TINY = ["--set", "batch_size=1200", "--set", "n_epochs=2", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
+TINY = [
+    "--set",
+    "batch_size=1200",
+    "--set",
+    "n_epochs=2",
+    "--set",
+    "log_every=1",
+    "--set",
+    "opt_epochs=1",
+    "--set",
+    "eval_episodes=1",
+]
 
 
 @pytest.fixture(scope="module")
@@ -70,19 +82,63 @@ CASES = [
     (train_cli, lambda r, t: ["--resume", str(t / "missing")], "--resume {t}/missing: not a folder"),
     (train_cli, lambda r, t: ["--resume", str(t)], "no config.json (not a run folder)"),
     (train_cli, lambda r, t: ["--resume", str(r), "--seed", "2"], "--resume takes the run's own settings: drop --seed"),
-    (train_cli, lambda r, t: ["--resume", str(r), "--set", "pr_lr=1"], "--resume takes the run's own settings: drop --overrides"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, write("config.json", "{not json")))], "config.json unreadable (JSONDecodeError)"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(top=True, seed=-4)))], "config.json seed=-4, expected an integer >= 0"),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(r), "--set", "pr_lr=1"],
+        "--resume takes the run's own settings: drop --overrides",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, write("config.json", "{not json")))],
+        "config.json unreadable (JSONDecodeError)",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_config(top=True, seed=-4)))],
+        "config.json seed=-4, expected an integer >= 0",
+    ),
     (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(pr_lr=-1.0)))], "pr_lr=-1.0: must be > 0.0"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(no_such=1)))], "unknown config field(s) ['no_such']"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(env="navigation")))], "env='pointmass', expected 'navigation'"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(algo="te-ppo")))], "algo='ate-ppo', expected 'te-ppo'"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(inf_lr=0.5)))], "written with another config (differs in inf_lr)"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_meta(schema_version=1)))], "schema version 1, expected 3 (written by another version"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, write("checkpoints/2/meta/metadata", "{tru")))], "metadata unreadable"),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_config(no_such=1)))],
+        "unknown config field(s) ['no_such']",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_config(env="navigation")))],
+        "env='pointmass', expected 'navigation'",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_config(algo="te-ppo")))],
+        "algo='ate-ppo', expected 'te-ppo'",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_config(inf_lr=0.5)))],
+        "written with another config (differs in inf_lr)",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_meta(schema_version=1)))],
+        "schema version 1, expected 3 (written by another version",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, write("checkpoints/2/meta/metadata", "{tru")))],
+        "metadata unreadable",
+    ),
     (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, remove_steps))], "holds no checkpoint"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, lambda o: shutil.rmtree(o / "checkpoints")))], "does not exist"),
-    (train_cli, lambda r, t: ["--resume", str(copy_run(r, t, edit_config(top=True, sweep_group="ate-ppo")))], "a sweep member; resume its sweep"),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, lambda o: shutil.rmtree(o / "checkpoints")))],
+        "does not exist",
+    ),
+    (
+        train_cli,
+        lambda r, t: ["--resume", str(copy_run(r, t, edit_config(top=True, sweep_group="ate-ppo")))],
+        "a sweep member; resume its sweep",
+    ),
     (train_cli, lambda r, t: ["--max-minutes", "0"], "argument --max-minutes: 0: must be > 0"),
     (train_cli, lambda r, t: ["--max-minutes", "soon"], "argument --max-minutes: 'soon': expected a number"),
     (train_cli, lambda r, t: ["--max-minutes", "nan"], "argument --max-minutes: nan: must be > 0"),
@@ -106,7 +162,11 @@ CASES = [
     (analyze, lambda r, t: ["--run", str(t)], "no config.json (not a run folder)"),
     (analyze, lambda r, t: ["--run", str(r), "--rollouts", "0"], "--rollouts 0: must be >= 1"),
     (analyze, lambda r, t: ["--run", str(r), "--alphas", "3,1,5"], "expected LO,HI,N with LO < HI"),
-    (analyze, lambda r, t: ["--run", str(copy_run(r, t, edit_meta(env="navigation")))], "env='navigation', expected 'pointmass'"),
+    (
+        analyze,
+        lambda r, t: ["--run", str(copy_run(r, t, edit_meta(env="navigation")))],
+        "env='navigation', expected 'pointmass'",
+    ),
     (analyze, lambda r, t: [], "the following arguments are required: --run"),
     # --- benchmarks
     (bench, lambda r, t: ["--envs", "nope"], "unknown env 'nope'"),
@@ -122,7 +182,9 @@ def call(entry, argv) -> int:
         return e.code
 
 
-@pytest.mark.parametrize("entry, make_argv, message", CASES, ids=[f"{e.__name__.split('.')[-1]}-{i}" for i, (e, _, _) in enumerate(CASES)])
+@pytest.mark.parametrize(
+    "entry, make_argv, message", CASES, ids=[f"{e.__name__.split('.')[-1]}-{i}" for i, (e, _, _) in enumerate(CASES)]
+)
 def test_malformed_input_gives_one_line_and_exit_2(entry, make_argv, message, run_dir, tmp_path, capsys):
     argv = make_argv(run_dir, tmp_path)
     capsys.readouterr()

@@ -4,6 +4,7 @@ Every `ate_jax/*.py` is parsed with `ast` (so imports inside functions count too
 project packages may only be `ate_jax.*`, `envs.base`, `envs.registry` and `envs.wrappers`: never
 `experiments`, never an env family (`envs.metaworld`, `envs.point_mass`, `envs.navigation`).
 """
+
 import ast
 from pathlib import Path
 
@@ -84,7 +85,10 @@ def test_build_env_takes_the_variant_resolve_gives():
         for variant in ("paper", "reference"):
             config = cfg.Config(env="pointmass", env_variant=variant, reference_mode=reference_mode)
             assert registry.build_env(config).variant == cfg.resolve(config).env_variant
-    assert registry.build_env(cfg.Config(env="pointmass", env_options="variant=paper", reference_mode=True)).variant == "paper"
+    assert (
+        registry.build_env(cfg.Config(env="pointmass", env_options="variant=paper", reference_mode=True)).variant
+        == "paper"
+    )
 
 
 def test_the_registry_names_each_env_s_paper_table():
@@ -92,7 +96,11 @@ def test_the_registry_names_each_env_s_paper_table():
     from envs import registry
     from envs.metaworld import catalog
 
-    assert {name: registry.paper_table(name) for name in ("pointmass", "navigation", "mt5")} == {"pointmass": "pointmass", "navigation": "navigation", "mt5": "mt5"}
+    assert {name: registry.paper_table(name) for name in ("pointmass", "navigation", "mt5")} == {
+        "pointmass": "pointmass",
+        "navigation": "navigation",
+        "mt5": "mt5",
+    }
     assert {registry.paper_table(name) for name in catalog.TASKS} == {"mt5"}
     assert registry.paper_table("no-such-env") is None
     assert all(cfg.has_preset(name) for name in registry.env_names())

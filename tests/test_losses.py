@@ -1,4 +1,5 @@
 """Surrogates, the MI estimator, adversary / inference losses, rollout masks and windows."""
+
 import math
 
 import chex
@@ -196,7 +197,9 @@ class MutualInformationTest(chex.TestCase):
         want = d @ np.linalg.inv(cov) @ d / 8 + 0.5 * np.log(
             np.linalg.det(cov) / np.sqrt(np.prod(sa**2) * np.prod(sb**2))
         )
-        got = losses._bhattacharyya(jnp.asarray(ma), jnp.log(jnp.asarray(sa)), jnp.asarray(mb), jnp.log(jnp.asarray(sb)))
+        got = losses._bhattacharyya(
+            jnp.asarray(ma), jnp.log(jnp.asarray(sa)), jnp.asarray(mb), jnp.log(jnp.asarray(sb))
+        )
         np.testing.assert_allclose(got, want, rtol=1e-5)
 
     def test_pairwise_estimator_formula(self):
@@ -213,7 +216,9 @@ class MutualInformationTest(chex.TestCase):
             ]
         )
         want = -np.mean(np.log(np.mean(np.exp(-db), axis=1)))
-        got = losses.task_latent_mutual_information(jnp.asarray(mean, jnp.float32), jnp.log(jnp.asarray(sd, jnp.float32)))
+        got = losses.task_latent_mutual_information(
+            jnp.asarray(mean, jnp.float32), jnp.log(jnp.asarray(sd, jnp.float32))
+        )
         np.testing.assert_allclose(got, want, rtol=1e-5)
 
 
@@ -299,7 +304,7 @@ def _np_windows(obs, valid, w):
 @pytest.mark.parametrize("window", [1, 3, 6])
 def test_observation_windows(window):
     T, O = 8, 2
-    obs = (np.arange(T * O, dtype=np.float32).reshape(T, O) + 1.0)
+    obs = np.arange(T * O, dtype=np.float32).reshape(T, O) + 1.0
     valid = (np.arange(T) < 5).astype(np.float32)  # episode ends at t = 4
     got = np.asarray(observation_windows(jnp.asarray(obs), jnp.asarray(valid), window))
     assert got.shape == (T, window * O)

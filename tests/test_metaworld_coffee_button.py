@@ -3,11 +3,11 @@ native states, the scripted expert.
 
 MJX compiles slowly on CPU (about 1.5 minutes for this scene): one env, compiled once per module.
 """
+
+import jax
 import mujoco
 import numpy as np
 import pytest
-
-import jax
 
 from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks import coffee_button as cb
@@ -78,12 +78,16 @@ def test_reset_matches_native(mjx_coffee):
         np.testing.assert_allclose(np.asarray(sim.obj_init_pos), u.obj_init_pos, atol=1e-6)
         np.testing.assert_allclose(np.asarray(sim.init_tcp), u.init_tcp, atol=2e-4)  # measured 6e-5
         np.testing.assert_allclose(np.asarray(sim.body_pos), u.model.body_pos, atol=1e-6)
-        np.testing.assert_allclose(np.asarray(sim.body_pos[ids.body(cb.MACHINE_BODY)]), u.model.body(cb.MACHINE_BODY).pos, atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(sim.body_pos[ids.body(cb.MACHINE_BODY)]), u.model.body(cb.MACHINE_BODY).pos, atol=1e-6
+        )
         # arm, fingers, button (the mug, qpos[0:7], free-falls in MJX: its collisions are off)
         np.testing.assert_allclose(np.asarray(sim.data.qpos[7:]), u.data.qpos[7:], atol=1e-5)  # measured 6e-8
         np.testing.assert_allclose(np.asarray(sim.data.qpos[:3]), u.data.qpos[:3], atol=1e-5)  # the mug placed
         np.testing.assert_allclose(np.asarray(sim.data.qvel[9:15]), 0.0)  # zeroed as metaworld's reset does
-        np.testing.assert_allclose(np.asarray(sim.data.qvel[6:]), u.data.qvel[6:], atol=1e-4)  # arm, fingers, button (not the falling mug)
+        np.testing.assert_allclose(
+            np.asarray(sim.data.qvel[6:]), u.data.qvel[6:], atol=1e-4
+        )  # arm, fingers, button (not the falling mug)
 
 
 def test_random_replay_matches_native(mjx_coffee):

@@ -4,11 +4,11 @@ Reset, random-action replay, the reward on native states, and the scripted
 expert. MJX compiles slowly on CPU (about a minute per task): one env per
 task, compiled once per module.
 """
+
+import jax
 import mujoco
 import numpy as np
 import pytest
-
-import jax
 
 from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks import drawer
@@ -91,7 +91,9 @@ def test_reward_on_native_states_is_exact(mjx_env):
     """
     name, *env_fns = mjx_env
     steps = list(reward_on_native_states(env_fns, name, steps=100))
-    assert any(st.info["success"] for st in steps) and max(st.reward for st in steps) > 8.0  # the high-reward branch too
+    assert (
+        any(st.info["success"] for st in steps) and max(st.reward for st in steps) > 8.0
+    )  # the high-reward branch too
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_env):

@@ -4,11 +4,11 @@ native states, the scripted expert.
 MJX compiles slowly on CPU (about 3 minutes for this scene's step: the gripper-base mesh pair): one env,
 compiled once per module.
 """
+
+import jax
 import mujoco
 import numpy as np
 import pytest
-
-import jax
 
 from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.scene import GRIPPER_GEOMS, load_native
@@ -53,7 +53,9 @@ def test_scene_facts_the_port_relies_on():
     np.testing.assert_allclose(m.body_quat[ids.body("faucetBase")], [1.0, 0.0, 0.0, 0.0])  # so obs[7:11] = (1, 0, 0, 0)
     # 4 fingers x handle, 4 fingers x table, gripper base x handle, handle x back wall
     assert m.npair == 4 + 4 + 2
-    pairs = {frozenset((int(m.pair_geom1[p]), int(m.pair_geom2[p]))) for p in range(m.npair)}  # the compiler may swap a pair
+    pairs = {
+        frozenset((int(m.pair_geom1[p]), int(m.pair_geom2[p]))) for p in range(m.npair)
+    }  # the compiler may swap a pair
     expected = {frozenset((base, handle)), frozenset((handle, wall))}
     expected |= {frozenset((ids.geom(f), table)) for f in GRIPPER_GEOMS}
     # the handle is touched through the fingers' massless, margin-folded copies (scene.py, step 5)
@@ -83,7 +85,9 @@ def test_reset_matches_native(mjx_faucet):
         np.testing.assert_allclose(np.asarray(sim.obj_init_pos), native.obj_init_pos, atol=1e-6)
         np.testing.assert_allclose(np.asarray(sim.init_tcp), native.init_tcp, atol=2e-4)
         np.testing.assert_allclose(np.asarray(sim.body_pos), native.model.body_pos, atol=1e-6)
-        np.testing.assert_allclose(np.asarray(sim.body_pos[env.ids.body("faucetBase")]), native.model.body("faucetBase").pos, atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(sim.body_pos[env.ids.body("faucetBase")]), native.model.body("faucetBase").pos, atol=1e-6
+        )
         np.testing.assert_allclose(np.asarray(sim.data.qpos), native.data.qpos, atol=2e-4)
         assert float(sim.data.qpos[env.ids.joint_qpos(faucet.KNOB_JOINT)]) == pytest.approx(0.0, abs=1e-6)
 

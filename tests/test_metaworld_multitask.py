@@ -1,4 +1,5 @@
 """Several scenes as one task set: batch layout, and one training iteration through the trainer."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,7 +19,9 @@ SHORT = 20  # steps per episode: enough to exercise everything, cheap on CPU
 @pytest.fixture(scope="module")
 def two_scenes():
     # two push scenes with different variation tables stand in for two tasks
-    return MultiSceneTasks((make_task("push"), make_task("push", n_variations=3, variation_seed=1)), max_episode_steps=SHORT)
+    return MultiSceneTasks(
+        (make_task("push"), make_task("push", n_variations=3, variation_seed=1)), max_episode_steps=SHORT
+    )
 
 
 def test_batch_is_task_major_and_steps_every_scene(two_scenes):
@@ -68,6 +71,7 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
         union_plan([DrawerOpen().plan, Push().plan])
     batch = compose(make_mt5(physics_batches="scene"), 2)
     assert len(batch.scenes) == 3
+
     def reset_and_step(key):
         state = batch.step(batch.reset(key), jnp.zeros((batch.n_envs, 4)))
         return state.obs, state.reward, state.parts[2].metrics
@@ -113,7 +117,9 @@ def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes
     from ate_jax.sweep import _stack
 
     apart = MultiSceneTasks(two_scenes.scenes, max_episode_steps=SHORT, physics_batches="task")
-    config = preset("mt5/ate-ppo").replace(batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1, baseline="mlp")
+    config = preset("mt5/ate-ppo").replace(
+        batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1, baseline="mlp"
+    )
     trainer = make_trainer(config, apart)
     assert len(trainer.env.parts) == 2
     init = jax.jit(trainer.init)
@@ -129,7 +135,9 @@ def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes
     np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(metrics.train_return), rtol=1e-5, atol=1e-5)
     for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)
-    assert not np.allclose(np.asarray(got[1].train_return[0]), np.asarray(got[1].train_return[1]))  # two seeds, two rollouts
+    assert not np.allclose(
+        np.asarray(got[1].train_return[0]), np.asarray(got[1].train_return[1])
+    )  # two seeds, two rollouts
 
 
 def test_variation_tables_built_in_parallel_threads_are_metaworlds():

@@ -6,6 +6,7 @@ variations (the Meta-World issue's bar), and a random-action replay must keep
 the observation and the success flags close. The README's parity table is this
 sweep's output (`python -m envs.metaworld.parity`).
 """
+
 import pytest
 
 from envs.metaworld import catalog
@@ -28,7 +29,11 @@ def test_scripted_expert_succeeds_in_mjx_where_it_does_natively(task):
 
 @pytest.mark.parametrize(
     "options, message",
-    [("cholesky=qr", "cholesky='qr': expected one of auto, lapack, unrolled"), ("n_variations=3", "set by --variations"), ("foo=1", "no option 'foo'")],
+    [
+        ("cholesky=qr", "cholesky='qr': expected one of auto, lapack, unrolled"),
+        ("n_variations=3", "set by --variations"),
+        ("foo=1", "no option 'foo'"),
+    ],
 )
 def test_parity_cli_refuses_bad_env_options_before_building_anything(options, message, capsys):
     from envs.metaworld.parity import main

@@ -2,11 +2,11 @@
 
 MJX compiles slowly on CPU (about a minute per scene): one env, compiled once per module.
 """
-import numpy as np
-import pytest
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from envs.metaworld.tasks.push import Push
 from tests.side_by_side import compiled_env, expert, native_env, random_replay

@@ -4,11 +4,11 @@ Scene facts, reset, random-action replay, the reward on native states, and the
 scripted expert. MJX compiles slowly on CPU (about a minute for this scene):
 one env, compiled once per module.
 """
+
+import jax
 import mujoco
 import numpy as np
 import pytest
-
-import jax
 
 from envs.metaworld.sawyer import SawyerEnv
 from envs.metaworld.tasks.push_back import PushBack

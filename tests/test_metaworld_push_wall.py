@@ -4,12 +4,12 @@ Scene facts, reset, random-action replay, the reward on native states, the
 wall blocking puck and fingers, and the scripted expert. MJX compiles slowly
 on CPU (about two minutes for this scene): one env, compiled once per module.
 """
-import mujoco
-import numpy as np
-import pytest
 
 import jax
 import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
 
 from envs.metaworld.sawyer import SawyerEnv, mat_to_quat_scipy
 from envs.metaworld.tasks.push_wall import PushWall
@@ -92,7 +92,12 @@ def test_reward_on_native_states_is_exact(mjx_env):
         rewards.append(st.reward)
         successes.append(st.info["success"])
     # the midpoint branch (1 + 4 part1, puck before the wall), the goal branch (5 + 3 part2) and 10 were all compared
-    assert any(successes) and max(rewards) == 10.0 and any(5.0 < r < 10.0 for r in rewards) and any(1.0 < r < 5.0 for r in rewards)
+    assert (
+        any(successes)
+        and max(rewards) == 10.0
+        and any(5.0 < r < 10.0 for r in rewards)
+        and any(1.0 < r < 5.0 for r in rewards)
+    )
 
 
 def _drive(step_fn, get_obs, waypoints, push, n=40):

@@ -6,6 +6,7 @@ exact float64 values go to the reference). Gripper caging is checked on
 synthetic states (the metaworld method called on a stand-in `self`) and on
 real push-v3 / push-back-v3 rollouts.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -72,9 +73,7 @@ def test_tolerance_matches_numpy(sigmoid):
         with np.errstate(all="ignore"):
             ref = mw_ru.tolerance(x, **kw)
         np.testing.assert_allclose(_x64(ru.tolerance, x, **kw), ref, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(
-            _x32(ru.tolerance, x.astype(np.float32), **kw), ref, rtol=0, atol=1e-5
-        )
+        np.testing.assert_allclose(_x32(ru.tolerance, x.astype(np.float32), **kw), ref, rtol=0, atol=1e-5)
         # Python scalars: metaworld returns a float, the port a 0-d array.
         for xs in (float(x[1]), float(x[-1])):
             with np.errstate(all="ignore"):
@@ -85,9 +84,7 @@ def test_tolerance_matches_numpy(sigmoid):
             np.testing.assert_allclose(out, ref_s, rtol=1e-12, atol=1e-12)
         # At the margin the value is value_at_margin (margin > 0).
         if margin > 0 and math.isfinite(hi):
-            np.testing.assert_allclose(
-                _x64(ru.tolerance, hi + margin, **kw), vam, rtol=1e-9, atol=1e-12
-            )
+            np.testing.assert_allclose(_x64(ru.tolerance, hi + margin, **kw), vam, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("sigmoid", SIGMOIDS)
@@ -106,8 +103,11 @@ def test_tolerance_traced_args_jit_vmap(sigmoid):
 
     def ref_fn(i, v=vam):
         return mw_ru.tolerance(
-            float(x[i]), bounds=(float(lo[i]), float(hi[i])), margin=float(margin[i]),
-            sigmoid=sigmoid, value_at_margin=v,
+            float(x[i]),
+            bounds=(float(lo[i]), float(hi[i])),
+            margin=float(margin[i]),
+            sigmoid=sigmoid,
+            value_at_margin=v,
         )
 
     ref = np.array([ref_fn(i) for i in range(n)])
@@ -161,9 +161,7 @@ def test_inverse_tolerance_matches_numpy():
             with np.errstate(all="ignore"):
                 ref = mw_ru.inverse_tolerance(x, **kw)
             np.testing.assert_allclose(_x64(ru.inverse_tolerance, x, **kw), ref, atol=1e-12)
-            np.testing.assert_allclose(
-                _x32(ru.inverse_tolerance, x.astype(np.float32), **kw), ref, atol=1e-5
-            )
+            np.testing.assert_allclose(_x32(ru.inverse_tolerance, x.astype(np.float32), **kw), ref, atol=1e-5)
         assert mw_ru.inverse_tolerance(0.3, bounds=(lo, hi)) == float(ru.inverse_tolerance(0.3, bounds=(lo, hi)))
     # Reciprocal with a non-zero margin is invalid (value_at_margin 0) in both.
     with pytest.raises(ValueError):
@@ -211,7 +209,9 @@ def test_rect_prism_tolerance_matches_numpy():
     # The peg-insertion call pattern: one point, fixed boxes.
     c = np.array([0.1, 0.6, 0.05])
     z, o = np.array([0.0, 0.5, 0.0]), np.array([0.2, 0.8, 0.1])
-    assert float(_x64(ru.rect_prism_tolerance, c, z, o)) == pytest.approx(mw_ru.rect_prism_tolerance(c, z, o), rel=1e-12)
+    assert float(_x64(ru.rect_prism_tolerance, c, z, o)) == pytest.approx(
+        mw_ru.rect_prism_tolerance(c, z, o), rel=1e-12
+    )
     # Degenerate axis: NaN in both.
     c = np.array([0.1, 0.5, 0.05])
     z, o = np.array([0.0, 0.5, 0.0]), np.array([0.2, 0.5, 0.1])
@@ -260,9 +260,20 @@ def _jax_caging(states, dtype, args):
 
     def f(s):
         return ru.gripper_caging_reward(
-            s["action"], s["obj_pos"], r, p, reach, xz, eff, high, med,
-            tcp_center=s["tcp_center"], left_pad=s["left_pad"], right_pad=s["right_pad"],
-            init_tcp=s["init_tcp"], obj_init_pos=s["obj_init_pos"],
+            s["action"],
+            s["obj_pos"],
+            r,
+            p,
+            reach,
+            xz,
+            eff,
+            high,
+            med,
+            tcp_center=s["tcp_center"],
+            left_pad=s["left_pad"],
+            right_pad=s["right_pad"],
+            init_tcp=s["init_tcp"],
+            obj_init_pos=s["obj_init_pos"],
         )
 
     with jax.enable_x64(dtype == np.float64):
@@ -276,11 +287,18 @@ def _jax_push_back(states, dtype, args):
 
     def f(s):
         return ru.push_back_gripper_caging_reward(
-            s["action"], s["obj_pos"], r,
-            tcp_center=s["tcp_center"], left_pad=s["left_pad"], right_pad=s["right_pad"],
-            init_left_pad=s["left_pad"], init_right_pad=s["right_pad"],
-            init_tcp=s["init_tcp"], obj_init_pos=s["obj_init_pos"],
-            grip_success_extra=extra, x_z_success_margin=xz,
+            s["action"],
+            s["obj_pos"],
+            r,
+            tcp_center=s["tcp_center"],
+            left_pad=s["left_pad"],
+            right_pad=s["right_pad"],
+            init_left_pad=s["left_pad"],
+            init_right_pad=s["right_pad"],
+            init_tcp=s["init_tcp"],
+            obj_init_pos=s["obj_init_pos"],
+            grip_success_extra=extra,
+            x_z_success_margin=xz,
         )
 
     with jax.enable_x64(dtype == np.float64):
@@ -316,8 +334,15 @@ def _synthetic_states(n, seed):
     right = tcp - np.stack([np.zeros(n), half, np.zeros(n)], 1) + rng.normal(0, 0.003, (n, 3))
     init_tcp = np.stack([rng.uniform(-0.1, 0.1, n), rng.uniform(0.4, 0.6, n), rng.uniform(0.3, 0.45, n)], 1)
     action = rng.uniform(-1.5, 1.5, (n, 4))
-    s = dict(action=action, obj_pos=obj, tcp_center=tcp, left_pad=left, right_pad=right,
-             init_tcp=init_tcp, obj_init_pos=obj_init)
+    s = dict(
+        action=action,
+        obj_pos=obj,
+        tcp_center=tcp,
+        left_pad=left,
+        right_pad=right,
+        init_tcp=init_tcp,
+        obj_init_pos=obj_init,
+    )
     return {k: v.astype(np.float32).astype(np.float64) for k, v in s.items()}
 
 
@@ -327,12 +352,14 @@ def test_gripper_caging_synthetic(args):
 
     r, p, reach, xz, eff, high, med = args
     states = _synthetic_states(400, seed=int(1000 * r + 100 * eff))
-    ref = np.array([
-        SawyerXYZEnv._gripper_caging_reward(
-            _StandIn(s := _row(states, i)), s["action"], s["obj_pos"], r, p, reach, xz, eff, high, med
-        )
-        for i in range(len(states["action"]))
-    ])
+    ref = np.array(
+        [
+            SawyerXYZEnv._gripper_caging_reward(
+                _StandIn(s := _row(states, i)), s["action"], s["obj_pos"], r, p, reach, xz, eff, high, med
+            )
+            for i in range(len(states["action"]))
+        ]
+    )
     assert np.sum(ref > 0.5) > 20 and np.sum(ref < 0.3) > 10  # grasping branch exercised
     np.testing.assert_allclose(_jax_caging(states, np.float64, args), ref, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(_jax_caging(states, np.float32, args), ref, rtol=0, atol=1e-5)
@@ -341,9 +368,7 @@ def test_gripper_caging_synthetic(args):
 @pytest.mark.parametrize("args", PUSH_BACK_ARGS)
 def test_push_back_caging_synthetic(args):
     states = _synthetic_states(400, seed=int(1000 * args[0]))
-    ref = np.array([
-        _push_back_ref(_StandIn(s := _row(states, i)), s, args) for i in range(len(states["action"]))
-    ])
+    ref = np.array([_push_back_ref(_StandIn(s := _row(states, i)), s, args) for i in range(len(states["action"]))])
     assert np.sum(ref > 0.5) > 10
     np.testing.assert_allclose(_jax_push_back(states, np.float64, args), ref, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(_jax_push_back(states, np.float32, args), ref, rtol=0, atol=1e-5)
@@ -351,11 +376,17 @@ def test_push_back_caging_synthetic(args):
 
 def test_gripper_caging_flags_and_scalar_call():
     s = _row(_synthetic_states(1, 0), 0)
-    kw = dict(tcp_center=s["tcp_center"], left_pad=s["left_pad"], right_pad=s["right_pad"],
-              init_tcp=s["init_tcp"], obj_init_pos=s["obj_init_pos"])
+    kw = dict(
+        tcp_center=s["tcp_center"],
+        left_pad=s["left_pad"],
+        right_pad=s["right_pad"],
+        init_tcp=s["init_tcp"],
+        obj_init_pos=s["obj_init_pos"],
+    )
     with pytest.raises(ValueError):
-        ru.gripper_caging_reward(s["action"], s["obj_pos"], 0.015, 0.05, 0.01, 0.005,
-                                 high_density=True, medium_density=True, **kw)
+        ru.gripper_caging_reward(
+            s["action"], s["obj_pos"], 0.015, 0.05, 0.01, 0.005, high_density=True, medium_density=True, **kw
+        )
     out = jax.jit(ru.gripper_caging_reward, static_argnums=(7, 8))(
         s["action"], s["obj_pos"], 0.015, 0.05, 0.01, 0.005, 1.0, True, False, **kw
     )
@@ -408,9 +439,15 @@ def _rollout(env_name, env_cls, policy_cls, n_episodes, n_steps, caging_ref, noi
             obs, _, _, _, info = env.step(a)
             obj = obs[4:7]
             refs.append(caging_ref(env, a, obj, info))
-            state = dict(action=a, obj_pos=obj, tcp_center=env.tcp_center,
-                         left_pad=env.get_body_com("leftpad"), right_pad=env.get_body_com("rightpad"),
-                         init_tcp=env.init_tcp, obj_init_pos=env.obj_init_pos)
+            state = dict(
+                action=a,
+                obj_pos=obj,
+                tcp_center=env.tcp_center,
+                left_pad=env.get_body_com("leftpad"),
+                right_pad=env.get_body_com("rightpad"),
+                init_tcp=env.init_tcp,
+                obj_init_pos=env.obj_init_pos,
+            )
             for k in FIELDS:
                 rows[k].append(np.array(state[k], np.float64))
     env.close()
@@ -425,10 +462,20 @@ def push_rollout():
     from metaworld.policies.sawyer_push_v3_policy import SawyerPushV3Policy
 
     def ref(env, a, obj, info):
-        out = [env._gripper_caging_reward(a, obj, obj_radius=r, pad_success_thresh=p,
-                                          object_reach_radius=rr, xz_thresh=xz,
-                                          desired_gripper_effort=e, high_density=h, medium_density=m)
-               for r, p, rr, xz, e, h, m in CAGING_ARGS]
+        out = [
+            env._gripper_caging_reward(
+                a,
+                obj,
+                obj_radius=r,
+                pad_success_thresh=p,
+                object_reach_radius=rr,
+                xz_thresh=xz,
+                desired_gripper_effort=e,
+                high_density=h,
+                medium_density=m,
+            )
+            for r, p, rr, xz, e, h, m in CAGING_ARGS
+        ]
         # CAGING_ARGS[0] is exactly push-v3's compute_reward call.
         assert out[0] == info["grasp_reward"]
         return out

@@ -3,11 +3,11 @@
 MJX compiles slowly on CPU (about a minute for this scene): one env per task,
 compiled once per module.
 """
-import numpy as np
-import pytest
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
 from tests.side_by_side import compiled_env, expert, native_env, random_replay
@@ -44,8 +44,12 @@ def test_reset_and_random_replay_match_native(mjx_window):
     u = native.unwrapped
     np.testing.assert_allclose(np.asarray(state.sim.task_state.handle_init), u.window_handle_pos_init, atol=1e-6)
     np.testing.assert_allclose(np.asarray(state.sim.target_pos), u._target_pos, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(state.sim.body_pos[env.ids.body("window")]), u.model.body("window").pos, atol=1e-6)
-    assert float(state.sim.data.qpos[env.ids.joint_qpos(SLIDE_JOINT)]) == pytest.approx(u.data.joint(SLIDE_JOINT).qpos[0])
+    np.testing.assert_allclose(
+        np.asarray(state.sim.body_pos[env.ids.body("window")]), u.model.body("window").pos, atol=1e-6
+    )
+    assert float(state.sim.data.qpos[env.ids.joint_qpos(SLIDE_JOINT)]) == pytest.approx(
+        u.data.joint(SLIDE_JOINT).qpos[0]
+    )
     for state, _, info in random_replay(mjx_window, name, obs_atol=2e-3, reward_atol=1e-2):
         assert abs(float(state.metrics.target_to_obj) - info["obj_to_target"]) < 2e-3
 

@@ -1,4 +1,5 @@
 """envs.metaworld.profile: the stage chain is mjx.step, and the bench's profile table reads its rows (CPU)."""
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -27,7 +28,9 @@ XML = """
 def _model_and_data(n: int):
     model = mjx.put_model(mujoco.MjModel.from_xml_string(XML), impl="jax")
     data = mjx.make_data(model, impl="jax")
-    qpos = jnp.broadcast_to(data.qpos, (n, data.qpos.shape[0])).at[:, 2].add(jnp.linspace(-0.01, 0.01, n))  # some boxes sink in
+    qpos = (
+        jnp.broadcast_to(data.qpos, (n, data.qpos.shape[0])).at[:, 2].add(jnp.linspace(-0.01, 0.01, n))
+    )  # some boxes sink in
     return model, jax.vmap(lambda q: data.replace(qpos=q))(qpos)
 
 
@@ -47,7 +50,19 @@ def test_the_stages_in_order_are_mjx_step():
 def test_profile_table_lists_each_profiled_scene_and_its_largest_stage():
     stages = {f"{s}_ms": 1.0 for s in profile.STAGES} | {"solver_ms": 6.0}
     shares = {s: v / 11.0 for s, v in zip(profile.STAGES, (1, 1, 1, 1, 6, 1))}
-    row = {"env": "drawer-open", "n_envs": 8, "profile": {"n_envs": 8, **stages, "step_ms": 9.0, "contact_slots": 24, "active_contacts": 0.5, "constraint_rows": 7, "shares": shares}}
+    row = {
+        "env": "drawer-open",
+        "n_envs": 8,
+        "profile": {
+            "n_envs": 8,
+            **stages,
+            "step_ms": 9.0,
+            "contact_slots": 24,
+            "active_contacts": 0.5,
+            "constraint_rows": 7,
+            "shares": shares,
+        },
+    }
     lines = bench.profile_table([row])
     assert lines[-1].startswith("| drawer-open | 8 | 24 | 0.5 | 7 |") and lines[-1].endswith("| 9.00 | solver 55% |")
     assert bench.profile_table([]) == []

@@ -3,6 +3,7 @@
 The stand-in for MT5's physics batches is PointMass's four goals split into two parts of two tasks
 (SceneBatch without MJX), so these tests compile in seconds; tests/test_metaworld_multitask.py runs
 the split on real scenes."""
+
 import dataclasses
 from dataclasses import dataclass
 
@@ -47,13 +48,17 @@ class TwoPartPointMass:
 
     def compose(self, episodes_per_task: int, auto_reset: bool = True) -> SceneBatch:
         scene = lambda shift: AutoReset(EpisodeLimit(ShiftTask(self.env, shift), self.max_episode_steps))
-        return SceneBatch((scene(0), scene(2)), ((0, 1), (2, 3)), (1, 1, 1, 1), self.tasks, episodes_per_task, self.max_episode_steps)
+        return SceneBatch(
+            (scene(0), scene(2)), ((0, 1), (2, 3)), (1, 1, 1, 1), self.tasks, episodes_per_task, self.max_episode_steps
+        )
 
 
 def _trainer(algo="ate-ppo", **changes):
     # the MLP critic: the ridge baseline's coefficients are ill-conditioned (t^3 features), so the two
     # programs' rounding moves them by 1e-2 while its predictions agree
-    config = preset(f"pointmass/{algo}").replace(batch_size=20 * 4 * 2, opt_epochs=2, log_every=2, baseline="mlp", **changes)
+    config = preset(f"pointmass/{algo}").replace(
+        batch_size=20 * 4 * 2, opt_epochs=2, log_every=2, baseline="mlp", **changes
+    )
     return make_trainer(config, TwoPartPointMass())
 
 
@@ -136,7 +141,9 @@ def test_evaluation_per_part_equals_the_one_program(members, env_parts):
     from ate_jax.evaluate import evaluate_program, make_evaluate
     from ate_jax.sweep import _stack
 
-    trainer = _trainer() if env_parts == 2 else make_trainer(preset("pointmass/ate-ppo").replace(batch_size=400), PointMass())
+    trainer = (
+        _trainer() if env_parts == 2 else make_trainer(preset("pointmass/ate-ppo").replace(batch_size=400), PointMass())
+    )
     env, nets = trainer.base_env, trainer.networks
     assert len(compose(env, 3).parts) == env_parts
     params = trainer.init(jax.random.PRNGKey(0)).params
@@ -169,14 +176,21 @@ def test_reset_state_depends_on_the_key_so_a_members_vmap_batches_every_leaf():
     (so the step scan's carry is batched at entry and its body is batched once, not twice)."""
     from ate_jax.rollout import _depending_on
 
-    tree = {"time": jnp.zeros(()), "count": jnp.ones(3, jnp.int32), "flag": jnp.asarray([True, False]), "key": jax.random.key(1)}
+    tree = {
+        "time": jnp.zeros(()),
+        "count": jnp.ones(3, jnp.int32),
+        "flag": jnp.asarray([True, False]),
+        "key": jax.random.key(1),
+    }
     same = _depending_on(tree, jax.random.PRNGKey(7))
     for name in ("time", "count", "flag"):
         np.testing.assert_array_equal(same[name], tree[name])
         assert same[name].dtype == tree[name].dtype
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     for name in ("time", "count", "flag"):
-        np.testing.assert_array_equal(jax.vmap(lambda k: tree[name], out_axes=None)(keys), tree[name])  # a constant: unbatched
+        np.testing.assert_array_equal(
+            jax.vmap(lambda k: tree[name], out_axes=None)(keys), tree[name]
+        )  # a constant: unbatched
         with pytest.raises(ValueError, match="out_axes"):  # now batched: vmap refuses to leave it unmapped
             jax.vmap(lambda k: _depending_on(tree, k)[name], out_axes=None)(keys)
 
@@ -192,9 +206,12 @@ def test_compile_in_order_lowers_one_at_a_time_in_list_order():
         def lower(done):
             seen.append((name, len(done), threading.get_ident()))  # the programs lowered before this one
             return jax.jit(f).lower(jnp.ones(3))
+
         return name, lower
 
-    programs, seconds = compile_in_order([lowering("double", lambda x: 2 * x), lowering("square", lambda x: x * x), lowering("sum", jnp.sum)])
+    programs, seconds = compile_in_order(
+        [lowering("double", lambda x: 2 * x), lowering("square", lambda x: x * x), lowering("sum", jnp.sum)]
+    )
     assert [(n, k) for n, k, _ in seen] == [("double", 0), ("square", 1), ("sum", 2)]
     assert {t for _, _, t in seen} == {threading.get_ident()}  # lowered in the calling thread, never two at once
     np.testing.assert_allclose(programs[1](jnp.full(3, 3.0)), 9.0)

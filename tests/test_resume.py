@@ -1,5 +1,6 @@
 """Nothing lost: SIGKILL / SIGINT / --max-minutes then --resume end bitwise equal to an uninterrupted
 run (CPU); a non-finite reward stops training with the quantity named and the last good checkpoint kept."""
+
 from __future__ import annotations
 
 import json
@@ -18,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ate_jax import checkpoint, config as cfg
+from ate_jax import checkpoint
+from ate_jax import config as cfg
 from ate_jax.runner import run_training
 from ate_jax.train import make_trainer
 from envs.point_mass import PointMass
@@ -27,7 +29,20 @@ from experiments.analyze import load_run
 ROOT = Path(__file__).resolve().parents[1]
 # 60 one-iteration chunks (~40 ms each with its checkpoint on CPU): kills land between and inside saves
 N_EPOCHS = 60
-TINY = ["--set", "batch_size=800", "--set", f"n_epochs={N_EPOCHS}", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1", "--checkpoint-every", "1"]
+TINY = [
+    "--set",
+    "batch_size=800",
+    "--set",
+    f"n_epochs={N_EPOCHS}",
+    "--set",
+    "log_every=1",
+    "--set",
+    "opt_epochs=1",
+    "--set",
+    "eval_episodes=1",
+    "--checkpoint-every",
+    "1",
+]
 
 
 def train_cmd(*args: str) -> list[str]:
@@ -40,7 +55,11 @@ COMPILE_CACHE = tempfile.mkdtemp(prefix="ate-jax-test-cache-")
 
 
 def child_env() -> dict:
-    cache = {"JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+    cache = {
+        "JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE,
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+    }
     return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT), **cache}
 
 
@@ -87,7 +106,9 @@ def test_sigkill_at_random_points_then_resume_is_bitwise_identical(uninterrupted
     cmd = fresh
     for i in range(6):
         before = latest_checkpoint(out) if out.exists() else 0
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            cmd, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        )
         if i == 0:  # during start-up or compilation, before any checkpoint
             delay = rng.uniform(1.0, 3.0)
         else:  # past a fresh checkpoint, somewhere in the next chunks or saves
@@ -117,7 +138,14 @@ def test_sigkill_at_random_points_then_resume_is_bitwise_identical(uninterrupted
 
 def test_sigint_checkpoints_and_resumes_and_max_minutes_stops(uninterrupted, tmp_path):
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen(train_cmd(*TINY, "--seed", "3", "--out", str(out)), cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        train_cmd(*TINY, "--seed", "3", "--out", str(out)),
+        cwd=ROOT,
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     while latest_checkpoint(out) < 2 and proc.poll() is None:
         time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
@@ -140,7 +168,14 @@ def test_sigint_checkpoints_and_resumes_and_max_minutes_stops(uninterrupted, tmp
 def test_second_sigint_exits_at_once_keeping_a_complete_checkpoint(tmp_path):
     out = tmp_path / "twice"
     args = [a if a != "n_epochs=20" else "n_epochs=400" for a in TINY]
-    proc = subprocess.Popen(train_cmd(*args, "--out", str(out)), cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        train_cmd(*args, "--out", str(out)),
+        cwd=ROOT,
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     while latest_checkpoint(out) < 1 and proc.poll() is None:
         time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
@@ -179,7 +214,9 @@ class NanRewardPointMass:
 
 
 def test_nan_reward_stops_training_naming_it_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
-    config = cfg.preset("pointmass/ate-ppo").replace(batch_size=800, n_epochs=12, log_every=2, opt_epochs=1, eval_episodes=1)
+    config = cfg.preset("pointmass/ate-ppo").replace(
+        batch_size=800, n_epochs=12, log_every=2, opt_epochs=1, eval_episodes=1
+    )
     trainer = make_trainer(config, NanRewardPointMass(PointMass(), 0.01))
     out = tmp_path / "nan"
     out.mkdir()
@@ -193,7 +230,9 @@ def test_nan_reward_stops_training_naming_it_and_keeps_the_last_good_checkpoint(
     assert summary["iterations"] == bad  # metrics up to the bad iteration, none after
     step = checkpoint.latest_step(out / "checkpoints")
     assert step == bad - 1 - (bad - 1) % 2  # the chunk boundary before the bad chunk
-    state, _ = checkpoint.restore(out / "checkpoints", jax.eval_shape(trainer.init, jax.random.PRNGKey(0)), {"env": "pointmass"})
+    state, _ = checkpoint.restore(
+        out / "checkpoints", jax.eval_shape(trainer.init, jax.random.PRNGKey(0)), {"env": "pointmass"}
+    )
     assert all(bool(np.all(np.isfinite(x))) for x in jax.tree.leaves(state.params))
     assert int(state.iteration) == step
 
@@ -206,7 +245,10 @@ def test_truncated_checkpoint_is_refused_in_one_line(uninterrupted, tmp_path, ca
     out = tmp_path / "corrupt"
     shutil.copytree(uninterrupted, out)
     step = out / "checkpoints" / str(latest_checkpoint(out))
-    files = sorted((p for p in (step / "state").rglob("*") if p.is_file() and p.stat().st_size > 64), key=lambda p: -p.stat().st_size)
+    files = sorted(
+        (p for p in (step / "state").rglob("*") if p.is_file() and p.stat().st_size > 64),
+        key=lambda p: -p.stat().st_size,
+    )
     files[0].write_bytes(files[0].read_bytes()[: files[0].stat().st_size // 2])
     assert cli.main(["--resume", str(out)]) == 2
     err = capsys.readouterr().err.strip()
@@ -216,26 +258,71 @@ def test_truncated_checkpoint_is_refused_in_one_line(uninterrupted, tmp_path, ca
 def test_sweep_resumes_per_member_to_the_uninterrupted_result(tmp_path, capsys):
     from experiments import sweep as sweep_cli
 
-    args = ["--env", "pointmass", "--algos", "ate-ppo", "--seeds", "2", "--no-analysis", "--checkpoint-every", "1",
-            "--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
+    args = [
+        "--env",
+        "pointmass",
+        "--algos",
+        "ate-ppo",
+        "--seeds",
+        "2",
+        "--no-analysis",
+        "--checkpoint-every",
+        "1",
+        "--set",
+        "batch_size=800",
+        "--set",
+        "n_epochs=4",
+        "--set",
+        "log_every=1",
+        "--set",
+        "opt_epochs=1",
+        "--set",
+        "eval_episodes=1",
+    ]
     assert sweep_cli.main(args + ["--out", str(tmp_path / "whole")]) == 0
-    assert sweep_cli.main(args + ["--out", str(tmp_path / "cut"), "--max-minutes", "0.0001"]) == 3  # one chunk, then the limit
+    assert (
+        sweep_cli.main(args + ["--out", str(tmp_path / "cut"), "--max-minutes", "0.0001"]) == 3
+    )  # one chunk, then the limit
     assert "resume with: python -m experiments.sweep --resume" in capsys.readouterr().err
     codes = []
     while not codes or codes[-1] == 3:
         codes.append(sweep_cli.main(["--resume", str(tmp_path / "cut"), "--max-minutes", "0.0001"]))
     assert codes == [3, 3, 0]  # iterations 2, 3, then 4 and the tables
     for seed in ("s0", "s1"):
-        assert bitwise_equal(final_params(tmp_path / "whole" / "ate-ppo" / seed), final_params(tmp_path / "cut" / "ate-ppo" / seed))
-    assert json.loads((tmp_path / "cut" / "table.json").read_text()).keys() == json.loads((tmp_path / "whole" / "table.json").read_text()).keys()
+        assert bitwise_equal(
+            final_params(tmp_path / "whole" / "ate-ppo" / seed), final_params(tmp_path / "cut" / "ate-ppo" / seed)
+        )
+    assert (
+        json.loads((tmp_path / "cut" / "table.json").read_text()).keys()
+        == json.loads((tmp_path / "whole" / "table.json").read_text()).keys()
+    )
 
 
 def test_until_now_tabulates_a_cut_sweep_where_its_checkpoints_stand(tmp_path, capsys):
     from experiments import sweep as sweep_cli
 
     out = tmp_path / "cut"
-    args = ["--env", "pointmass", "--algos", "te-ppo", "--seeds", "2", "--no-analysis", "--checkpoint-every", "1",
-            "--set", "batch_size=800", "--set", "n_epochs=4", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
+    args = [
+        "--env",
+        "pointmass",
+        "--algos",
+        "te-ppo",
+        "--seeds",
+        "2",
+        "--no-analysis",
+        "--checkpoint-every",
+        "1",
+        "--set",
+        "batch_size=800",
+        "--set",
+        "n_epochs=4",
+        "--set",
+        "log_every=1",
+        "--set",
+        "opt_epochs=1",
+        "--set",
+        "eval_episodes=1",
+    ]
     with pytest.raises(SystemExit) as usage:  # only with --resume
         sweep_cli.main(["--until-now"] + args + ["--out", str(out)])
     assert usage.value.code == 2

@@ -1,4 +1,5 @@
 """A sweep's members spread over several devices (4 CPU devices forced) give the unsharded numbers."""
+
 import json
 import os
 import subprocess
@@ -37,7 +38,9 @@ def max_param_gap_on_4_devices(script: str, tmp_path) -> float:
     """Runs `script` on 4 forced CPU devices; the max parameter gap it prints last."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
-    done = subprocess.run([sys.executable, "-c", script, str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.strip().splitlines()[-1])["max_param_gap"]
 

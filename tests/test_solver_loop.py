@@ -2,6 +2,7 @@
 fixed-length scan gives the while loop's numbers, and the while loop is really gone from the traced step.
 The `cholesky` env option: the unrolled factor and solves give LAPACK's numbers, and on the CPU the step
 holds no LAPACK call by default (jaxlib 0.10's batched LAPACK kernels can deadlock there)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -80,7 +81,11 @@ def test_scan_solver_loop_leaves_no_while_loop_in_the_step():
 
 def _loops(jaxpr) -> list[tuple[tuple[str, ...], str, int | None]]:
     """Every while / cond / scan of a jaxpr, outermost first: (enclosing loops, primitive, scan length)."""
-    return [(path, eqn.primitive.name, eqn.params.get("length")) for path, eqn in _equations(jaxpr) if eqn.primitive.name in CONTROL_FLOW]
+    return [
+        (path, eqn.primitive.name, eqn.params.get("length"))
+        for path, eqn in _equations(jaxpr)
+        if eqn.primitive.name in CONTROL_FLOW
+    ]
 
 
 @pytest.mark.parametrize("solver_loop", ["while", "scan"])
@@ -132,13 +137,17 @@ def test_unrolled_cholesky_solves_as_lapack_does(n, lower):
     want = np.linalg.solve(a.astype(np.float64), b[..., None].astype(np.float64))[..., 0]
     under_vmap = jax.vmap(lambda x, y: cholesky.cho_solve(cholesky.cho_factor(x, lower=lower), y))(a, b)
     np.testing.assert_allclose(np.asarray(under_vmap), want, rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(cholesky.cho_solve(cholesky.cho_factor(a, lower=lower), b)), want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(cholesky.cho_solve(cholesky.cho_factor(a, lower=lower), b)), want, rtol=1e-4, atol=1e-5
+    )
     matrix = cholesky.cho_solve(cholesky.cho_factor(a[0], lower=lower), rhs)
     np.testing.assert_allclose(np.asarray(matrix), np.linalg.solve(a[0], rhs), rtol=1e-4, atol=1e-5)
     factor, is_lower = cholesky.cho_factor(a, lower=lower)
     lapack, _ = jax.scipy.linalg.cho_factor(a, lower=lower)
     triangle = np.tril if lower else np.triu
-    assert is_lower == lower and not np.any(np.asarray(factor) - triangle(np.asarray(factor)))  # the other triangle is zero
+    assert is_lower == lower and not np.any(
+        np.asarray(factor) - triangle(np.asarray(factor))
+    )  # the other triangle is zero
     np.testing.assert_allclose(np.asarray(factor), triangle(np.asarray(lapack)), rtol=1e-4, atol=1e-5)
 
 
@@ -148,7 +157,9 @@ def test_unrolled_cho_solve_reads_only_its_triangle():
     upper = np.triu(np.asarray(cholesky.cho_factor(a)[0]))
     with_garbage = upper + np.tril(np.full_like(upper, 7.0), -1)
     b = np.arange(5, dtype=np.float32)
-    np.testing.assert_allclose(np.asarray(cholesky.cho_solve((with_garbage, False), b)), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(cholesky.cho_solve((with_garbage, False), b)), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5
+    )
 
 
 def test_cpu_step_holds_no_lapack_call_by_default():

@@ -1,4 +1,5 @@
 """experiments.sweep and the latent analysis: vmapped members equal single runs, one trace per group, the table's shape, ACE, efficiency."""
+
 import json
 
 import jax
@@ -15,7 +16,16 @@ from envs.registry import build_env
 from experiments import sweep as sweep_cli
 from experiments import train as train_cli
 
-TINY = ["batch_size=800", "n_epochs=2", "opt_epochs=1", "log_every=1", "eval_episodes=2", "pr_batch_size=4", "ad_batch_size=4", "inf_batch_size=4"]
+TINY = [
+    "batch_size=800",
+    "n_epochs=2",
+    "opt_epochs=1",
+    "log_every=1",
+    "eval_episodes=2",
+    "pr_batch_size=4",
+    "ad_batch_size=4",
+    "inf_batch_size=4",
+]
 
 
 def _sets(extra=()):
@@ -32,7 +42,15 @@ def _params(run_dir, config):
 def small_sweep(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "pm"
     before = train_mod.TRACE_COUNT["iteration"]
-    argv = ["--env", "pointmass", "--seeds", "2", "--out", str(out), *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"])]
+    argv = [
+        "--env",
+        "pointmass",
+        "--seeds",
+        "2",
+        "--out",
+        str(out),
+        *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"]),
+    ]
     assert sweep_cli.main(argv) == 0
     return out, train_mod.TRACE_COUNT["iteration"] - before
 
@@ -44,7 +62,16 @@ def test_list_over_a_traced_field_is_one_compile_per_algorithm(small_sweep):
         for lr in ("0.001", "0.003"):
             for seed in (0, 1):
                 run = out / algo / f"pr_lr={lr}" / f"s{seed}"
-                for f in ("config.json", "metrics.csv", "summary.json", "learning_curve.png", "trajectories.npz", "analysis.json", "ace.png", "perturbation.png"):
+                for f in (
+                    "config.json",
+                    "metrics.csv",
+                    "summary.json",
+                    "learning_curve.png",
+                    "trajectories.npz",
+                    "analysis.json",
+                    "ace.png",
+                    "perturbation.png",
+                ):
                     assert (run / f).is_file(), run / f
                 assert json.loads((run / "config.json").read_text())["config"]["pr_lr"] == float(lr)
 
@@ -53,7 +80,17 @@ def test_members_equal_single_runs(small_sweep, tmp_path):
     out, _ = small_sweep
     for seed in (0, 1):
         single = tmp_path / f"single{seed}"
-        argv = ["--env", "pointmass", "--algo", "ate-ppo", "--seed", str(seed), "--out", str(single), *_sets(["env_variant=reference", "pr_lr=3e-3"])]
+        argv = [
+            "--env",
+            "pointmass",
+            "--algo",
+            "ate-ppo",
+            "--seed",
+            str(seed),
+            "--out",
+            str(single),
+            *_sets(["env_variant=reference", "pr_lr=3e-3"]),
+        ]
         assert train_cli.main(argv) == 0
         config = cfg.from_dict(json.loads((single / "config.json").read_text())["config"])
         a = _params(single, config)
@@ -84,7 +121,9 @@ def test_table_has_the_promised_keys_and_shapes(small_sweep):
 
 
 def test_shape_fields_make_separate_groups_and_bad_sets_fail_early(capsys, tmp_path):
-    groups = sweep.plan("pointmass", ["te-ppo"], [0, 1], sweep_cli.parse_sets(["latent_length=2,3", "pr_lr=1e-3,1e-4", "n_epochs=3"]))
+    groups = sweep.plan(
+        "pointmass", ["te-ppo"], [0, 1], sweep_cli.parse_sets(["latent_length=2,3", "pr_lr=1e-3,1e-4", "n_epochs=3"])
+    )
     assert [g.label for g in groups] == ["te-ppo/latent_length=2", "te-ppo/latent_length=3"]
     assert all(len(g.members) == 4 and g.config.n_epochs == 3 for g in groups)
     matched = sweep.plan("navigation", ["te-ppo"], [0], {}, "matched")[0].config
@@ -110,14 +149,20 @@ def test_ace_gives_all_importance_to_the_one_latent_the_policy_reads():
     trainer = make_trainer(config, env)
     params = trainer.init(jax.random.PRNGKey(0)).params
     # the policy's first layer sees [obs (3), latent (4)]: zero the rows of latents 2..4
-    kernel_path = [p for p, _ in jax.tree_util.tree_flatten_with_path(params.policy)[0] if "kernel" in jax.tree_util.keystr(p)][0]
+    kernel_path = [
+        p for p, _ in jax.tree_util.tree_flatten_with_path(params.policy)[0] if "kernel" in jax.tree_util.keystr(p)
+    ][0]
     first = jax.tree_util.keystr(kernel_path)
+
     def zero_rows(path, x):
         if jax.tree_util.keystr(path) == first:
             return x.at[env.obs_size + 1 :].set(0.0).at[env.obs_size].multiply(50.0)
         return x
+
     params = params.replace(policy=jax.tree_util.tree_map_with_path(zero_rows, params.policy))
-    returns = analysis.make_ace(trainer.networks, env, rollouts=2)(params, jax.random.PRNGKey(1), jnp.linspace(-3, 3, 7))
+    returns = analysis.make_ace(trainer.networks, env, rollouts=2)(
+        params, jax.random.PRNGKey(1), jnp.linspace(-3, 3, 7)
+    )
     result = analysis.ace_from_returns(np.linspace(-3, 3, 7), returns)
     assert result.returns.shape == (4, 7, 4)
     np.testing.assert_allclose(result.ace[1:], 0.0, atol=1e-4)  # common random numbers: exactly no effect
@@ -144,10 +189,21 @@ def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
 
     def member(seed, mjx, native):
         per_task = lambda v: {"push": {"success": v, "return_mean": 0.0}}
-        evaluation = {mode: {"return_mean": 0.0, "success_mean": mjx, "per_task": per_task(mjx)} for mode in ("deterministic", "stochastic")}
+        evaluation = {
+            mode: {"return_mean": 0.0, "success_mean": mjx, "per_task": per_task(mjx)}
+            for mode in ("deterministic", "stochastic")
+        }
         row = {"train_return/mean": 0.0, "train_success/mean": 0.0, "train_return/push": 0.0, "train_success/push": 0.0}
-        return {"group": group, "member": group.members[seed], "seed": seed, "eval": evaluation, "rows": [row], "wall_s": 1.0, "iterations": 1,
-                "native": {"episodes": 4, "success_mean": native, "return_mean": 1.0, "per_task": per_task(native)}}
+        return {
+            "group": group,
+            "member": group.members[seed],
+            "seed": seed,
+            "eval": evaluation,
+            "rows": [row],
+            "wall_s": 1.0,
+            "iterations": 1,
+            "native": {"episodes": 4, "success_mean": native, "return_mean": 1.0, "per_task": per_task(native)},
+        }
 
     summaries = [member(0, 0.5, 0.25), member(1, 1.0, 0.75)]
     columns = {"native_success": sweep.native_columns(summaries, ["push"])}
@@ -156,13 +212,24 @@ def test_native_columns_average_seeds_and_the_gap_is_mjx_minus_native():
     assert cell["per_task"]["push"]["success"]["n"] == 2
     t = sweep.table("push", "paper", summaries, ["push"], columns)
     text = sweep_cli.native_markdown(t)
-    assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 | 1.00 +- 0.00 | 0.00 +- 0.00 |" in text, text  # MJX 0.75 - native 0.50
+    assert "| te-ppo | 4 | 0.50 +- 0.25 | 0.50 +- 0.25 | +0.25 | 1.00 +- 0.00 | 0.00 +- 0.00 |" in text, (
+        text
+    )  # MJX 0.75 - native 0.50
     assert "| 1 of " in sweep.table_markdown(t, "cmd")
 
 
 def test_fused_algorithms_are_one_compile_and_equal_the_separate_groups(tmp_path):
     # matched protocol: both algorithms at ATE-PPO's preset, so their programs differ only by the adversary step
-    base = ["--env", "pointmass", "--seeds", "1", "--protocol", "matched", "--no-analysis", *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"])]
+    base = [
+        "--env",
+        "pointmass",
+        "--seeds",
+        "1",
+        "--protocol",
+        "matched",
+        "--no-analysis",
+        *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"]),
+    ]
     traces = {}
     for name, extra in (("separate", []), ("fused", ["--fuse-algos"])):
         before = train_mod.TRACE_COUNT["iteration"]
@@ -184,7 +251,9 @@ def test_fused_algorithms_are_one_compile_and_equal_the_separate_groups(tmp_path
                 assert ours["algo"] == algo
                 assert ours["train_return_mean"] == pytest.approx(theirs["train_return_mean"], abs=1e-4)
     rows = (fused / "te-ppo/pr_lr=0.001/s0/metrics.csv").read_text().splitlines()
-    assert float(rows[-1].split(",")[rows[0].split(",").index("adversary/loss")]) == 0.0  # TE-PPO's placeholder, as alone
+    assert (
+        float(rows[-1].split(",")[rows[0].split(",").index("adversary/loss")]) == 0.0
+    )  # TE-PPO's placeholder, as alone
     rows = (fused / "ate-ppo/pr_lr=0.001/s0/metrics.csv").read_text().splitlines()
     assert float(rows[-1].split(",")[rows[0].split(",").index("adversary/loss")]) != 0.0
 
@@ -193,11 +262,23 @@ def test_fuse_groups_pairs_only_what_can_share_a_program():
     env = make("pointmass")
     groups = sweep.plan("pointmass", ["te-ppo", "ate-ppo"], [0], {"latent_length": (2, 3)}, "matched")
     batches = sweep.fuse_groups(groups, sweep.check(groups, env))
-    assert [[g.label for g in b[0]] for b in batches] == [["te-ppo/latent_length=2", "ate-ppo/latent_length=2"], ["te-ppo/latent_length=3", "ate-ppo/latent_length=3"]]
+    assert [[g.label for g in b[0]] for b in batches] == [
+        ["te-ppo/latent_length=2", "ate-ppo/latent_length=2"],
+        ["te-ppo/latent_length=3", "ate-ppo/latent_length=3"],
+    ]
     assert all(b[2].use_adversary for b in batches)
-    alone = sweep.plan("pointmass", ["te-ppo"], [0], {}, "matched") + sweep.plan("pointmass", ["ate-ppo"], [0], {"batch_size": (8000,)}, "matched")
-    assert [len(b[0]) for b in sweep.fuse_groups(alone, sweep.check(alone, env))] == [1, 1]  # batch sizes differ: no shared program
-    paper = sweep.plan("pointmass", ["te-ppo", "ate-ppo"], [0], {})  # the paper's presets differ in latent_length and minibatches
+    alone = sweep.plan("pointmass", ["te-ppo"], [0], {}, "matched") + sweep.plan(
+        "pointmass", ["ate-ppo"], [0], {"batch_size": (8000,)}, "matched"
+    )
+    assert [len(b[0]) for b in sweep.fuse_groups(alone, sweep.check(alone, env))] == [
+        1,
+        1,
+    ]  # batch sizes differ: no shared program
+    paper = sweep.plan(
+        "pointmass", ["te-ppo", "ate-ppo"], [0], {}
+    )  # the paper's presets differ in latent_length and minibatches
     assert [len(b[0]) for b in sweep.fuse_groups(paper, sweep.check(paper, env))] == [1, 1]
-    mt5 = [sweep.base_config("mt5", a, "gpu") for a in ("te-ppo", "ate-ppo")]  # MT5's rows differ only in traced fields: they fuse
+    mt5 = [
+        sweep.base_config("mt5", a, "gpu") for a in ("te-ppo", "ate-ppo")
+    ]  # MT5's rows differ only in traced fields: they fuse
     assert sweep._program_key(mt5[0]) == sweep._program_key(mt5[1]) and mt5[0].pr_lr != mt5[1].pr_lr

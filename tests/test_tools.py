@@ -3,6 +3,7 @@ their headers say: checked on the CPU, before any device time is spent on them (
 `python3 -m experiments.X ...` line is read statically (`commands`) and checked with that entry point's own parser;
 each script is also run with a stand-in python3 that records its arguments, so what bash really passes is checked
 too, and matched against the static reading. The tests of tools/*.py follow."""
+
 import json
 import os
 import re
@@ -18,8 +19,16 @@ SCRIPTS = ROOT / "scripts"
 # the variables the command lines use that a script does not set to a literal value itself (those, e.g. seeds=3 or
 # envs=..., are read from the script): --out's folder (common.sh), JOBS's default, bench_mt5_compile.sh's loop,
 # transfer_all.sh's --from folder, its loop's algorithm and its function's task ($1)
-VALUES = {"out": "/tmp/out", "jobs": "11", "n": "1", "cache": "/tmp/out/cache", "processes": "", "source_dir": "/tmp/sweep", "algo": "te-ppo",
-          "1": "push-wall"}
+VALUES = {
+    "out": "/tmp/out",
+    "jobs": "11",
+    "n": "1",
+    "cache": "/tmp/out/cache",
+    "processes": "",
+    "source_dir": "/tmp/sweep",
+    "algo": "te-ppo",
+    "1": "push-wall",
+}
 
 
 def literals(text: str) -> dict[str, str]:
@@ -65,12 +74,20 @@ def run_script(tmp_path: Path, name: str, *args: str, **env: str) -> tuple[int, 
     bin_dir, calls = tmp_path / "bin", tmp_path / "calls.jsonl"
     bin_dir.mkdir(exist_ok=True)
     shim = bin_dir / "python3"
-    shim.write_text(f"#!{sys.executable}\nimport json, os, sys\nwith open(os.environ['CALLS'], 'a') as f:\n    f.write(json.dumps(sys.argv[1:]) + '\\n')\n")
+    shim.write_text(
+        f"#!{sys.executable}\nimport json, os, sys\nwith open(os.environ['CALLS'], 'a') as f:\n    f.write(json.dumps(sys.argv[1:]) + '\\n')\n"
+    )
     shim.chmod(0o755)
     calls.unlink(missing_ok=True)
     base = {k: v for k, v in os.environ.items() if k not in ("WHEELS", "WHEELS_TARGET", "JOBS")}
-    done = subprocess.run(["bash", str(SCRIPTS / name), *args], cwd=ROOT, capture_output=True, text=True, timeout=60,
-                          env={**base, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "CALLS": str(calls), **env})
+    done = subprocess.run(
+        ["bash", str(SCRIPTS / name), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**base, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "CALLS": str(calls), **env},
+    )
     recorded = [json.loads(line) for line in calls.read_text().splitlines()] if calls.exists() else []
     return done.returncode, done.stdout + done.stderr, recorded
 
@@ -86,7 +103,14 @@ def last_json(out: str) -> dict:
 
 def test_every_script_passes_bash_n_and_documents_what_it_takes():
     scripts = {s.name: s for s in sorted(SCRIPTS.glob("*.sh"))}
-    assert {"setup.sh", "common.sh", "mt5_sweep.sh", "bench.sh", "bench_mt5_iteration.sh", "bench_mt5_compile.sh"} <= set(scripts), sorted(scripts)
+    assert {
+        "setup.sh",
+        "common.sh",
+        "mt5_sweep.sh",
+        "bench.sh",
+        "bench_mt5_iteration.sh",
+        "bench_mt5_compile.sh",
+    } <= set(scripts), sorted(scripts)
     shared = (SCRIPTS / "common.sh").read_text() + (SCRIPTS / "setup.sh").read_text()
     for name, script in scripts.items():
         text = script.read_text()
@@ -125,7 +149,9 @@ def test_every_experiments_call_parses(capsys):
                 else:
                     entry.parse_args(argv)
             except SystemExit as e:
-                raise AssertionError(f"{script.name}: {module} refuses {shlex.join(argv)}: {capsys.readouterr().err}") from e
+                raise AssertionError(
+                    f"{script.name}: {module} refuses {shlex.join(argv)}: {capsys.readouterr().err}"
+                ) from e
             checked += 1
     assert checked >= 4
 
@@ -138,27 +164,41 @@ def test_setup_without_wheels_puts_the_repository_on_the_path(tmp_path):
     (tmp_path / "x-1-py3-none-any.whl").write_text("")
     (tmp_path / "site").mkdir()
     code, out, calls = run_script(tmp_path, "setup.sh", "--wheels", str(tmp_path), "--target", str(tmp_path / "site"))
-    assert code == 0 and calls[0][:4] == ["-m", "pip", "install", "-q"] and "--no-index" in calls[0] and calls[0][-1].endswith(".whl")
+    assert (
+        code == 0
+        and calls[0][:4] == ["-m", "pip", "install", "-q"]
+        and "--no-index" in calls[0]
+        and calls[0][-1].endswith(".whl")
+    )
     assert f"export PYTHONPATH={tmp_path / 'site'}:{ROOT}" in out, out
 
 
 def test_the_bench_call_is_accepted(capsys, tmp_path):
     from experiments import bench
 
-    (module, argv), = commands(SCRIPTS / "bench.sh")
+    ((module, argv),) = commands(SCRIPTS / "bench.sh")
     assert module == "experiments.bench" and "--profile" in argv and argv[argv.index("--jobs") + 1] == "11"
     assert bench.main(argv + ["--check"]) == 0
     plan = last_json(capsys.readouterr().out)
-    assert plan["peer"] and plan["train"] == ["pointmass/te-ppo", "pointmass/ate-ppo", "navigation/te-ppo", "navigation/ate-ppo"]
+    assert plan["peer"] and plan["train"] == [
+        "pointmass/te-ppo",
+        "pointmass/ate-ppo",
+        "navigation/te-ppo",
+        "navigation/ate-ppo",
+    ]
     assert len(plan["envs"]) == 11 and all(e.endswith(":8192") for e in plan["envs"])
     # what bash passes is what commands() read; flags after the options replace the defaults
     out = str(tmp_path / "out")
     code, log, calls = run_script(tmp_path, "bench.sh", "--out", out, JOBS="11")
     assert code == 0 and calls == [["-m", module, *commands(SCRIPTS / "bench.sh", out=out)[0][1]]], log
-    code, log, calls = run_script(tmp_path, "bench.sh", "--out", out, "--no-profile", "--batch-sizes", "64,256", "--steps", "10", "--jobs", "1")
+    code, log, calls = run_script(
+        tmp_path, "bench.sh", "--out", out, "--no-profile", "--batch-sizes", "64,256", "--steps", "10", "--jobs", "1"
+    )
     (call,) = calls
     assert code == 0 and "--profile" not in call and call[-2:] == ["--out", f"{out}/bench.md"], call
-    assert last(call, "--jobs") == "1" and last(call, "--steps") == "10" and last(call, "--batch-sizes") == "64,256"  # argparse: the last wins
+    assert (
+        last(call, "--jobs") == "1" and last(call, "--steps") == "10" and last(call, "--batch-sizes") == "64,256"
+    )  # argparse: the last wins
     assert bench.main(call[2:] + ["--check"]) == 0
     assert last_json(capsys.readouterr().out)["envs"][:2] == ["push:64", "push:256"]
 
@@ -171,11 +211,19 @@ def test_the_bench_header_examples_are_accepted(capsys):
     text = (SCRIPTS / "bench.sh").read_text()
     cpu = re.search(r"On a CPU pick small batches, e\.g\. (--[^(]*?) \(", text).group(1)
     ab = re.search(r"an A/B of env options is (--.*?)\.\n", text).group(1)
-    (_, argv), = commands(SCRIPTS / "bench.sh", flags=cpu)
-    assert bench.main(argv + ["--check"]) == 0 and last_json(capsys.readouterr().out)["envs"][:2] == ["push:64", "push:256"]
-    (_, argv), = commands(SCRIPTS / "bench.sh", flags=ab)
+    ((_, argv),) = commands(SCRIPTS / "bench.sh", flags=cpu)
+    assert bench.main(argv + ["--check"]) == 0 and last_json(capsys.readouterr().out)["envs"][:2] == [
+        "push:64",
+        "push:256",
+    ]
+    ((_, argv),) = commands(SCRIPTS / "bench.sh", flags=ab)
     assert bench.main(argv + ["--check"]) == 0
-    assert last_json(capsys.readouterr().out)["envs"] == ["push:1024", "push:8192", "push@solver_loop=scan:1024", "push@solver_loop=scan:8192"]
+    assert last_json(capsys.readouterr().out)["envs"] == [
+        "push:1024",
+        "push:8192",
+        "push@solver_loop=scan:1024",
+        "push@solver_loop=scan:8192",
+    ]
 
 
 def test_the_mt5_training_call_is_accepted(tmp_path):
@@ -204,7 +252,14 @@ def test_the_mt5_training_call_is_accepted(tmp_path):
     (tmp_path / "out" / "sweep.json").write_text(json.dumps({"argv": [a for a in argv if a != "--fuse-algos"]}))
     resume_argv[resume_argv.index("--resume") + 1] = str(tmp_path / "out")
     resumed = sweep.parse_args(resume_argv)
-    assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes, resumed.fuse_algos) == ("mt5", "gpu", "te-ppo,ate-ppo", 3, 5.0, True)
+    assert (resumed.env, resumed.protocol, resumed.algos, resumed.seeds, resumed.max_minutes, resumed.fuse_algos) == (
+        "mt5",
+        "gpu",
+        "te-ppo,ate-ppo",
+        3,
+        5.0,
+        True,
+    )
 
 
 def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
@@ -215,18 +270,47 @@ def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
     code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out)
     assert code == 0 and "starting a sweep" in log and calls == [["-m", "experiments.sweep", *start_argv]], log
     assert "--max-minutes" not in start_argv and "--max-minutes" not in resume_argv  # no time limit by default
-    code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--seeds", "2", "--minutes", "7", "--env-option", "solver_loop=scan",
-                                  "--env-option", "cholesky=unrolled", "--", "--set", "log_every=1")
+    code, log, calls = run_script(
+        tmp_path,
+        "mt5_sweep.sh",
+        "--out",
+        out,
+        "--seeds",
+        "2",
+        "--minutes",
+        "7",
+        "--env-option",
+        "solver_loop=scan",
+        "--env-option",
+        "cholesky=unrolled",
+        "--",
+        "--set",
+        "log_every=1",
+    )
     (call,) = calls
     args = sweep.parse_args(call[2:])
-    assert code == 0 and (args.seeds, args.max_minutes, args.env_options, args.out) == (2, 7.0, ["solver_loop=scan", "cholesky=unrolled"], out)
+    assert code == 0 and (args.seeds, args.max_minutes, args.env_options, args.out) == (
+        2,
+        7.0,
+        ["solver_loop=scan", "cholesky=unrolled"],
+        out,
+    )
     assert args.sets == ["log_every=2", "log_every=1"]  # the extra flags come last
     Path(out).mkdir(parents=True)
     (Path(out) / "sweep.json").write_text(json.dumps({"argv": call[2:]}))
     code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--minutes", "3")
-    assert code == 0 and "resuming" in log and calls == [["-m", "experiments.sweep", "--resume", out, "--fuse-algos", "--max-minutes", "3"]], log
+    assert (
+        code == 0
+        and "resuming" in log
+        and calls == [["-m", "experiments.sweep", "--resume", out, "--fuse-algos", "--max-minutes", "3"]]
+    ), log
     resumed = sweep.parse_args(calls[0][2:])
-    assert (resumed.seeds, resumed.max_minutes, resumed.env_options, resumed.fuse_algos) == (2, 3.0, ["solver_loop=scan", "cholesky=unrolled"], True)
+    assert (resumed.seeds, resumed.max_minutes, resumed.env_options, resumed.fuse_algos) == (
+        2,
+        3.0,
+        ["solver_loop=scan", "cholesky=unrolled"],
+        True,
+    )
     code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--bogus")
     assert code == 2 and "unknown argument --bogus" in log and calls == []
 
@@ -254,8 +338,8 @@ def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
 
     script = SCRIPTS / "bench_mt5_compile.sh"
     assert 'processes="--trace-processes 0"' in script.read_text()  # r0's setting, as the r0 call below
-    (module, r0), = commands(script, n="0", cache="/tmp/out/cache-r0", processes="--trace-processes 0")
-    (_, r1), = commands(script)
+    ((module, r0),) = commands(script, n="0", cache="/tmp/out/cache-r0", processes="--trace-processes 0")
+    ((_, r1),) = commands(script)
     assert module == "experiments.bench" and "--compile-cache" in r0 and r0[r0.index("--train-repeats") + 1] == "0"
     assert r0[r0.index("--trace-processes") + 1] == "0" and "--trace-processes" not in r1  # r0: traced in one process
     assert r0[r0.index("--compile-cache") + 1] != r1[r1.index("--compile-cache") + 1]
@@ -267,11 +351,17 @@ def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
     out = str(tmp_path / "out")
     code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", out)
     assert code == 0 and len(calls) == 3 and [c[1] for c in calls] == [module] * 3, log
-    assert calls[0][2:] == commands(script, out=out, n="0", cache=f"{out}/cache-r0", processes="--trace-processes 0")[0][1]
+    assert (
+        calls[0][2:] == commands(script, out=out, n="0", cache=f"{out}/cache-r0", processes="--trace-processes 0")[0][1]
+    )
     assert calls[1][2:] == commands(script, out=out, cache=f"{out}/cache")[0][1]
     assert calls[2][2:] == [a.replace("-r1.md", "-r2.md") for a in calls[1][2:]]
-    code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", str(tmp_path / "other"), "--algo", "te-ppo", "--seeds", "2")
-    assert code == 0 and all(c[c.index("--train-presets") + 1] == "mt5/te-ppo/gpu" and c[c.index("--seeds") + 1] == "2" for c in calls), calls
+    code, log, calls = run_script(
+        tmp_path, "bench_mt5_compile.sh", "--out", str(tmp_path / "other"), "--algo", "te-ppo", "--seeds", "2"
+    )
+    assert code == 0 and all(
+        c[c.index("--train-presets") + 1] == "mt5/te-ppo/gpu" and c[c.index("--seeds") + 1] == "2" for c in calls
+    ), calls
     Path(out, "cache").mkdir(parents=True)  # a cache there: r0 and r1 would not start cold
     code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", out)
     assert code == 2 and "already holds a cache" in log and calls == []
@@ -280,7 +370,7 @@ def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
 def test_the_mt5_iteration_call_is_accepted(capsys, tmp_path):
     from experiments import bench
 
-    (module, argv), = commands(SCRIPTS / "bench_mt5_iteration.sh")
+    ((module, argv),) = commands(SCRIPTS / "bench_mt5_iteration.sh")
     assert module == "experiments.bench" and argv[argv.index("--seeds") + 1] == "6"
     assert argv[argv.index("--train-iterations") + 1] == "1" and argv[argv.index("--train-repeats") + 1] == "1"
     assert bench.main(argv + ["--check"]) == 0
@@ -288,7 +378,9 @@ def test_the_mt5_iteration_call_is_accepted(capsys, tmp_path):
     out = str(tmp_path / "out")
     code, log, calls = run_script(tmp_path, "bench_mt5_iteration.sh", "--out", out)
     assert code == 0 and calls == [["-m", module, *commands(SCRIPTS / "bench_mt5_iteration.sh", out=out)[0][1]]], log
-    code, log, calls = run_script(tmp_path, "bench_mt5_iteration.sh", "--out", out, "--seeds", "4", "--programs", "fused")
+    code, log, calls = run_script(
+        tmp_path, "bench_mt5_iteration.sh", "--out", out, "--seeds", "4", "--programs", "fused"
+    )
     (call,) = calls
     assert code == 0 and call[call.index("--seeds") + 1] == "4" and call[call.index("--programs") + 1] == "fused", call
 
@@ -308,8 +400,14 @@ def test_apart_check_finds_the_worker_traced_results_equal(tmp_path):
     """tools/apart_check.py on PointMass, one worker: both sides run, the worker side's part is traced apart,
     the results are compared leaf by leaf, and the worker's memory is sampled."""
     out = tmp_path / "apart.json"
-    done = subprocess.run([sys.executable, "tools/apart_check.py", "pointmass", "--processes", "1", "--out", str(out)], cwd=ROOT,
-                          env={**os.environ, "JAX_PLATFORMS": "cpu"}, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "tools/apart_check.py", "pointmass", "--processes", "1", "--out", str(out)],
+        cwd=ROOT,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads(out.read_text())
     here, apart = report["sides"]["0"], report["sides"]["1"]

@@ -1,4 +1,5 @@
 """The trainer: adversary / protagonist separation, MI gradient, determinism, traces, vmap, learning."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -51,14 +52,19 @@ def test_adversary_lowers_surrogate_and_leaves_policy_untouched(ate_trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     before = _protagonist_objective(trainer, state.params, data)
-    params, _, _ = jax.jit(trainer.adversary_update)(state.hyper, state.params, state.ad_opt, data, jax.random.PRNGKey(2))
+    params, _, _ = jax.jit(trainer.adversary_update)(
+        state.hyper, state.params, state.ad_opt, data, jax.random.PRNGKey(2)
+    )
     after = _protagonist_objective(trainer, params, data)
     assert float(after) < float(before) - 1e-3
     for a, b in zip(jax.tree.leaves(params.policy), jax.tree.leaves(state.params.policy)):
         np.testing.assert_array_equal(a, b)
     for a, b in zip(jax.tree.leaves(params.inference), jax.tree.leaves(state.params.inference)):
         np.testing.assert_array_equal(a, b)
-    moved = [float(jnp.abs(a - b).max()) for a, b in zip(jax.tree.leaves(params.encoder), jax.tree.leaves(state.params.encoder))]
+    moved = [
+        float(jnp.abs(a - b).max())
+        for a, b in zip(jax.tree.leaves(params.encoder), jax.tree.leaves(state.params.encoder))
+    ]
     assert max(moved) > 0
 
 
@@ -67,7 +73,9 @@ def test_protagonist_raises_surrogate(ate_trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     before = _protagonist_objective(trainer, state.params, data)
-    params, _, _ = jax.jit(trainer.protagonist_update)(state.hyper, state.params, state.pr_opt, data, jax.random.PRNGKey(2))
+    params, _, _ = jax.jit(trainer.protagonist_update)(
+        state.hyper, state.params, state.pr_opt, data, jax.random.PRNGKey(2)
+    )
     assert float(_protagonist_objective(trainer, params, data)) > float(before)
 
 
@@ -77,7 +85,9 @@ def _mi_gradient_norm(config):
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     data = data.replace(advantage=jnp.zeros_like(data.advantage))  # only the MI term is left
     weight = jnp.ones(data.obs.shape[0])
-    grads = jax.grad(lambda enc: trainer._adversary_loss(state.hyper, enc, data, weight, state.params.policy)[0])(state.params.encoder)
+    grads = jax.grad(lambda enc: trainer._adversary_loss(state.hyper, enc, data, weight, state.params.policy)[0])(
+        state.params.encoder
+    )
     return float(sum(jnp.abs(g).sum() for g in jax.tree.leaves(grads)))
 
 
@@ -158,7 +168,9 @@ def test_mlp_critic_option_trains():
     state, metrics = train(jax.random.PRNGKey(0))
     assert bool(metrics.all_finite.all())
     leaves_after = jax.tree.leaves(state.baseline.critic)
-    init = make_trainer(tiny("navigation/ate-ppo", baseline="mlp", batch_size=600), make("navigation")).init(jax.random.PRNGKey(0))
+    init = make_trainer(tiny("navigation/ate-ppo", baseline="mlp", batch_size=600), make("navigation")).init(
+        jax.random.PRNGKey(0)
+    )
     assert any(not np.array_equal(a, b) for a, b in zip(leaves_after, jax.tree.leaves(init.baseline.critic)))
 
 
@@ -180,7 +192,13 @@ def test_reparameterized_policy_latent_scores_the_latent_actually_used():
     behaviour = trainer.networks.act(p.policy, batch.obs, latent).log_prob(batch.actions)
     np.testing.assert_allclose(logp, behaviour, rtol=1e-5, atol=1e-5)
     mean_trainer = make_trainer(tiny(), make("pointmass"))
-    mean_logp = mean_trainer.policy_logp(p.encoder, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise)
+    mean_logp = mean_trainer.policy_logp(
+        p.encoder, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+    )
     assert not np.allclose(mean_logp, behaviour)
-    grads = jax.grad(lambda enc: trainer.policy_logp(enc, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise).sum())(p.encoder)
+    grads = jax.grad(
+        lambda enc: trainer.policy_logp(
+            enc, p.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+        ).sum()
+    )(p.encoder)
     assert sum(float(jnp.abs(g).sum()) for g in jax.tree.leaves(grads)) > 0

@@ -1,4 +1,5 @@
 """transfer_params: exactly the leaves with the same path, shape and dtype come from the source."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,10 +28,18 @@ def test_everything_but_the_encoder_input_layer_is_copied():
     assert len(report.copied) == n_leaves - 1 and f"copied {n_leaves - 1} leaves" in report.summary()
 
     assert jax.tree.structure(params) == jax.tree.structure(target)
-    np.testing.assert_array_equal(params.encoder["params"]["Dense_0"]["kernel"], target.encoder["params"]["Dense_0"]["kernel"])
-    np.testing.assert_array_equal(params.encoder["params"]["Dense_0"]["bias"], source.encoder["params"]["Dense_0"]["bias"])
+    np.testing.assert_array_equal(
+        params.encoder["params"]["Dense_0"]["kernel"], target.encoder["params"]["Dense_0"]["kernel"]
+    )
+    np.testing.assert_array_equal(
+        params.encoder["params"]["Dense_0"]["bias"], source.encoder["params"]["Dense_0"]["bias"]
+    )
     for part in ("policy", "inference"):
-        for got, src, tgt in zip(jax.tree.leaves(getattr(params, part)), jax.tree.leaves(getattr(source, part)), jax.tree.leaves(getattr(target, part))):
+        for got, src, tgt in zip(
+            jax.tree.leaves(getattr(params, part)),
+            jax.tree.leaves(getattr(source, part)),
+            jax.tree.leaves(getattr(target, part)),
+        ):
             np.testing.assert_array_equal(got, src)
             assert not np.array_equal(got, tgt)
 
@@ -40,7 +49,10 @@ def test_missing_paths_and_dtypes_are_kept_and_reported():
     target = {"a": jnp.zeros(3), "b": jnp.zeros(2), "new": jnp.zeros(4)}
     params, report = transfer_params(source, target)
     assert report.copied == ("['a']",)
-    assert dict(report.kept) == {"['b']": "dtype int32 in the source, float32 in the target", "['new']": "not in the source"}
+    assert dict(report.kept) == {
+        "['b']": "dtype int32 in the source, float32 in the target",
+        "['new']": "not in the source",
+    }
     assert report.unused == ("['gone']",)
     np.testing.assert_array_equal(params["a"], 1.0)
     np.testing.assert_array_equal(params["b"], 0.0)
@@ -58,25 +70,43 @@ def test_transfer_cli_fine_tunes_every_seed_from_the_source(tmp_path, capsys):
 
     tiny = ["--set", "batch_size=800", "--set", "opt_epochs=1", "--set", "eval_episodes=1", "--set", "log_every=1"]
     source = tmp_path / "source"
-    assert train_cli.main(["--algo", "ate-ppo", "--out", str(source), "--set", "n_epochs=2", "--set", "latent_length=3", *tiny]) == 0
+    assert (
+        train_cli.main(
+            ["--algo", "ate-ppo", "--out", str(source), "--set", "n_epochs=2", "--set", "latent_length=3", *tiny]
+        )
+        == 0
+    )
     out = tmp_path / "transfer"
     traces = TRACE_COUNT["iteration"]
-    assert transfer.main(["--from", str(source), "--task", "pointmass", "--epochs", "2", "--seeds", "2", "--out", str(out), *tiny]) == 0
+    assert (
+        transfer.main(
+            ["--from", str(source), "--task", "pointmass", "--epochs", "2", "--seeds", "2", "--out", str(out), *tiny]
+        )
+        == 0
+    )
     assert TRACE_COUNT["iteration"] == traces + 1  # both seeds in one compile
     moved = json.loads((out / "transfer.json").read_text())
-    assert moved["kept"] == [] and any(p.startswith(".inference") for p in moved["copied"]) and any(p.startswith(".policy") for p in moved["copied"])
+    assert (
+        moved["kept"] == []
+        and any(p.startswith(".inference") for p in moved["copied"])
+        and any(p.startswith(".policy") for p in moved["copied"])
+    )
     t = json.loads((out / "table.json").read_text())
     assert t["source_algo"] == "ate-ppo" and t["fine_tune_algo"] == "te-ppo" and t["seeds"] == 2
     assert t["eval_return_det"]["n"] == 2 and t["paper_return"] is None  # the paper has no PointMass transfer row
     for seed in ("s0", "s1"):
         saved = json.loads((out / "te-ppo" / seed / "config.json").read_text())
-        assert saved["config"]["latent_length"] == 3 and saved["config"]["n_epochs"] == 2  # the source's shape, --epochs
+        assert (
+            saved["config"]["latent_length"] == 3 and saved["config"]["n_epochs"] == 2
+        )  # the source's shape, --epochs
 
     # a target whose observations differ from the source's cannot take its weights
     capsys.readouterr()
     assert transfer.main(["--from", str(source), "--task", "navigation", "--out", str(tmp_path / "nav")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("error: --task navigation: obs / action sizes 2 / 2, the source's 3 / 2") and "\n" not in err, err
+    assert (
+        err.startswith("error: --task navigation: obs / action sizes 2 / 2, the source's 3 / 2") and "\n" not in err
+    ), err
 
 
 def test_a_source_that_is_not_a_run_folder_is_named_by_its_flag(tmp_path, capsys):

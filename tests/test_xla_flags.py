@@ -1,4 +1,5 @@
 """The CPU XLA flags: both are set for the test process, and a value the user chose is never overridden."""
+
 import os
 
 from envs import xla_flags
@@ -14,7 +15,8 @@ def test_flags_the_user_set_are_kept():
     assert xla_flags.cpu_flags_to_add("") == [xla_flags.MJX_CPU_FLAG, xla_flags.NO_LOOP_VECTORIZER_FLAG]
     assert xla_flags.cpu_flags_to_add("--xla_cpu_use_fusion_emitters=true") == [xla_flags.NO_LOOP_VECTORIZER_FLAG]
     assert xla_flags.cpu_flags_to_add("--xla_backend_extra_options=-vectorize-slp=false --xla_dump_to=/tmp/x") == [
-        xla_flags.MJX_CPU_FLAG]
+        xla_flags.MJX_CPU_FLAG
+    ]
 
 
 def test_nothing_is_set_for_a_gpu_platform(monkeypatch):

@@ -9,6 +9,7 @@ ENV (default mt5) with its ATE-PPO paper preset cut to one episode per task and 
 (default 2) stacked sweep members, as the sweep runs them. Prints and writes (--out) one JSON object: each side's
 compile line, whether every leaf of the two (state, metrics) results is bit-for-bit equal, the largest absolute
 difference where not, peak resident memory of this process, and the workers' memory sampled from /proc (Linux)."""
+
 import argparse
 import json
 import os
@@ -97,16 +98,24 @@ def main() -> None:
     results, sides = {}, {}
     for processes in (0, a.processes):
         with tempfile.TemporaryDirectory() as folder:
-            runner = ChunkRunner(trainer, "split", members=True, exports=ProgramExports(folder), trace_workers=processes)
+            runner = ChunkRunner(
+                trainer, "split", members=True, exports=ProgramExports(folder), trace_workers=processes
+            )
             t0 = time.perf_counter()
             with ChildMemory() as workers:
                 line = runner.compile_ahead(state)
             compile_s = time.perf_counter() - t0
             results[processes] = jax.device_get(jax.block_until_ready(runner(state, 1)))
-            sides[processes] = {"compile_line": line, "compile_s": compile_s, "traced_apart": runner.traced_apart, "loaded": runner.loaded,
-                                "max_rss_gb_here": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
-                                "child_processes": len(workers.seen), "max_rss_gb_largest_child": workers.largest_kib / 2**20,
-                                "max_rss_gb_children_together": workers.together_kib / 2**20}
+            sides[processes] = {
+                "compile_line": line,
+                "compile_s": compile_s,
+                "traced_apart": runner.traced_apart,
+                "loaded": runner.loaded,
+                "max_rss_gb_here": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+                "child_processes": len(workers.seen),
+                "max_rss_gb_largest_child": workers.largest_kib / 2**20,
+                "max_rss_gb_children_together": workers.together_kib / 2**20,
+            }
         print(json.dumps({"processes": processes, **sides[processes]}), flush=True)
     here, apart = (jax.tree.leaves(results[n]) for n in (0, a.processes))
     unequal = [i for i, (x, y) in enumerate(zip(here, apart)) if not np.array_equal(x, y, equal_nan=True)]
@@ -119,7 +128,10 @@ def main() -> None:
         "leaves": len(here),
         "bit_equal": not unequal and len(here) == len(apart),
         "unequal_leaves": len(unequal),
-        "max_abs_difference": max((float(np.max(np.abs(np.asarray(here[i], float) - np.asarray(apart[i], float)))) for i in unequal), default=0.0),
+        "max_abs_difference": max(
+            (float(np.max(np.abs(np.asarray(here[i], float) - np.asarray(apart[i], float)))) for i in unequal),
+            default=0.0,
+        ),
         "jax": jax.__version__,
     }
     print(json.dumps(report), flush=True)

@@ -6,6 +6,7 @@ process per side so neither reuses the other's compiles.
 ENV (default mt5) trains with its paper preset, cut to EPISODES_PER_TASK episodes per task (default 1)
 and one optimisation epoch: the compile doesn't depend on the batch. Prints one JSON line per side
 (lower = tracing, compile = XLA) and writes them to FILE."""
+
 import argparse
 import json
 import os
@@ -27,7 +28,9 @@ def one_side(env_name: str, algo: str, episodes: int, programs: str) -> dict:
 
     env = registry.make(env_name)
     config = preset(f"{env_name}/{algo}")
-    config = config.replace(env=env_name, batch_size=episodes * env.tasks.n_tasks * env.max_episode_steps, opt_epochs=1, log_every=1)
+    config = config.replace(
+        env=env_name, batch_size=episodes * env.tasks.n_tasks * env.max_episode_steps, opt_epochs=1, log_every=1
+    )
     trainer = make_trainer(config, env)
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
     runner = ChunkRunner(trainer, programs)
@@ -36,8 +39,16 @@ def one_side(env_name: str, algo: str, episodes: int, programs: str) -> dict:
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     jax.block_until_ready(runner(state, 1))
-    return {"env": env_name, "algo": algo, "programs": runner.program, "parts": len(trainer.env.parts), "compile_s": compile_s,
-            "first_iteration_s": time.perf_counter() - t0, "device": jax.devices()[0].device_kind, "cores": os.cpu_count()}
+    return {
+        "env": env_name,
+        "algo": algo,
+        "programs": runner.program,
+        "parts": len(trainer.env.parts),
+        "compile_s": compile_s,
+        "first_iteration_s": time.perf_counter() - t0,
+        "device": jax.devices()[0].device_kind,
+        "cores": os.cpu_count(),
+    }
 
 
 def main() -> None:
@@ -54,7 +65,9 @@ def main() -> None:
         return
     rows = []
     for side in a.sides.split(","):
-        out = subprocess.run([sys.executable, __file__, a.env, a.algo, str(a.episodes), "--side", side], capture_output=True, text=True)
+        out = subprocess.run(
+            [sys.executable, __file__, a.env, a.algo, str(a.episodes), "--side", side], capture_output=True, text=True
+        )
         if out.returncode:
             sys.exit(f"{side}: exit {out.returncode}\n{out.stderr[-2000:]}")
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))

@@ -16,6 +16,7 @@ the task docstrings, kept runnable (their full A/B tables are in the git history
 On the CPU, prefix XLA_FLAGS="--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 (the figures quoted were made so; full-optimisation MJX compiles take 15+ minutes per scene there).
 """
+
 import dataclasses
 import json
 import os
@@ -62,7 +63,9 @@ def post_step(name: str, n: int, steps: int) -> dict:
         out[k] = jax.block_until_ready(f(jax.random.PRNGKey(2)))
         secs[k] = time.perf_counter() - t0
     return {
-        "env": name, "n_envs": n, "steps": steps,
+        "env": name,
+        "n_envs": n,
+        "steps": steps,
         "max_obs_diff": float(jnp.abs(out["forward"][0] - out["kinematics"][0]).max()),
         "max_reward_diff": float(jnp.abs(out["forward"][1] - out["kinematics"][1]).max()),
         "speedup": secs["forward"] / secs["kinematics"],
@@ -76,7 +79,10 @@ def coffee_pusher(n: int) -> list[dict]:
     from envs.metaworld.tasks import coffee_button as cb
 
     rows = []
-    for label, plan in (("stand-in (PLAN)", cb.PLAN), ("mesh, hull 64", dataclasses.replace(cb.GRIPPER_BASE_PLAN, hull_vertices=64))):
+    for label, plan in (
+        ("stand-in (PLAN)", cb.PLAN),
+        ("mesh, hull 64", dataclasses.replace(cb.GRIPPER_BASE_PLAN, hull_vertices=64)),
+    ):
         r = profile.stage_times(SawyerEnv(cb.CoffeeButton(plan=plan)), n)
         rows.append({"plan": label, **{k: round(v, 2) for k, v in r.items() if k.endswith("_ms")}})
     return rows
@@ -114,8 +120,12 @@ def compare_plans(name: str, variants: dict, n: int, variations: int, rounds: in
             step = jax.jit(jax.vmap(lambda x, model=model: mjx.step(model, x))).lower(data).compile()
             solver = jax.jit(jax.vmap(stages["solver"])).lower(before_solver).compile()
             timed[label] = {
-                "slots": int(data.contact.dist.shape[-1]), "rows": int(data._impl.efc_J.shape[-2]),
-                "step": (step, data), "solver": (solver, before_solver), "step_ms": [], "solver_ms": [],
+                "slots": int(data.contact.dist.shape[-1]),
+                "rows": int(data._impl.efc_J.shape[-2]),
+                "step": (step, data),
+                "solver": (solver, before_solver),
+                "step_ms": [],
+                "solver_ms": [],
             }
         for _ in range(rounds):
             for t in timed.values():
@@ -124,10 +134,16 @@ def compare_plans(name: str, variants: dict, n: int, variations: int, rounds: in
     rows = []
     for label, variant in variants.items():
         t = timed[label]
-        rows.append({
-            "plan": label, "n_envs": n, "contact_slots": t["slots"], "constraint_rows": t["rows"],
-            "step_ms": round(statistics.median(t["step_ms"]), 2), "solver_ms": round(statistics.median(t["solver_ms"]), 2),
-        })
+        rows.append(
+            {
+                "plan": label,
+                "n_envs": n,
+                "contact_slots": t["slots"],
+                "constraint_rows": t["rows"],
+                "step_ms": round(statistics.median(t["step_ms"]), 2),
+                "solver_ms": round(statistics.median(t["solver_ms"]), 2),
+            }
+        )
         if variations:
             catalog.task = task_with(variant)  # parity builds its env through catalog
             try:
@@ -135,8 +151,10 @@ def compare_plans(name: str, variants: dict, n: int, variations: int, rounds: in
             finally:
                 catalog.task = stock
             rows[-1].update(
-                native_first_success=fit.native_first_success, mjx_first_success=fit.mjx_first_success,
-                random_obs_err=fit.random_obs_err, expert_obs_err=fit.expert_obs_err,
+                native_first_success=fit.native_first_success,
+                mjx_first_success=fit.mjx_first_success,
+                random_obs_err=fit.random_obs_err,
+                expert_obs_err=fit.expert_obs_err,
             )
     for row in rows[1:]:
         row["step_speedup"] = round(rows[0]["step_ms"] / row["step_ms"], 3)
@@ -145,10 +163,15 @@ def compare_plans(name: str, variants: dict, n: int, variations: int, rounds: in
 
 def capped_condim(name: str, n: int, variations: int) -> list[dict]:
     """The task's plan with MuJoCo's mixed condim and with every pair at condim <= 3 (scene step 7)."""
-    return compare_plans(name, {
-        "mixed condim": lambda plan: dataclasses.replace(plan, max_condim=None),
-        "condim <= 3": lambda plan: dataclasses.replace(plan, max_condim=3),
-    }, n, variations)
+    return compare_plans(
+        name,
+        {
+            "mixed condim": lambda plan: dataclasses.replace(plan, max_condim=None),
+            "condim <= 3": lambda plan: dataclasses.replace(plan, max_condim=3),
+        },
+        n,
+        variations,
+    )
 
 
 def handle_arms(name: str, n: int, variations: int) -> list[dict]:
@@ -156,7 +179,9 @@ def handle_arms(name: str, n: int, variations: int) -> list[dict]:
     from envs.metaworld.tasks import drawer
 
     def whole_handle(plan):
-        return dataclasses.replace(plan, touched=drawer.HANDLE_GEOMS + tuple(g for g in plan.touched if g not in drawer.HANDLE_GEOMS))
+        return dataclasses.replace(
+            plan, touched=drawer.HANDLE_GEOMS + tuple(g for g in plan.touched if g not in drawer.HANDLE_GEOMS)
+        )
 
     return compare_plans(name, {"arms + bar": whole_handle, "bar only": lambda plan: plan}, n, variations)
 
@@ -178,16 +203,26 @@ def drawer_union(name: str, n: int, variations: int) -> list[dict]:
     folded finger margin): what one shared drawer physics batch would cost drawer-open, and its parity."""
     from envs.metaworld.tasks import drawer
 
-    return compare_plans(name, {"own plan": lambda plan: plan, "drawer-close's plan": lambda plan: drawer.DrawerClose().plan}, n, variations)
+    return compare_plans(
+        name,
+        {"own plan": lambda plan: plan, "drawer-close's plan": lambda plan: drawer.DrawerClose().plan},
+        n,
+        variations,
+    )
 
 
-def _field_choices(name: str, n: int, variations: int, field: str, variable: str, default: str, zero_is_none: bool = False) -> list[dict]:
+def _field_choices(
+    name: str, n: int, variations: int, field: str, variable: str, default: str, zero_is_none: bool = False
+) -> list[dict]:
     """compare_plans over the task's plan with `field` set to each of the comma-separated ints in the env
     variable `variable` (else `default`); with `zero_is_none`, 0 stands for None (the field's "no cap")."""
     choices = [int(k) for k in os.environ.get(variable, default).split(",")]
     value = (lambda k: k or None) if zero_is_none else (lambda k: k)
     return compare_plans(
-        name, {f"{field} {k or 'none'}": (lambda plan, k=k: dataclasses.replace(plan, **{field: value(k)})) for k in choices}, n, variations
+        name,
+        {f"{field} {k or 'none'}": (lambda plan, k=k: dataclasses.replace(plan, **{field: value(k)})) for k in choices},
+        n,
+        variations,
     )
 
 
@@ -205,8 +240,12 @@ def _active_by_condim(dims: np.ndarray, active: np.ndarray) -> dict:
         n = active[..., dims == dim].sum(-1)
         counts = np.bincount(n.ravel())
         out[f"condim {dim}"] = {
-            "slots": int((dims == dim).sum()), "max": int(n.max()), "p99.9": float(np.percentile(n, 99.9)),
-            "share": {int(k): round(float(c) / n.size, 5) for k, c in enumerate(counts) if c},  # active count -> share of samples
+            "slots": int((dims == dim).sum()),
+            "max": int(n.max()),
+            "p99.9": float(np.percentile(n, 99.9)),
+            "share": {
+                int(k): round(float(c) / n.size, 5) for k, c in enumerate(counts) if c
+            },  # active count -> share of samples
         }
     return out
 
@@ -226,7 +265,12 @@ def contact_count(name: str, variations: int, random_steps: int = 500) -> dict:
 
     seen, dims = {"random": [], "expert": []}, None
     parity.measure(name, variations=variations, random_steps=random_steps, on_step=record)
-    return {"env": name, "variations": variations, "random_steps": random_steps, **{k: _active_by_condim(dims, np.stack(v)) for k, v in seen.items()}}
+    return {
+        "env": name,
+        "variations": variations,
+        "random_steps": random_steps,
+        **{k: _active_by_condim(dims, np.stack(v)) for k, v in seen.items()},
+    }
 
 
 def contact_cap(name: str, n: int, variations: int) -> list[dict]:
@@ -253,7 +297,11 @@ def cholesky_micro(n: int, batches: list[int], calls: int = 50) -> list[dict]:
         for kind, module in kinds.items():
             solve = jax.vmap(lambda x, y, m=module: m.cho_solve(m.cho_factor(x), y))
             # `calls` dependent solves in one program, so that dispatch does not dominate
-            many = jax.jit(lambda x, y, f=solve: jax.lax.fori_loop(0, calls, lambda _, c: f(x, c + 1e-3 * y), y)).lower(a, b).compile()
+            many = (
+                jax.jit(lambda x, y, f=solve: jax.lax.fori_loop(0, calls, lambda _, c: f(x, c + 1e-3 * y), y))
+                .lower(a, b)
+                .compile()
+            )
             jax.block_until_ready(many(a, b))
             t0 = time.perf_counter()
             jax.block_until_ready(many(a, b))
@@ -265,7 +313,11 @@ def cholesky_micro(n: int, batches: list[int], calls: int = 50) -> list[dict]:
 
 
 PLAN_CHECKS = {  # compare_plans checks
-    "condim": capped_condim, "handle-arms": handle_arms, "window-pairs": window_pairs, "drawer-union": drawer_union, "line-search": line_search,
+    "condim": capped_condim,
+    "handle-arms": handle_arms,
+    "window-pairs": window_pairs,
+    "drawer-union": drawer_union,
+    "line-search": line_search,
     "contact-cap": contact_cap,
 }
 
@@ -282,4 +334,6 @@ if __name__ == "__main__":
     elif what in PLAN_CHECKS:  # TASK N_ENVS VARIATIONS
         print(json.dumps(PLAN_CHECKS[what](rest[0], int(rest[1]), int(rest[2]))))
     else:
-        sys.exit(f"unknown check {what!r}: expected post-step, contact-count, coffee-pusher, cholesky or one of {', '.join(PLAN_CHECKS)}")
+        sys.exit(
+            f"unknown check {what!r}: expected post-step, contact-count, coffee-pusher, cholesky or one of {', '.join(PLAN_CHECKS)}"
+        )

@@ -4,6 +4,7 @@ Asks whether a slow compile grows with the episode length, the task count (--var
 
     python tools/program_size.py [--env push-wall] [--variations N] [--episode-steps 20,100,500] [--algo te-ppo] [--baseline linear|mlp] [--compile]
 """
+
 import argparse
 import dataclasses
 import sys
@@ -34,16 +35,26 @@ def main(argv=None) -> int:
     from envs import registry
 
     for steps in (int(s) for s in args.episode_steps.split(",")):
-        env = dataclasses.replace(registry.make(args.env, **({} if args.variations is None else {"n_variations": args.variations})), max_episode_steps=steps)
+        env = dataclasses.replace(
+            registry.make(args.env, **({} if args.variations is None else {"n_variations": args.variations})),
+            max_episode_steps=steps,
+        )
         config = preset(f"{args.env}/{args.algo}").replace(
-            batch_size=steps * env.tasks.n_tasks, rollouts_per_iteration=1, eval_episodes=1, opt_epochs=1, n_epochs=1,
-            **({} if args.baseline is None else {"baseline": args.baseline}))
+            batch_size=steps * env.tasks.n_tasks,
+            rollouts_per_iteration=1,
+            eval_episodes=1,
+            opt_epochs=1,
+            n_epochs=1,
+            **({} if args.baseline is None else {"baseline": args.baseline}),
+        )
         start = time.perf_counter()
         lowered = jax.jit(make_train(config, env)).lower(jax.random.PRNGKey(0))
         lowered_s = time.perf_counter() - start
         text = lowered.as_text()
-        line = (f"{args.env} {args.algo}, {config.baseline} baseline, {env.tasks.n_tasks} task ids, {steps} steps per episode: lowered in {lowered_s:.1f} s, StableHLO "
-                f"{len(text) / 1e6:.2f} MB, {text.count(chr(10))} lines, {text.count('stablehlo.while')} while loops")
+        line = (
+            f"{args.env} {args.algo}, {config.baseline} baseline, {env.tasks.n_tasks} task ids, {steps} steps per episode: lowered in {lowered_s:.1f} s, StableHLO "
+            f"{len(text) / 1e6:.2f} MB, {text.count(chr(10))} lines, {text.count('stablehlo.while')} while loops"
+        )
         if args.compile:
             start = time.perf_counter()
             lowered.compile()

@@ -6,6 +6,7 @@ texture of metaworld 3.0 is a single-file 2d / cube / skybox texture, so any ima
 shrinking them keeps the folder carried there small. Idempotent.
     usage: python tools/slim_metaworld_wheel.py [.whl]
 """
+
 from __future__ import annotations
 
 import io

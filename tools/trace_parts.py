@@ -6,6 +6,7 @@ split compile that holds the GIL (ate_jax.programs).
 ENV (default mt5) with its ATE-PPO paper preset cut to one episode per task; --members N (default 1) vmaps the
 program over N stacked members as a sweep builds it, 0 lowers the plain single-run program. Prints one JSON line
 per repeat: each part's seconds and their total."""
+
 import argparse
 import functools
 import json
@@ -37,12 +38,19 @@ def main() -> None:
         state = _stack([state] * a.members)
     for _ in range(a.repeats):
         seconds = {}
-        for i, part in enumerate(trainer.env.parts):  # a fresh jit per part (jax keeps nested functions' traces within a process: --repeats shows how much)
+        for i, part in enumerate(
+            trainer.env.parts
+        ):  # a fresh jit per part (jax keeps nested functions' traces within a process: --repeats shows how much)
             program = jax.jit(functools.partial(trainer.collect, part=part, members=a.members > 0))
             t0 = time.perf_counter()
             program.lower(state)
             seconds[getattr(part, "label", f"part {i}")] = round(time.perf_counter() - t0, 2)
-        print(json.dumps({"env": a.env, "members": a.members, "lower_s": seconds, "total_s": round(sum(seconds.values()), 2)}), flush=True)
+        print(
+            json.dumps(
+                {"env": a.env, "members": a.members, "lower_s": seconds, "total_s": round(sum(seconds.values()), 2)}
+            ),
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 """Which Meta-World tasks exist here and how the registry builds them."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,7 +26,13 @@ TRANSFER = ("push-wall", "coffee-button", "push-back", "faucet-open")
 # transfers to 50 (metaworld's MT1 train tasks)
 DEFAULT_VARIATIONS = {**{name: 1 for name in MT5}, **{name: 50 for name in TRANSFER}}
 # solver_loop: envs.metaworld.solver_loop; cholesky: envs.metaworld.cholesky; max_contacts: overrides the plan's contact-slot cap (scene.py step 8; 0: none)
-OPTIONS = {"n_variations": int, "variation_seed": int, "solver_loop": SOLVER_LOOPS, "cholesky": CHOLESKY_KINDS, "max_contacts": int}
+OPTIONS = {
+    "n_variations": int,
+    "variation_seed": int,
+    "solver_loop": SOLVER_LOOPS,
+    "cholesky": CHOLESKY_KINDS,
+    "max_contacts": int,
+}
 # mt5 also takes physics_batches, which consecutive tasks share one physics batch (envs.metaworld.multitask):
 # plan (default: tasks of one collision plan, the windows), scene (tasks of one XML under the union of their
 # plans: the drawers too), task (none)
@@ -52,7 +59,9 @@ def with_max_contacts(description, max_contacts: int | None):
         return description
     if max_contacts < 0:
         raise ValueError(f"max_contacts={max_contacts}: expected >= 1 contact slots per condim group, or 0 for no cap")
-    return dataclasses.replace(description, plan=dataclasses.replace(description.plan, max_contacts=max_contacts or None))
+    return dataclasses.replace(
+        description, plan=dataclasses.replace(description.plan, max_contacts=max_contacts or None)
+    )
 
 
 def make_task(
@@ -72,7 +81,9 @@ def make_task(
     check_solver_loop(solver_loop)
     check_cholesky(cholesky)
     description = with_max_contacts(task(name), max_contacts)
-    return SawyerEnv(description, n_variations=n, variation_seed=variation_seed, solver_loop=solver_loop, cholesky=cholesky)
+    return SawyerEnv(
+        description, n_variations=n, variation_seed=variation_seed, solver_loop=solver_loop, cholesky=cholesky
+    )
 
 
 def make_mt5(

@@ -18,6 +18,7 @@ Like `solver_loop`, MJX has no switch for this: `factor_and_solves` swaps the `j
 `smooth` and `solver` modules for a view whose `scipy.linalg.cho_factor` / `cho_solve` are these,
 for the duration of a trace (`envs.metaworld.mjx_swap`).
 """
+
 from __future__ import annotations
 
 import contextlib

@@ -8,6 +8,7 @@ that method by one that writes the same 11 values into the first 11 columns
 and leaves the rest at the model's value. The MJX ports (mujoco-mjx 3.17 needs
 mujoco >= 3.17) and native metaworld then share one environment.
 """
+
 from __future__ import annotations
 
 import mujoco

@@ -7,6 +7,7 @@ for the duration of a trace: every attribute the module's `jax` had, but the nam
 `solver_loop` and `cholesky` env options compose. Traces running meanwhile in other threads would see
 the swap too; ate-jax lowers its programs one at a time (`ate_jax.programs.compile_in_order`).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -43,7 +44,11 @@ def jax_view(base, lax: dict[str, Callable] | None = None, scipy_linalg: dict[st
 
 
 @contextlib.contextmanager
-def swapped_jax(mjx_modules: tuple[str, ...], lax: dict[str, Callable] | None = None, scipy_linalg: dict[str, Callable] | None = None):
+def swapped_jax(
+    mjx_modules: tuple[str, ...],
+    lax: dict[str, Callable] | None = None,
+    scipy_linalg: dict[str, Callable] | None = None,
+):
     """Inside: each of `mjx_modules` (names under mujoco.mjx._src) sees `jax_view` of its `jax`."""
     modules = [importlib.import_module(f"mujoco.mjx._src.{name}") for name in mjx_modules]
     with _swap_lock:

@@ -8,6 +8,7 @@ window-close: one XML, one plan) share a sub-batch through
 k's episodes are block k of the batch, as `envs.wrappers.BatchedEnv` lays them
 out for single-scene envs.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,7 +19,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from envs.base import Env, EnvState, TaskSet
-from envs.metaworld.catalog import PHYSICS_BATCHES  # which consecutive tasks share a physics batch: same plan, same XML, none
+from envs.metaworld.catalog import (
+    PHYSICS_BATCHES,
+)  # which consecutive tasks share a physics batch: same plan, same XML, none
 from envs.metaworld.sawyer import MAX_PATH_LENGTH, SawyerEnv, SharedModelScenes
 from envs.metaworld.scene import union_plan
 from envs.wrappers import AutoReset, EpisodeLimit, TaskMajor
@@ -90,7 +93,12 @@ class SceneBatch(TaskMajor):
         return SceneBatchState(tuple(self.reset_part(key, b) for b in range(len(self.scenes))))
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        return SceneBatchState(tuple(part.step(p, action[part.span[0] : part.span[0] + part.n_envs]) for part, p in zip(self.parts, state.parts)))
+        return SceneBatchState(
+            tuple(
+                part.step(p, action[part.span[0] : part.span[0] + part.n_envs])
+                for part, p in zip(self.parts, state.parts)
+            )
+        )
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ A trained run's task ids (what its encoder sees) map to metaworld MT1 tasks:
 observations against the MJX env's before a policy is evaluated natively, so a
 run is never scored on envs that differ from those it trained on.
 """
+
 from __future__ import annotations
 
 import functools
@@ -86,7 +87,9 @@ def check_native(env_name: str) -> None:
     from envs.metaworld import catalog
 
     if not has_native(env_name):
-        raise ValueError(f"env {env_name!r} has no native metaworld backend: only mt5 and {', '.join(catalog.TASKS)} do")
+        raise ValueError(
+            f"env {env_name!r} has no native metaworld backend: only mt5 and {', '.join(catalog.TASKS)} do"
+        )
 
 
 def _is_multi_scene(env) -> bool:
@@ -105,7 +108,9 @@ def tasks_of(env) -> list[NativeTask]:
     names = env.tasks.names
     if _is_multi_scene(env):  # mt5: task id = scene, variations drawn per episode
         return [
-            NativeTask(k, names[k], s.task.metaworld_name, v, s.variation_seed) for k, s in enumerate(env.scenes) for v in range(s.n_variations)
+            NativeTask(k, names[k], s.task.metaworld_name, v, s.variation_seed)
+            for k, s in enumerate(env.scenes)
+            for v in range(s.n_variations)
         ]
     s = env
     return [NativeTask(v, names[v], s.task.metaworld_name, v, s.variation_seed) for v in range(s.n_variations)]

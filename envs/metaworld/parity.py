@@ -14,6 +14,7 @@ env, one compile per task):
 the README table; `tests/test_metaworld_parity.py` (`pytest -m slow`) runs it
 for every task.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -56,7 +57,13 @@ def _first(flags: np.ndarray) -> int | None:
 
 
 def measure(
-    task_name: str, variations: int = 5, random_steps: int = 30, expert_steps: int = 500, seed: int = 0, on_step=None, options: dict | None = None
+    task_name: str,
+    variations: int = 5,
+    random_steps: int = 30,
+    expert_steps: int = 500,
+    seed: int = 0,
+    on_step=None,
+    options: dict | None = None,
 ) -> TaskParity:
     """The figures above for one task (a name of envs.metaworld.catalog.TASKS).
 
@@ -138,7 +145,10 @@ def table(results: list[TaskParity]) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
-        firsts = ", ".join(f"{n if n is not None else '-'}/{m if m is not None else '-'}" for n, m in zip(r.native_first_success, r.mjx_first_success))
+        firsts = ", ".join(
+            f"{n if n is not None else '-'}/{m if m is not None else '-'}"
+            for n, m in zip(r.native_first_success, r.mjx_first_success)
+        )
         lines.append(
             f"| {r.task} | {r.reset_obs_err:.1e} | {r.random_obs_err:.1e} | {r.random_reward_err:.1e} | {r.random_success_agree:.2f} "
             f"| {firsts} | {r.mjx_successes_where_native}/{r.native_successes} | {r.expert_obs_err:.1e} |"
@@ -152,13 +162,21 @@ def main(argv=None) -> int:
     set_mjx_cpu_flags()
     from envs.metaworld import catalog
 
-    p = argparse.ArgumentParser(prog="python -m envs.metaworld.parity", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m envs.metaworld.parity",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--tasks", default=",".join(catalog.TASKS), help="comma-separated task names (default: all nine)")
     p.add_argument("--variations", type=int, default=5, help="variations 0..N-1 per task (default 5)")
     p.add_argument("--random-steps", type=int, default=30)
     p.add_argument("--expert-steps", type=int, default=500)
     p.add_argument("--json", default=None, help="also write the figures here")
-    p.add_argument("--env-options", default="", help="env options for every task, e.g. cholesky=lapack,max_contacts=0 (default: none)")
+    p.add_argument(
+        "--env-options",
+        default="",
+        help="env options for every task, e.g. cholesky=lapack,max_contacts=0 (default: none)",
+    )
     args = p.parse_args(argv)
     names = [n for n in args.tasks.split(",") if n]
     for n in names:
@@ -167,8 +185,15 @@ def main(argv=None) -> int:
             return 2
     from envs.metaworld.sawyer import MAX_PATH_LENGTH
 
-    if not 1 <= args.variations <= catalog.MAX_VARIATIONS or not 1 <= args.random_steps <= MAX_PATH_LENGTH or not 1 <= args.expert_steps <= MAX_PATH_LENGTH:
-        print(f"error: --variations must be in 1..{catalog.MAX_VARIATIONS}, steps in 1..{MAX_PATH_LENGTH} (one episode)", file=sys.stderr)
+    if (
+        not 1 <= args.variations <= catalog.MAX_VARIATIONS
+        or not 1 <= args.random_steps <= MAX_PATH_LENGTH
+        or not 1 <= args.expert_steps <= MAX_PATH_LENGTH
+    ):
+        print(
+            f"error: --variations must be in 1..{catalog.MAX_VARIATIONS}, steps in 1..{MAX_PATH_LENGTH} (one episode)",
+            file=sys.stderr,
+        )
         return 2
     from envs import registry
 

@@ -37,7 +37,15 @@ def _stage_fns(model) -> dict[str, Callable]:
     from mujoco.mjx._src.types import IntegratorType
 
     def position(d):
-        for f in (smooth.kinematics, smooth.com_pos, smooth.camlight, smooth.tendon, smooth.crb, smooth.tendon_armature, smooth.factor_m):
+        for f in (
+            smooth.kinematics,
+            smooth.com_pos,
+            smooth.camlight,
+            smooth.tendon,
+            smooth.crb,
+            smooth.tendon_armature,
+            smooth.factor_m,
+        ):
             d = f(model, d)
         return d
 
@@ -53,9 +61,20 @@ def _stage_fns(model) -> dict[str, Callable]:
     def solve(d):
         return sensor.sensor_acc(model, solver.solve(model, d)) if d._impl.efc_J.size else d.replace(qacc=d.qacc_smooth)
 
-    integrators = {IntegratorType.EULER: forward.euler, IntegratorType.IMPLICITFAST: forward.implicit, IntegratorType.RK4: forward.rungekutta4}
+    integrators = {
+        IntegratorType.EULER: forward.euler,
+        IntegratorType.IMPLICITFAST: forward.implicit,
+        IntegratorType.RK4: forward.rungekutta4,
+    }
     integrate = integrators[model.opt.integrator]
-    fns = (position, lambda d: collision_driver.collision(model, d), make_constraint, velocity, solve, lambda d: integrate(model, d))
+    fns = (
+        position,
+        lambda d: collision_driver.collision(model, d),
+        make_constraint,
+        velocity,
+        solve,
+        lambda d: integrate(model, d),
+    )
     return dict(zip(STAGES, fns))
 
 

@@ -22,12 +22,12 @@ Conventions:
     `jax_numpy_rank_promotion="raise"`): array arguments of one call must have
     the same rank, or be scalars. Batch with `vmap`.
 """
+
 from __future__ import annotations
 
 from typing import Any, Literal, get_args
 
 import jax.numpy as jnp
-
 import numpy as np
 
 Array = Any  # a jax.Array or anything jnp.asarray accepts
@@ -89,9 +89,7 @@ def _sigmoids(x: Array, value_at_1: float | Array, sigmoid: str) -> jnp.ndarray:
     if v is not None:
         if sigmoid in ("cosine", "linear", "quadratic"):
             if not 0 <= v < 1:
-                raise ValueError(
-                    f"`value_at_1` must be nonnegative and smaller than 1, got {v}."
-                )
+                raise ValueError(f"`value_at_1` must be nonnegative and smaller than 1, got {v}.")
         elif not 0 < v < 1:
             raise ValueError(f"`value_at_1` must be strictly between 0 and 1, got {v}.")
         # Scale in float64 on the host, then a weakly typed Python float.
@@ -118,9 +116,7 @@ def _sigmoids(x: Array, value_at_1: float | Array, sigmoid: str) -> jnp.ndarray:
     if sigmoid == "cosine":
         scale = s(xp.arccos(2 * val - 1) / np.pi)
         scaled_x = x * scale
-        return jnp.where(
-            jnp.abs(scaled_x) < 1, (1 + jnp.cos(np.pi * scaled_x)) / 2, 0.0
-        )
+        return jnp.where(jnp.abs(scaled_x) < 1, (1 + jnp.cos(np.pi * scaled_x)) / 2, 0.0)
     if sigmoid == "linear":
         scale = s(1 - val)
         scaled_x = x * scale
@@ -339,10 +335,7 @@ def gripper_caging_reward(
         sigmoid="long_tail",
     )
 
-    gripper_closed = (
-        jnp.minimum(jnp.maximum(0.0, action[-1]), desired_gripper_effort)
-        / desired_gripper_effort
-    )
+    gripper_closed = jnp.minimum(jnp.maximum(0.0, action[-1]), desired_gripper_effort) / desired_gripper_effort
 
     caging = hamacher_product(caging_y, caging_xz)
     gripping = jnp.where(caging > 0.97, gripper_closed, 0.0)
@@ -417,12 +410,8 @@ def push_back_gripper_caging_reward(
 
     delta_object_y_left_pad = left_pad[1] - obj_pos[1]
     delta_object_y_right_pad = obj_pos[1] - right_pad[1]
-    right_caging_margin = jnp.abs(
-        jnp.abs(obj_pos[1] - init_right_pad[1]) - pad_success_margin
-    )
-    left_caging_margin = jnp.abs(
-        jnp.abs(obj_pos[1] - init_left_pad[1]) - pad_success_margin
-    )
+    right_caging_margin = jnp.abs(jnp.abs(obj_pos[1] - init_right_pad[1]) - pad_success_margin)
+    left_caging_margin = jnp.abs(jnp.abs(obj_pos[1] - init_left_pad[1]) - pad_success_margin)
 
     def tol(x, hi, margin):
         return tolerance(x, bounds=(obj_radius, hi), margin=margin, sigmoid="long_tail")
@@ -437,9 +426,7 @@ def push_back_gripper_caging_reward(
 
     xz = np.array([0, 2])
     tcp_obj_norm_x_z = jnp.linalg.norm(tcp[xz] - obj_pos[xz])
-    tcp_obj_x_z_margin = (
-        jnp.linalg.norm(obj_init_pos[xz] - init_tcp[xz]) - x_z_success_margin
-    )
+    tcp_obj_x_z_margin = jnp.linalg.norm(obj_init_pos[xz] - init_tcp[xz]) - x_z_success_margin
     x_z_caging = tolerance(
         tcp_obj_norm_x_z,
         bounds=(0.0, x_z_success_margin),

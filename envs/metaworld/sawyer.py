@@ -5,10 +5,11 @@ a variation vector (metaworld's `rand_vec`), object pose readout and reward;
 `SawyerEnv` turns it into a pure-JAX env of the `envs.base` protocol whose
 `task_id` picks a row of the task's variation table.
 """
+
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import Any, Protocol
 
@@ -19,8 +20,8 @@ import numpy as np
 from flax import struct
 
 from envs.base import EnvState, TaskSet
-from envs.metaworld.scene import CollisionPlan, make_mjx_ready
 from envs.metaworld.cholesky import factor_and_solves
+from envs.metaworld.scene import CollisionPlan, make_mjx_ready
 from envs.metaworld.solver_loop import fixed_iterations
 
 FRAME_SKIP = 5
@@ -242,8 +243,20 @@ class SawyerEnv:
 
     @cached_property
     def _obs_bounds(self):
-        lo = np.concatenate([HAND_SPACE[0], [-1.0], np.full(14, -np.inf), HAND_SPACE[0], [-1.0], np.full(14, -np.inf), self.task.goal_low])
-        hi = np.concatenate([HAND_SPACE[1], [1.0], np.full(14, np.inf), HAND_SPACE[1], [1.0], np.full(14, np.inf), self.task.goal_high])
+        lo = np.concatenate(
+            [
+                HAND_SPACE[0],
+                [-1.0],
+                np.full(14, -np.inf),
+                HAND_SPACE[0],
+                [-1.0],
+                np.full(14, -np.inf),
+                self.task.goal_low,
+            ]
+        )
+        hi = np.concatenate(
+            [HAND_SPACE[1], [1.0], np.full(14, np.inf), HAND_SPACE[1], [1.0], np.full(14, np.inf), self.task.goal_high]
+        )
         with jax.ensure_compile_time_eval():
             return jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
 
@@ -267,7 +280,11 @@ class SawyerEnv:
     def _reset_state(self, task_id) -> tuple[jax.Array, jax.Array, jax.Array]:
         """qpos, qvel after the hand reset, and the mocap position that holds the hand there."""
         qpos, qvel = self._reset_qpos_qvel
-        return jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32), jnp.asarray(self.task.hand_init_pos, jnp.float32)
+        return (
+            jnp.asarray(qpos, jnp.float32),
+            jnp.asarray(qvel, jnp.float32),
+            jnp.asarray(self.task.hand_init_pos, jnp.float32),
+        )
 
     def _place(self, task_id, qpos: jax.Array, body_pos: jax.Array) -> Placement:
         return self.task.place(self.ids, qpos, body_pos, self.variation_table[task_id])
@@ -294,7 +311,12 @@ class SawyerEnv:
         model = self.mjx_model.replace(body_pos=placed.body_pos)
         with jax.numpy_rank_promotion("allow"):  # MJX itself relies on implicit rank promotion
             blank = mjx.make_data(model, impl="jax")
-            data = blank.replace(qpos=placed.qpos, qvel=qvel0, mocap_pos=hand_init[None], mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None])
+            data = blank.replace(
+                qpos=placed.qpos,
+                qvel=qvel0,
+                mocap_pos=hand_init[None],
+                mocap_quat=jnp.asarray(MOCAP_QUAT, jnp.float32)[None],
+            )
             # Kinematics, not mjx.forward: the readout and reward read only kinematic fields and the first
             # mjx.step recomputes the rest (as after every step: post_step_positions), so a forward would
             # only compile a second collision + constraint + solver pipeline into every program.
@@ -302,7 +324,15 @@ class SawyerEnv:
         frame = self._frame(task_id, data)
         r = self._readout(task_id, data, frame, placed.target_pos)
         sim = SawyerSim(
-            data, placed.body_pos, placed.task_state, frame, placed.obj_init_pos, placed.target_pos, r.tcp_center, r.left_pad, r.right_pad
+            data,
+            placed.body_pos,
+            placed.task_state,
+            frame,
+            placed.obj_init_pos,
+            placed.target_pos,
+            r.tcp_center,
+            r.left_pad,
+            r.right_pad,
         )
         _, _, metrics = self._reward(task_id, jnp.zeros(4), r, sim)
         return EnvState(
@@ -381,7 +411,9 @@ class SharedModelScenes(SawyerEnv):
     @cached_property
     def _member_of(self) -> jax.Array:
         with jax.ensure_compile_time_eval():
-            return jnp.asarray(np.repeat(np.arange(len(self.members)), [m.n_variations for m in self.members]), jnp.int32)
+            return jnp.asarray(
+                np.repeat(np.arange(len(self.members)), [m.n_variations for m in self.members]), jnp.int32
+            )
 
     def _pick(self, task_id, values) -> jax.Array:
         """The env's own member's entry of `values` (one array per member, equal shapes)."""
@@ -396,7 +428,9 @@ class SharedModelScenes(SawyerEnv):
         """[n_variations, k]: the members' tables in turn, zero-padded to the widest."""
         width = max(t.shape[1] for t in self._member_tables)
         with jax.ensure_compile_time_eval():
-            return jnp.asarray(np.concatenate([np.pad(t, ((0, 0), (0, width - t.shape[1]))) for t in self._member_tables]))
+            return jnp.asarray(
+                np.concatenate([np.pad(t, ((0, 0), (0, width - t.shape[1]))) for t in self._member_tables])
+            )
 
     @cached_property
     def _reset_tables(self):
@@ -418,9 +452,18 @@ class SharedModelScenes(SawyerEnv):
 
     def _place(self, task_id, qpos, body_pos) -> Placement:
         rand_vec = self.variation_table[task_id]
-        placed = [m.task.place(self.ids, qpos, body_pos, rand_vec[:w]) for m, w in zip(self.members, (t.shape[1] for t in self._member_tables))]
+        placed = [
+            m.task.place(self.ids, qpos, body_pos, rand_vec[:w])
+            for m, w in zip(self.members, (t.shape[1] for t in self._member_tables))
+        ]
         pick = lambda name: self._pick(task_id, [getattr(p, name) for p in placed])
-        return Placement(pick("qpos"), pick("obj_init_pos"), pick("target_pos"), pick("body_pos"), tuple(p.task_state for p in placed))
+        return Placement(
+            pick("qpos"),
+            pick("obj_init_pos"),
+            pick("target_pos"),
+            pick("body_pos"),
+            tuple(p.task_state for p in placed),
+        )
 
     def _objects(self, task_id, data):
         return self._pick(task_id, [m.task.objects(self.ids, data) for m in self.members])

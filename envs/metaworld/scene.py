@@ -50,6 +50,7 @@ candidate pairs through high-vertex meshes. The surgery:
    most seen touching, and their parity figures are the uncapped ones or
    within a step (`contact-cap TASK 64 5`; docs/metaworld.md, "Model surgery").
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -180,7 +181,9 @@ def make_mjx_ready(plan: CollisionPlan) -> mujoco.MjModel:
     colliding = {g.name for g in spec.geoms if g.contype or g.conaffinity}
     gripper = [g for n in GRIPPER_GEOMS for g in _resolve(spec, n, colliding)]
     touched = [g for n in plan.touched for g in _resolve(spec, n, colliding)]
-    support = [(a, b) for na, nb in plan.support for a in _resolve(spec, na, colliding) for b in _resolve(spec, nb, colliding)]
+    support = [
+        (a, b) for na, nb in plan.support for a in _resolve(spec, na, colliding) for b in _resolve(spec, nb, colliding)
+    ]
     for g in spec.geoms:
         g.contype = 0
         g.conaffinity = 0

@@ -16,6 +16,7 @@ MJX has no switch for this, so `scan` swaps the `jax` name seen by MJX's solver 
 whose `lax.while_loop` is the scan, for the duration of a trace (`fixed_iterations`, through
 `envs.metaworld.mjx_swap`).
 """
+
 from __future__ import annotations
 
 import contextlib

@@ -64,6 +64,7 @@ Known gaps vs native:
 * the fingers collide only with the button and geom49; the other machine boxes (side / top frame,
   housing, body) and the mug let a hand that is not the expert's pass through.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -100,7 +101,11 @@ NEAR_BUTTON = 0.05  # near_button's bound, the 8 * button_pressed gate, info nea
 # instead of 136, mjx.step 1.47x faster on the 2-core CPU (64 envs), every parity figure unchanged
 # (`contact-cap coffee-button 64 5`).
 PLAN = CollisionPlan(
-    XML, touched=(BUTTON, LOWER_FRAME), support=((HAND_CYLINDER, BUTTON), (BUTTON, HOUSING)), iterations=5, max_contacts=20
+    XML,
+    touched=(BUTTON, LOWER_FRAME),
+    support=((HAND_CYLINDER, BUTTON), (BUTTON, HOUSING)),
+    iterations=5,
+    max_contacts=20,
 )
 GRIPPER_BASE_PLAN = CollisionPlan(
     XML, touched=(BUTTON, LOWER_FRAME), support=((GRIPPER_BASE, BUTTON), (BUTTON, HOUSING)), iterations=5
@@ -125,7 +130,9 @@ class CoffeeButton(MetaworldTask):
     hand_init_pos: tuple = (0.0, 0.4, 0.2)
     hand_low: tuple = (-0.5, 0.40, 0.05)
     hand_high: tuple = (0.5, 1.0, 0.5)
-    reset_zero_qvel: tuple = tuple(range(9, 15))  # metaworld's _set_obj_xyz, aimed at the mug, zeroes arm and finger qvel
+    reset_zero_qvel: tuple = tuple(
+        range(9, 15)
+    )  # metaworld's _set_obj_xyz, aimed at the mug, zeroes arm and finger qvel
     # metaworld: obj_low / obj_high + (-+0.001, -0.22 + max_dist, 0.299 / 0.301)
     goal_low: tuple = (-0.101, 0.61, 0.298)
     goal_high: tuple = (0.101, 0.71, 0.302)
@@ -154,13 +161,19 @@ class CoffeeButton(MetaworldTask):
         tcp_to_obj_init = jnp.linalg.norm(obj - sim.init_tcp)  # metaworld: the current button, not its start
         obj_to_target = jnp.abs(sim.target_pos[1] - obj[1])
         tcp_closed = jnp.maximum(r.obs[3], 0.0)
-        near_button = reward_utils.tolerance(tcp_to_obj, bounds=(0.0, NEAR_BUTTON), margin=tcp_to_obj_init, sigmoid="long_tail")
-        button_pressed = reward_utils.tolerance(obj_to_target, bounds=(0.0, 0.005), margin=MAX_DIST, sigmoid="long_tail")
+        near_button = reward_utils.tolerance(
+            tcp_to_obj, bounds=(0.0, NEAR_BUTTON), margin=tcp_to_obj_init, sigmoid="long_tail"
+        )
+        button_pressed = reward_utils.tolerance(
+            obj_to_target, bounds=(0.0, 0.005), margin=MAX_DIST, sigmoid="long_tail"
+        )
         reward = 2.0 * reward_utils.hamacher_product(tcp_closed, near_button)
         near = tcp_to_obj <= NEAR_BUTTON
         reward = reward + jnp.where(near, 8.0 * button_pressed, 0.0)
         success = obj_to_target <= SUCCESS_DIST
-        metrics = CoffeeButtonMetrics(tcp_to_obj, r.obs[3], obj_to_target, near_button, button_pressed, near.astype(jnp.float32))
+        metrics = CoffeeButtonMetrics(
+            tcp_to_obj, r.obs[3], obj_to_target, near_button, button_pressed, near.astype(jnp.float32)
+        )
         return reward, success, metrics
 
 

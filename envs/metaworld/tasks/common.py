@@ -1,4 +1,5 @@
 """Pieces every task shares: metaworld's own variation vectors, mocap bounds."""
+
 from __future__ import annotations
 
 import pickle

@@ -48,6 +48,7 @@ faucet-open does): random-step obs error 1.5e-2 -> 1.9e-3, reward error
 and within one on the other two (`python -m envs.metaworld.parity --tasks
 drawer-close`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -75,7 +76,9 @@ WALL_PAIRS = (("geom45", "geom5"), ("geom48", "geom5"))
 HANDLE_OFFSET = (0.0, -0.16, 0.0)  # _get_pos_objects: drawer_link origin -> handle
 OPEN_MAX_DIST = 0.2  # drawer-open's maxDist
 CLOSE_MAX_DIST = 0.15  # drawer-close's maxDist: how far reset pulls the drawer out
-CLOSE_TARGET_RADIUS = 0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEnv's 0.05, not its own _TARGET_RADIUS 0.04
+CLOSE_TARGET_RADIUS = (
+    0.05  # drawer-close reads self.TARGET_RADIUS: SawyerXYZEnv's 0.05, not its own _TARGET_RADIUS 0.04
+)
 
 # Solver: Newton, 5 iterations / 6 line-search steps (scene.py step 4), as push; measured at 5 / 10: The constraint
 # set is small (the mocap weld, finger / slide joint limits, a few finger-handle
@@ -151,7 +154,9 @@ class _Drawer(HandSpaceGoals):
 class DrawerOpen(_Drawer):
     name: str = "drawer-open"
     metaworld_name: str = "drawer-open-v3"
-    plan: CollisionPlan = CollisionPlan(XML, touched=(HANDLE_BAR,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS, max_contacts=MAX_CONTACTS)
+    plan: CollisionPlan = CollisionPlan(
+        XML, touched=(HANDLE_BAR,), iterations=ITERATIONS, ls_iterations=LS_ITERATIONS, max_contacts=MAX_CONTACTS
+    )
 
     def place(self, ids: SceneIds, qpos: jax.Array, body_pos: jax.Array, rand_vec: jax.Array) -> Placement:
         """reset_model: drawer body to rand_vec (drawer closed, slide at its hand-reset value ~0).
@@ -177,12 +182,17 @@ class DrawerOpen(_Drawer):
         gripper_error = (handle - gripper) * scale
         gripper_error_init = (sim.task_state.handle_init_pos - sim.init_tcp) * scale
         caging = reward_utils.tolerance(
-            jnp.linalg.norm(gripper_error), bounds=(0.0, 0.01), margin=jnp.linalg.norm(gripper_error_init), sigmoid="long_tail"
+            jnp.linalg.norm(gripper_error),
+            bounds=(0.0, 0.01),
+            margin=jnp.linalg.norm(gripper_error_init),
+            sigmoid="long_tail",
         )
         reward = 5.0 * (caging + opening)
         success = handle_error <= 0.03
         distance = jnp.linalg.norm(handle - gripper)
-        metrics = DrawerOpenMetrics(distance, r.obs[3], handle_error, caging, opening, (distance <= 0.03).astype(jnp.float32))
+        metrics = DrawerOpenMetrics(
+            distance, r.obs[3], handle_error, caging, opening, (distance <= 0.03).astype(jnp.float32)
+        )
         return reward, success, metrics
 
 
@@ -191,7 +201,12 @@ class DrawerClose(_Drawer):
     name: str = "drawer-close"
     metaworld_name: str = "drawer-close-v3"
     plan: CollisionPlan = CollisionPlan(
-        XML, touched=(HANDLE_BAR, FRONT_GEOM), support=WALL_PAIRS, iterations=ITERATIONS, ls_iterations=LS_ITERATIONS, max_contacts=MAX_CONTACTS,
+        XML,
+        touched=(HANDLE_BAR, FRONT_GEOM),
+        support=WALL_PAIRS,
+        iterations=ITERATIONS,
+        ls_iterations=LS_ITERATIONS,
+        max_contacts=MAX_CONTACTS,
         fold_finger_margin=True,  # the claws rest within the margin of the front panel at reset: see the module docstring
     )
 
@@ -227,5 +242,7 @@ class DrawerClose(_Drawer):
         reach = reward_utils.hamacher_product(reach, gripper_closed)
         success = target_to_obj <= CLOSE_TARGET_RADIUS + 0.015
         reward = 10.0 * jnp.where(success, 1.0, reward_utils.hamacher_product(reach, in_place))
-        metrics = DrawerCloseMetrics(tcp_to_obj, target_to_obj, reach, in_place, (tcp_to_obj <= 0.01).astype(jnp.float32))
+        metrics = DrawerCloseMetrics(
+            tcp_to_obj, target_to_obj, reach, in_place, (tcp_to_obj <= 0.01).astype(jnp.float32)
+        )
         return reward, success, metrics

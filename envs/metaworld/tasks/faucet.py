@@ -73,6 +73,7 @@ is not touched (0 after the hand reset). The observation's object part is
 handleStartOpen - 0.01 in z and faucetBase's xquat in MuJoCo's (w, x, y, z)
 order: the static base's, so always (1, 0, 0, 0), not the turning handle's.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -164,5 +165,7 @@ class FaucetOpen(HandSpaceGoals):
         reach = reward_utils.radius_tolerance(tcp_to_obj, tcp_to_obj_init, REACH_RADIUS, "gaussian")
         success = target_to_obj <= TARGET_RADIUS
         reward = jnp.where(success, 10.0, 2.0 * (2.0 * reach + 3.0 * in_place))
-        metrics = FaucetMetrics(tcp_to_obj, target_to_obj, in_place, reach, (tcp_to_obj <= REACH_RADIUS).astype(jnp.float32))
+        metrics = FaucetMetrics(
+            tcp_to_obj, target_to_obj, in_place, reach, (tcp_to_obj <= REACH_RADIUS).astype(jnp.float32)
+        )
         return reward, success, metrics

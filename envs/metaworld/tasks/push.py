@@ -1,4 +1,5 @@
 """push-v3: push the puck to the goal on the table (metaworld/envs/sawyer_push_v3.py)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -67,7 +68,9 @@ class Push(MetaworldTask):
         (push-wall and push-back share it)."""
         target_to_obj = jnp.linalg.norm(obj - sim.target_pos)
         target_to_obj_init = jnp.linalg.norm(sim.obj_init_pos - sim.target_pos)
-        in_place = reward_utils.tolerance(target_to_obj, bounds=(0.0, TARGET_RADIUS), margin=target_to_obj_init, sigmoid="long_tail")
+        in_place = reward_utils.tolerance(
+            target_to_obj, bounds=(0.0, TARGET_RADIUS), margin=target_to_obj_init, sigmoid="long_tail"
+        )
         return target_to_obj, target_to_obj_init, in_place
 
     def _caging(self, action: jax.Array, obj: jax.Array, r: Readout, sim: SawyerSim) -> jax.Array:

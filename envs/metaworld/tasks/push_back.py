@@ -50,6 +50,7 @@ Known gaps vs native (measured, MJX impl="jax" on CPU, float32):
     goes the other way, 1.8 mm closer). Per-step reward differs by up to 3.5 around the grasp,
     where the bonus and goal branches switch a step apart.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -114,9 +115,13 @@ class PushBack(Push):
             obj_init_pos=sim.obj_init_pos,
         )
         reward = reward_utils.hamacher_product(grasped, in_place)
-        bonus = (tcp_to_obj < 0.01) & (tcp_opened > 0) & (tcp_opened < 0.55) & (target_to_obj_init - target_to_obj > 0.01)
+        bonus = (
+            (tcp_to_obj < 0.01) & (tcp_opened > 0) & (tcp_opened < 0.55) & (target_to_obj_init - target_to_obj > 0.01)
+        )
         reward = jnp.where(bonus, reward + 1.0 + 5.0 * in_place, reward)
         reward = jnp.where(target_to_obj < TARGET_RADIUS, 10.0, reward)
         success = target_to_obj <= SUCCESS_RADIUS
-        metrics = PushBackMetrics(tcp_to_obj, tcp_opened, target_to_obj, in_place, grasped, (tcp_to_obj <= 0.03).astype(jnp.float32))
+        metrics = PushBackMetrics(
+            tcp_to_obj, tcp_opened, target_to_obj, in_place, grasped, (tcp_to_obj <= 0.03).astype(jnp.float32)
+        )
         return reward, success, metrics

@@ -71,6 +71,7 @@ Known gaps vs native (measured, MJX impl="jax" on CPU, float32):
   * wall probes, MJX vs native: puck into wall 5.3e-3 (puck) / 7.9e-3 (hand),
     fingers into wall 8e-4; the base-mesh cases 0.027-0.04 as above.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -136,7 +137,9 @@ class PushWall(Push):
         tcp_to_obj = jnp.linalg.norm(obj - r.tcp_center)
         obj_to_midpoint = jnp.linalg.norm((obj - midpoint) * scaling)
         obj_to_midpoint_init = jnp.linalg.norm((sim.obj_init_pos - midpoint) * scaling)  # midpoint z: the current obj z
-        part1 = reward_utils.tolerance(obj_to_midpoint, bounds=(0.0, TARGET_RADIUS), margin=obj_to_midpoint_init, sigmoid="long_tail")
+        part1 = reward_utils.tolerance(
+            obj_to_midpoint, bounds=(0.0, TARGET_RADIUS), margin=obj_to_midpoint_init, sigmoid="long_tail"
+        )
         target_to_obj, _, part2 = self._goal_tolerance(obj, sim)
         grasped = self._caging(action, obj, r, sim)
         near = (tcp_to_obj < 0.02) & (tcp_opened > 0)

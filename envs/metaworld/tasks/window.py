@@ -67,6 +67,7 @@ window-close, whose pane is at 0.2. `objects()` reproduces that frame: on a
 state that has not been stepped (data.time == 0, which only SawyerEnv.reset
 produces) it reports the handle at slide 0.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -89,7 +90,10 @@ PANE_BODY = "windowb_a"
 
 _HANDLE = ("geom52", "geom53", "geom54")  # handle capsules: upper arm, lower arm, vertical grip
 _CLAW_TOUCHED = ("geom53", "geom54")  # what the claws graze natively: the plan collides the fingers with these only
-_BASE_TOUCHED = ("geom52", "geom54")  # what the gripper base pushes natively: the plan collides the base with these only
+_BASE_TOUCHED = (
+    "geom52",
+    "geom54",
+)  # what the gripper base pushes natively: the plan collides the base with these only
 _GRIPPER_BASE = "geom27"  # eGripperBase mesh on right_hand
 _STOPS = (("geom40", "geom55"), ("geom38", "geom56"))  # pane stile against frame: open end, closed end
 
