@@ -27,6 +27,10 @@ class CheckpointError(ValueError):
     pass
 
 
+class CheckpointUnreadable(CheckpointError):
+    """A step whose files cannot be read (truncated, overwritten): an earlier step may still serve."""
+
+
 def _manager(directory: str | os.PathLike, max_to_keep: int | None = 2) -> ocp.CheckpointManager:
     extra = {}
     if jax.process_count() > 1:  # host arrays only: each process reads (and process 0 writes) on its own, no barriers
@@ -74,6 +78,28 @@ def latest_step(directory: str | os.PathLike) -> int | None:
     return step
 
 
+def all_steps(directory: str | os.PathLike) -> list[int]:
+    """The saved steps, oldest first ([] where there is no folder)."""
+    if not Path(directory).is_dir():
+        return []
+    manager = _manager(directory)
+    steps = sorted(manager.all_steps())
+    manager.close()
+    return steps
+
+
+def set_aside(directory: str | os.PathLike, step: int) -> Path:
+    """Renames an unreadable step's folder to `<step>.unreadable` (kept, but no longer a step), so training
+    can write that step again."""
+    folder = Path(directory) / str(step)
+    target = folder.with_name(f"{step}.unreadable")
+    n = 1
+    while target.exists():
+        target, n = folder.with_name(f"{step}.unreadable.{n}"), n + 1
+    folder.rename(target)
+    return target
+
+
 def read_meta(directory: str | os.PathLike, expect: dict, step: int | None = None) -> dict:
     """The meta of the checkpoint at `step` (default the latest), checked against `expect` and the
     schema version; CheckpointError naming what is wrong. Reads no arrays."""
@@ -87,7 +113,9 @@ def read_meta(directory: str | os.PathLike, expect: dict, step: int | None = Non
         try:
             meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
         except Exception as e:  # orbax raises many types for unreadable files
-            raise CheckpointError(f"checkpoint {directory}/{step}: metadata unreadable ({type(e).__name__})") from None
+            raise CheckpointUnreadable(
+                f"checkpoint {directory}/{step}: metadata unreadable ({type(e).__name__})"
+            ) from None
     finally:
         manager.close()
     if not isinstance(meta, dict) or meta.get("schema_version") != SCHEMA_VERSION:
@@ -116,7 +144,7 @@ def restore(directory: str | os.PathLike, like: Any, expect: dict, step: int | N
     try:
         state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))).state
     except Exception as e:
-        raise CheckpointError(
+        raise CheckpointUnreadable(
             f"checkpoint {directory}/{step}: state unreadable or of another shape ({type(e).__name__})"
         ) from None
     finally:
@@ -133,7 +161,9 @@ def restore_rows(directory: str | os.PathLike, meta: dict) -> list[dict[str, flo
             manager.restore(step, args=ocp.args.Composite(rows=ocp.args.StandardRestore())).rows["rows"]
         )
     except Exception as e:
-        raise CheckpointError(f"checkpoint {directory}/{step}: metric rows unreadable ({type(e).__name__})") from None
+        raise CheckpointUnreadable(
+            f"checkpoint {directory}/{step}: metric rows unreadable ({type(e).__name__})"
+        ) from None
     finally:
         manager.close()
     columns = meta["metric_columns"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import platform
 import time
 from pathlib import Path
@@ -123,9 +124,24 @@ def first_non_finite(rows: list[dict[str, float]]) -> tuple[int, str] | None:
 def resume_rows(
     out: Path, like: TrainState, expect: dict, step: int | None = None
 ) -> tuple[TrainState, list[dict[str, float]]]:
-    """The checkpoint of run folder `out` at `step` (default the latest) and its metric rows; metrics.csv rewritten to match."""
-    state, meta = checkpoint.restore(out / "checkpoints", like, expect, step)
-    rows = checkpoint.restore_rows(out / "checkpoints", meta)
+    """The checkpoint of run folder `out` at `step` and its metric rows; metrics.csv rewritten to match.
+
+    By default the latest readable step: an unreadable one (truncated or overwritten files) is set aside as
+    `<step>.unreadable` with a one-line warning and the step before it is taken; only where none is readable
+    does the last CheckpointUnreadable propagate."""
+    folder = out / "checkpoints"
+    candidates = [step] if step is not None else (checkpoint.all_steps(folder)[::-1] or [None])
+    for i, candidate in enumerate(candidates):
+        try:
+            state, meta = checkpoint.restore(folder, like, expect, candidate)
+            rows = checkpoint.restore_rows(folder, meta)
+            break
+        except checkpoint.CheckpointUnreadable as e:
+            if i + 1 == len(candidates):
+                raise
+            if distributed.is_writer():
+                checkpoint.set_aside(folder, candidate)
+            print(f"warning: {e}; set aside, resuming from checkpoint {candidates[i + 1]}", file=sys.stderr)
     if distributed.is_writer():
         (out / "metrics.csv").unlink(missing_ok=True)
         sink = CsvSink(out / "metrics.csv")

@@ -237,22 +237,43 @@ def test_nan_reward_stops_training_naming_it_and_keeps_the_last_good_checkpoint(
     assert int(state.iteration) == step
 
 
-def test_truncated_checkpoint_is_refused_in_one_line(uninterrupted, tmp_path, capsys):
+def _truncate_state(step_dir: Path) -> None:
+    files = sorted(
+        (p for p in (step_dir / "state").rglob("*") if p.is_file() and p.stat().st_size > 64),
+        key=lambda p: -p.stat().st_size,
+    )
+    files[0].write_bytes(files[0].read_bytes()[: files[0].stat().st_size // 2])
+
+
+def test_an_unreadable_checkpoint_falls_back_to_the_one_before_and_loses_nothing(uninterrupted, tmp_path, capsys):
     import shutil
 
     from experiments import train as cli
 
     out = tmp_path / "corrupt"
     shutil.copytree(uninterrupted, out)
-    step = out / "checkpoints" / str(latest_checkpoint(out))
-    files = sorted(
-        (p for p in (step / "state").rglob("*") if p.is_file() and p.stat().st_size > 64),
-        key=lambda p: -p.stat().st_size,
-    )
-    files[0].write_bytes(files[0].read_bytes()[: files[0].stat().st_size // 2])
+    last = latest_checkpoint(out)
+    _truncate_state(out / "checkpoints" / str(last))
+    assert cli.main(["--resume", str(out)]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning: checkpoint ")]
+    assert len(warnings) == 1 and "unreadable" in warnings[0] and f"resuming from checkpoint {last - 1}" in warnings[0]
+    assert (out / "checkpoints" / f"{last}.unreadable").is_dir() and latest_checkpoint(out) == last
+    assert bitwise_equal(final_params(out), final_params(uninterrupted))  # the last iteration trained again
+
+
+def test_no_readable_checkpoint_is_refused_in_one_line(uninterrupted, tmp_path, capsys):
+    import shutil
+
+    from experiments import train as cli
+
+    out = tmp_path / "corrupt"
+    shutil.copytree(uninterrupted, out)
+    for step in checkpoint.all_steps(out / "checkpoints"):
+        _truncate_state(out / "checkpoints" / str(step))
     assert cli.main(["--resume", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error: checkpoint ") and "unreadable" in err and "\n" not in err, err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: checkpoint ") and "unreadable" in err[-1], err
+    assert all(line.startswith(("warning: checkpoint ", "error: checkpoint ")) for line in err), err
 
 
 def test_sweep_resumes_per_member_to_the_uninterrupted_result(tmp_path, capsys):
