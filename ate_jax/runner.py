@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import platform
+import sys
 import time
 from pathlib import Path
 
