@@ -41,6 +41,8 @@ DIAGNOSTICS = (
     ("adversary/surrogate/clip_fraction", "adversary clip fraction"),
     ("kl", "protagonist KL"),
     ("inference_loglik", "inference log-likelihood"),
+    ("exploration/coverage/mean", "arena cells visited per iteration"),  # planar envs only
+    ("exploration/closest_goal_distance/mean", "closest approach to the goal"),
 )
 
 
@@ -260,8 +262,11 @@ def plot(logs: dict[str, list[dict[str, np.ndarray]]], tasks: list[str], sweep: 
     fig.savefig(sweep / "task_curves.png", dpi=100)
     plt.close(fig)
 
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
-    for ax, (key, label) in zip(axes.flat, DIAGNOSTICS):
+    shown = [(key, label) for key, label in DIAGNOSTICS if any(key in m for runs in logs.values() for m in runs)]
+    fig, axes = plt.subplots(2, (len(shown) + 1) // 2, figsize=(2 * len(shown), 6.5), squeeze=False)
+    for ax in axes.flat[len(shown) :]:
+        ax.set_visible(False)
+    for ax, (key, label) in zip(axes.flat, shown):
         for algo in ALGOS:
             band(ax, algo, key)
         ax.set(title=label, xlabel="env steps")
