@@ -347,6 +347,11 @@ def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
         raise UsageError(f"--against {','.join(missing)}: not among the variants {', '.join(variants)}")
     rows = {name: variant_row(runs) for name, runs in variants.items()}
     for name, row in rows.items():
+        sweep_file = folder / name / "sweep.json"
+        argv = json.loads(sweep_file.read_text())["argv"] if sweep_file.exists() else []
+        here = str(Path.cwd()) + "/"  # the command as it reads from the repository
+        row["command"] = " ".join(["python -m experiments.sweep", *(a.replace(here, "") for a in argv)])
+    for name, row in rows.items():
         row["welch_p_return"] = {
             a: stats.welch_p(row["eval_return"], rows[a]["eval_return"]) for a in against if a != name
         }
@@ -368,7 +373,15 @@ def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
         cells += [stats.verdict(row["welch_p_return"][a]) if a in row["welch_p_return"] else "-" for a in against]
         cells += [f"{np.mean(row[k]):.3g}" if k in row else "-" for k in ABLATION_DIAGNOSTICS]
         lines.append("| " + " | ".join(cells) + " |")
-    return rows, "\n".join(lines)
+    intro = [
+        f"# Ablation: {folder.name}",
+        "",
+        "One sweep per variant; deterministic evaluation return with a 95 % bootstrap interval over seeds, Welch's test "
+        "over seeds against each reference variant, success rates, and the last iteration's diagnostics (mean over seeds).",
+        "",
+    ]
+    commands = ["", "Commands:", ""] + [f"- {name}: `{row['command']}`" for name, row in rows.items()]
+    return rows, "\n".join(intro + lines + commands)
 
 
 def main(argv=None) -> int:
