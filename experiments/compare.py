@@ -178,8 +178,9 @@ def markdown(
         if backend == "mjx_minus_native":
             continue
         for mode, cells in modes.items():
-            n = episodes.get((backend, mode))
-            lines += ["", f"## {backend}, {mode} ({n} episode{'s' if n != 1 else ''} per task and seed)", ""]
+            n = episodes[(backend, mode)]
+            count = f"{n[0]}" if len(n) == 1 else f"{n[0]} to {n[-1]}"
+            lines += ["", f"## {backend}, {mode} ({count} episodes per task and seed)", ""]
             head = "| task | TE-PPO | ATE-PPO | Welch |" + (" Fisher (pooled) |" if mode == "stochastic" else "")
             lines += [head, "|" + "---|" * (head.count("|") - 1)]
             for name, c in cells.items():
@@ -416,7 +417,12 @@ def main(argv=None) -> int:
     first = next(e for e in evals["te-ppo"][0].values())
     tasks = list(next(iter(first.values()))["per_task"])
     comp = comparison(evals, tasks)
-    episodes = {(b, m): evals["te-ppo"][0][b][m]["episodes"] for b in comp if b != "mjx_minus_native" for m in comp[b]}
+    episodes = {
+        (b, m): sorted({e[b][m]["episodes"] for algo in ALGOS for e in evals[algo]})
+        for b in comp
+        if b != "mjx_minus_native"
+        for m in comp[b]
+    }
     seeds = {algo: len(runs) for algo, runs in runs_of.items()}
     diag = diagnostics_summary(logs)
     found = first_success(logs, tasks)
