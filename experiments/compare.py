@@ -165,6 +165,7 @@ def markdown(
     sweep: Path,
     found: dict,
     diag: dict,
+    returns: dict,
 ) -> str:
     lines = [f"# TE-PPO against ATE-PPO: {sweep.name}", ""]
     lines.append(
@@ -174,13 +175,29 @@ def markdown(
     )
     if paper:
         lines += ["", "The paper's MT5 success: " + ", ".join(f"{a} {v:.2f}" for a, v in paper.items()) + "."]
+    if returns:
+        lines += [
+            "",
+            "## Return (the trainer's deterministic evaluation)",
+            "",
+            "| TE-PPO | ATE-PPO | Welch |",
+            "|---|---|---|",
+        ]
+        lines.append(
+            f"| {_fmt(returns['te-ppo'])} | {_fmt(returns['ate-ppo'])} | {stats.verdict(returns['welch_p'])} |"
+        )
     for backend, modes in comp.items():
         if backend == "mjx_minus_native":
             continue
         for mode, cells in modes.items():
             n = episodes[(backend, mode)]
             count = f"{n[0]}" if len(n) == 1 else f"{n[0]} to {n[-1]}"
-            lines += ["", f"## {backend}, {mode} ({count} episodes per task and seed)", ""]
+            where = (
+                "the trainer's evaluation in the JAX env (MJX for Meta-World)"
+                if backend == "mjx"
+                else "native metaworld"
+            )
+            lines += ["", f"## Success: {where}, {mode} ({count} episodes per task and seed)", ""]
             head = "| task | TE-PPO | ATE-PPO | Welch |" + (" Fisher (pooled) |" if mode == "stochastic" else "")
             lines += [head, "|" + "---|" * (head.count("|") - 1)]
             for name, c in cells.items():
@@ -275,6 +292,19 @@ def plot(logs: dict[str, list[dict[str, np.ndarray]]], tasks: list[str], sweep: 
     fig.tight_layout()
     fig.savefig(sweep / "diagnostics.png", dpi=100)
     plt.close(fig)
+
+
+def deterministic_returns(runs_of: dict[str, list[Path]]) -> dict:
+    """Each algorithm's per-seed deterministic evaluation return from the training's summary.json, and Welch's test."""
+    values = {
+        algo: [json.loads((r / "summary.json").read_text())["eval"]["deterministic"]["return_mean"] for r in runs]
+        for algo, runs in runs_of.items()
+        if all((r / "summary.json").exists() for r in runs)
+    }
+    if len(values) < 2:
+        return {}
+    out = {algo: stats.as_dict(stats.summarize(v)) | {"per_seed": v} for algo, v in values.items()}
+    return out | {"welch_p": stats.welch_p(values["te-ppo"], values["ate-ppo"])}
 
 
 def first_success(logs: dict[str, list[dict[str, np.ndarray]]], tasks: list[str]) -> dict:
@@ -426,6 +456,7 @@ def main(argv=None) -> int:
     seeds = {algo: len(runs) for algo, runs in runs_of.items()}
     diag = diagnostics_summary(logs)
     found = first_success(logs, tasks)
+    returns = deterministic_returns(runs_of)
     (sweep / "comparison.json").write_text(
         json.dumps(
             {
@@ -443,7 +474,7 @@ def main(argv=None) -> int:
         json.dumps({algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}, indent=1)
     )
     plot(logs, tasks, sweep)
-    text = markdown(comp, tasks, seeds, episodes, paper, sweep, found, diag)
+    text = markdown(comp, tasks, seeds, episodes, paper, sweep, found, diag, returns)
     (sweep / "comparison.md").write_text(text)
     print(text)
     return 0
