@@ -3,7 +3,8 @@
 #   make test        (make test-fast: without the MJX / Meta-World and slow tests, for the inner loop)
 #   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
 #   make paper [PAPER_ENVS=pointmass,navigation]   (add mt5 on a GPU)
-#   make transfer FROM=results/mt5-paper   (its te-ppo/s0 and ate-ppo/s0 -> the four transfer tasks; GPU)
+#   make transfer [FROM=runs/mt5-gpu]   (its te-ppo/s0 and ate-ppo/s0 -> the four transfer tasks; GPU; the archived
+#                                        MT5 sweep unpacks there: tar xzf runs-archive/mt5-paper.tgz)
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -37,7 +38,7 @@ sweep: $(VENV)/.installed
 paper: $(VENV)/.installed
 	$(PY) -m experiments.paper --envs $(PAPER_ENVS) --seeds $(SEEDS) $(ARGS)
 
-FROM ?= results/mt5-paper
+FROM ?= runs/mt5-gpu
 TRANSFER_TASKS ?= push-wall coffee-button push-back faucet-open
 transfer: $(VENV)/.installed
 	for algo in te-ppo ate-ppo; do for task in $(TRANSFER_TASKS); do \
