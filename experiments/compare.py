@@ -31,6 +31,7 @@ import numpy as np
 
 from ate_jax import stats
 from ate_jax.cli import OneLineParser, UsageError, report
+from experiments.evaluate import eval_file_name
 
 ALGOS = ("te-ppo", "ate-ppo")
 MODES = ("deterministic", "stochastic")
@@ -94,7 +95,7 @@ def read_evaluations(run: Path) -> dict[str, dict[str, dict]]:
     out: dict[str, dict[str, dict]] = {}
     for backend in ("native", "mjx"):
         for mode in MODES:
-            f = run / f"eval-{backend}{'-stochastic' if mode == 'stochastic' else ''}.json"
+            f = run / eval_file_name(backend, mode == "stochastic")
             if f.exists():
                 out.setdefault(backend, {})[mode] = json.loads(f.read_text())
     if "mjx" not in out and (run / "summary.json").exists():
@@ -339,6 +340,11 @@ def diagnostics_summary(logs: dict[str, list[dict[str, np.ndarray]]]) -> dict:
     return out
 
 
+def relative(text: str) -> str:
+    """Paths under the current folder as they read from it, so the tables name no machine's folders."""
+    return text.replace(str(Path.cwd()) + "/", "")
+
+
 ABLATION_DIAGNOSTICS = ("mutual_information", "policy_entropy", "encoder_std", "adversary/surrogate/clip_fraction")
 
 
@@ -380,8 +386,7 @@ def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
     for name, row in rows.items():
         sweep_file = folder / name / "sweep.json"
         argv = json.loads(sweep_file.read_text())["argv"] if sweep_file.exists() else []
-        here = str(Path.cwd()) + "/"  # the command as it reads from the repository
-        row["command"] = " ".join(["python -m experiments.sweep", *(a.replace(here, "") for a in argv)])
+        row["command"] = " ".join(["python -m experiments.sweep", *(relative(a) for a in argv)])
     for name, row in rows.items():
         row["welch_p_return"] = {
             a: stats.welch_p(row["eval_return"], rows[a]["eval_return"]) for a in against if a != name
@@ -470,9 +475,8 @@ def main(argv=None) -> int:
             indent=1,
         )
     )
-    (sweep / "evaluations.json").write_text(
-        json.dumps({algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}, indent=1)
-    )
+    everything = {algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}
+    (sweep / "evaluations.json").write_text(relative(json.dumps(everything, indent=1)))
     plot(logs, tasks, sweep)
     text = markdown(comp, tasks, seeds, episodes, paper, sweep, found, diag, returns)
     (sweep / "comparison.md").write_text(text)
