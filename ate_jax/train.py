@@ -118,6 +118,18 @@ class ValueData:
 
 
 @struct.dataclass
+class AdversaryPhase:
+    """What the adversary step hands the protagonist: the params, the adversary's optimizer state, the policy data
+    (old log-probs per protagonist_old_policy), and the step's metrics and gradient flag."""
+
+    params: Params
+    ad_opt: Any
+    data: PolicyData
+    metrics: losses.AdversaryMetrics
+    grads_finite: jax.Array
+
+
+@struct.dataclass
 class Metrics:
     """Per-iteration figures (stacked over iterations by `run`)."""
 
@@ -500,54 +512,17 @@ class Trainer:
         TRACE_COUNT["update_on_batch"] += 1
         c, h = self.config, state.hyper
         k_aug, k_adv, k_pro, k_inf, k_refit_aug, k_vf = keys
-        params = state.params
-        behaviour = params if behaviour is None else behaviour
+        behaviour = state.params if behaviour is None else behaviour
 
         windows = jax.vmap(observation_windows, in_axes=(0, 0, None))(batch.obs, batch.valid, c.inference_window)
-        reward = self.augmented_rewards(h, params, batch, windows, k_aug)
+        reward = self.augmented_rewards(h, state.params, batch, windows, k_aug)
         features = self.value_features(batch)
         values = self.predict_values(state.baseline, features)
-        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(
-            reward, values, batch.valid, h.discount, h.gae_lambda
-        )
-        adv = advantages.center_per_timestep(adv, batch.valid)
-        old_logp = self.policy_logp(
-            behaviour.encoder, behaviour.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
-        )
-        data = PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old_logp, batch.valid)
+        data = self.policy_data(h, batch, reward, values, behaviour)
 
-        ad_opt = state.ad_opt
-        if self.use_adversary:
-            params_0, ad_opt_0, old_logp_0 = params, ad_opt, data.old_logp  # what a TE-PPO member keeps
-            params, ad_opt, (adversary_metrics, adversary_grads_finite) = self.adversary_update(
-                h, params, ad_opt, data, k_adv
-            )
-            if c.protagonist_old_policy == "post-adversary":
-                data = data.replace(
-                    old_logp=self.policy_logp(
-                        params.encoder, params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
-                    )
-                )
-            if adversary_on is not None:  # a fused sweep's TE-PPO member: what the adversary step changed is dropped
-                ran = (params, ad_opt, data.old_logp, adversary_metrics, adversary_grads_finite)
-                skipped = (
-                    params_0,
-                    ad_opt_0,
-                    old_logp_0,
-                    self._zero_adversary_metrics(h, data, params_0),
-                    jnp.ones((), bool),
-                )
-                params, ad_opt, old_logp, adversary_metrics, adversary_grads_finite = jax.tree.map(
-                    lambda a, b: jnp.where(adversary_on, a, b), ran, skipped
-                )
-                data = data.replace(old_logp=old_logp)
-        else:
-            adversary_metrics, adversary_grads_finite = (
-                self._zero_adversary_metrics(h, data, params),
-                jnp.ones((), bool),
-            )
+        adversary = self.adversary_phase(h, state.params, state.ad_opt, data, batch, k_adv, adversary_on)
         params, pr_opt, (protagonist_metrics, protagonist_grads_finite) = self.protagonist_update(
-            h, params, state.pr_opt, data, k_pro
+            h, adversary.params, state.pr_opt, adversary.data, k_pro
         )
         params, inf_opt, (inf_loss, inf_loglik), inference_grads_finite = self.inference_update(
             h, params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf
@@ -565,43 +540,84 @@ class Trainer:
             reward,
             values,
             returns,
-            data,
+            adversary.data,
             protagonist_metrics,
-            adversary_metrics,
+            adversary.metrics,
             inf_loss,
             inf_loglik,
         )
-        finite = {
-            "rollout": {"reward": _all_finite(batch.rewards), "obs": _all_finite(batch.obs)},
-            "loss": {
-                "adversary": _all_finite(adversary_metrics.loss),
-                "protagonist": _all_finite(protagonist_metrics.loss),
-                "inference": _all_finite(inf_loss),
-            },
-            "grad": {
-                "adversary": adversary_grads_finite,
-                "protagonist": protagonist_grads_finite,
-                "inference": inference_grads_finite,
-            },
-            "params": {
-                "encoder": _all_finite(params.encoder),
-                "policy": _all_finite(params.policy),
-                "inference": _all_finite(params.inference),
-                "baseline": _all_finite(baseline.linear if c.baseline == "linear" else baseline.critic),
-            },
+        grads_finite = {
+            "adversary": adversary.grads_finite,
+            "protagonist": protagonist_grads_finite,
+            "inference": inference_grads_finite,
         }
+        finite = self.finite_flags(
+            batch, params, baseline, adversary.metrics, protagonist_metrics, inf_loss, grads_finite
+        )
         metrics = metrics.replace(
             finite=finite, all_finite=metrics.all_finite & jnp.all(jnp.stack(jax.tree.leaves(finite)))
         )
         new_state = state.replace(
             params=params,
             pr_opt=pr_opt,
-            ad_opt=ad_opt,
+            ad_opt=adversary.ad_opt,
             inf_opt=inf_opt,
             baseline=baseline,
             env_steps=state.env_steps + batch.valid.size,
         )
         return new_state, metrics
+
+    def policy_data(self, h: Hyper, batch: Batch, reward, values, behaviour: Params) -> PolicyData:
+        """GAE advantages, centred per time step, and the behaviour policy's log-probs: what both players' PPO
+        surrogates read."""
+        adv = jax.vmap(advantages.gae, in_axes=(0, 0, 0, None, None))(
+            reward, values, batch.valid, h.discount, h.gae_lambda
+        )
+        adv = advantages.center_per_timestep(adv, batch.valid)
+        old_logp = self.policy_logp(
+            behaviour.encoder, behaviour.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+        )
+        return PolicyData(batch.obs, batch.actions, batch.task_id, batch.latent_noise, adv, old_logp, batch.valid)
+
+    def adversary_phase(
+        self, h: Hyper, params: Params, ad_opt, data: PolicyData, batch: Batch, key, adversary_on=None
+    ) -> AdversaryPhase:
+        """ATE-PPO's adversary step (the encoder alone) and the protagonist's data after it: with
+        protagonist_old_policy=post-adversary its old log-probs are the post-adversary policy's. TE-PPO: nothing
+        changes. `adversary_on` False (a fused sweep's TE-PPO member) keeps the step's shapes but drops its results."""
+        unchanged = AdversaryPhase(
+            params, ad_opt, data, self._zero_adversary_metrics(h, data, params), jnp.ones((), bool)
+        )
+        if not self.use_adversary:
+            return unchanged
+        new_params, new_ad_opt, (metrics, grads_finite) = self.adversary_update(h, params, ad_opt, data, key)
+        if self.config.protagonist_old_policy == "post-adversary":
+            old_logp = self.policy_logp(
+                new_params.encoder, new_params.policy, batch.obs, batch.actions, batch.task_id, batch.latent_noise
+            )
+            data = data.replace(old_logp=old_logp)
+        ran = AdversaryPhase(new_params, new_ad_opt, data, metrics, grads_finite)
+        if adversary_on is None:
+            return ran
+        return jax.tree.map(lambda a, b: jnp.where(adversary_on, a, b), ran, unchanged)
+
+    def finite_flags(self, batch, params, baseline, adversary_metrics, protagonist_metrics, inf_loss, grads_finite):
+        """bool per quantity, logged as finite/<group>/<name>: rollout, losses, gradients, parameters."""
+        return {
+            "rollout": {"reward": _all_finite(batch.rewards), "obs": _all_finite(batch.obs)},
+            "loss": {
+                "adversary": _all_finite(adversary_metrics.loss),
+                "protagonist": _all_finite(protagonist_metrics.loss),
+                "inference": _all_finite(inf_loss),
+            },
+            "grad": grads_finite,
+            "params": {
+                "encoder": _all_finite(params.encoder),
+                "policy": _all_finite(params.policy),
+                "inference": _all_finite(params.inference),
+                "baseline": _all_finite(baseline.linear if self.config.baseline == "linear" else baseline.critic),
+            },
+        }
 
     def task_returns_and_success(self, batch: Batch) -> tuple[jax.Array, jax.Array]:
         """Per task [n_tasks]: mean episode return and success rate of a task-major batch."""
