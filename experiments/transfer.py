@@ -45,6 +45,7 @@ NETWORK_FIELDS = (
     "policy_min_std",
     "policy_max_std",
     "inference_min_std",
+    "inference_std",
 )
 FINE_TUNE_ALGO = "te-ppo"  # the paper fine-tunes both source models with TE-PPO
 
