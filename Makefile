@@ -41,9 +41,9 @@ paper: $(VENV)/.installed
 FROM ?= runs/mt5-gpu
 TRANSFER_TASKS ?= push-wall coffee-button push-back faucet-open
 transfer: $(VENV)/.installed
-	for algo in te-ppo ate-ppo; do for task in $(TRANSFER_TASKS); do \
-		$(PY) -m experiments.transfer --from $(FROM)/$$algo/s0 --task $$task --overwrite $(ARGS) || exit 1; \
-	done; done
+	for task in $(TRANSFER_TASKS); do \
+		$(PY) -m experiments.transfer --from $(FROM)/te-ppo/s0 --from $(FROM)/ate-ppo/s0 --task $$task --overwrite $(ARGS) || exit 1; \
+	done
 
 # CPU only, tiny batches (CI has no GPU and 2 cores).
 # ruff (pyproject.toml: format and lint, line length 120) before the tests

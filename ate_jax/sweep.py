@@ -88,6 +88,7 @@ class Group:
     config: cfg.Config  # static overrides applied; traced fields at their base values
     static: tuple[tuple[str, Any], ...]
     members: tuple[Member, ...]
+    folder: str = ""  # a folder above the group's run folders (the transfer experiment: one per source run)
 
     @property
     def label(self) -> str:
@@ -267,7 +268,7 @@ def run_groups(
     checkpoint_every: int | None = None,
     resume: bool = False,
     stop: StopControl | None = None,
-    prepare: Callable[[TrainState], TrainState] | None = None,
+    prepare: Callable[[int, TrainState], TrainState] | None = None,
     shard: bool = True,
     until_now: bool = False,
     programs: str = "auto",
@@ -277,8 +278,8 @@ def run_groups(
     `fuse_groups` batch, `program` the trainer whose program they share; `trainers` each group's own,
     for its run folders); writes each member's run folder.
 
-    `prepare` edits each member's fresh state before training (the transfer experiment copies a
-    source run's weights in). With `resume`, continues from the members' checkpoints. With
+    `prepare(i, state)` edits member i's fresh state before training (the transfer experiment copies
+    its source run's weights in). With `resume`, continues from the members' checkpoints. With
     `shard`, the members are spread over all local devices (`place_members`). With `until_now` (and
     `resume`), trains no further: the members are evaluated where their checkpoints stand. `programs`:
     how a chunk compiles (`ate_jax.programs`), `exports` where the split programs are exported
@@ -294,7 +295,7 @@ def run_groups(
     k_eval = jnp.stack([seed_keys(m.seed)[1] for m in members])
     state = _init_states([m.seed for m in members], configs, program)
     if prepare is not None:
-        state = _stack([prepare(_member(state, i)) for i in range(len(members))])
+        state = _stack([prepare(i, _member(state, i)) for i in range(len(members))])
     adversary_on = [t.use_adversary for _, t in owners]
     if any(adversary_on) and not program.use_adversary:
         raise ValueError("run_groups: an ATE-PPO member needs a program with the adversary step")
@@ -302,7 +303,7 @@ def run_groups(
     flags = jnp.asarray(adversary_on) if program.use_adversary and not all(adversary_on) else None
     run = ChunkRunner(program, programs, members=True, adversary_on=flags, exports=exports)
 
-    dirs = [root / g.label / m.label for (g, _), m in zip(owners, members)]
+    dirs = [root / g.folder / g.label / m.label for (g, _), m in zip(owners, members)]
     metas = [
         {"env": c.env, "algo": mc.algo, "seed": m.seed, "config": cfg.to_dict(mc)} for m, mc in zip(members, configs)
     ]

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# The paper's transfer experiment from a trained MT5 sweep: each source model (te-ppo/s<SEED> and ate-ppo/s<SEED> of
+# The paper's transfer experiment from a trained MT5 sweep: both source models (te-ppo/s<SEED> and ate-ppo/s<SEED> of
 # the sweep folder) fine-tuned with TE-PPO on each of the four unseen tasks (python -m experiments.transfer: 10
-# epochs, 5 seeds vmapped, then its MJX evaluation). The four tasks run at once, one process each; within a task the
-# second source reuses the first one's compiled program from the compile cache.
+# epochs, 5 seeds per source, the two sources' seeds as one vmapped call, then its MJX evaluation). The four tasks
+# run at once, one process each.
 #   usage: scripts/transfer_all.sh --from SWEEP_DIR [--out DIR] [--wheels DIR] [--seed S] [--seconds N] [-- TRANSFER FLAGS]
 #   --from SWEEP_DIR  the trained sweep (e.g. results/mt5-paper)
-#   --out DIR         where the results go (default runs/transfer): DIR/<task>-from-<algo>/ and one log per run
+#   --out DIR         where the results go (default runs/transfer): DIR/<task>-from-<algo>/ and one log per task
 #   --seed S          the source members' seed (default 0)
 #   --seconds N       give up on what has not finished after N seconds (default: no limit)
 #   -- FLAGS          further flags of experiments.transfer (e.g. --native-episodes 50)
@@ -34,13 +34,9 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false  # four processes share the GPU's mem
 mkdir -p "$out"
 end=$((SECONDS + ${seconds:-1000000000}))
 one_task() {
-  for algo in te-ppo ate-ppo; do
-    left=$((end - SECONDS))
-    [ $left -gt 0 ] || { echo "$1 from $algo: not started (time)"; continue; }
-    timeout -k 10 $left python3 -m experiments.transfer --from "$source_dir/$algo/s$seed" --task "$1" \
-      --out "$out/$1-from-$algo" --overwrite ${extra[@]+"${extra[@]}"} > "$out/$1-from-$algo.log" 2>&1
-    echo "$1 from $algo: exit $? after ${SECONDS} s"
-  done
+  timeout -k 10 $((end - SECONDS)) python3 -m experiments.transfer --task "$1" --out "$out" --overwrite \
+    --from "$source_dir/te-ppo/s$seed" --from "$source_dir/ate-ppo/s$seed" ${extra[@]+"${extra[@]}"} > "$out/$1.log" 2>&1
+  echo "$1: exit $? after ${SECONDS} s"
 }
 for task in push-wall coffee-button push-back faucet-open; do one_task $task & done
 wait

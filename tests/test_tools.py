@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = ROOT / "scripts"
 # the variables the command lines use that a script does not set to a literal value itself (those, e.g. seeds=3 or
 # envs=..., are read from the script): --out's folder (common.sh), JOBS's default, bench_mt5_compile.sh's loop,
-# transfer_all.sh's --from folder, its loop's algorithm and its function's task ($1)
+# transfer_all.sh's --from folder and its function's task ($1)
 VALUES = {
     "out": "/tmp/out",
     "jobs": "11",
@@ -26,7 +26,6 @@ VALUES = {
     "cache": "/tmp/out/cache",
     "processes": "",
     "source_dir": "/tmp/sweep",
-    "algo": "te-ppo",
     "1": "push-wall",
 }
 
