@@ -50,6 +50,7 @@ import json  # noqa: E402
 import multiprocessing as mp  # noqa: E402
 import os  # noqa: E402
 import platform  # noqa: E402
+import re  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -66,6 +67,7 @@ from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
 from envs.metaworld import profile as stage_profile  # noqa: E402
 from envs.wrappers import compose  # noqa: E402
+from experiments import device_trace  # noqa: E402
 
 
 @contextlib.contextmanager
@@ -91,12 +93,20 @@ def env_spec(spec: str) -> tuple[str, dict]:
 
 
 def env_throughput(
-    name: str, n_envs: int, steps: int, seed: int = 0, lock: str | None = None, profile: bool = False
+    name: str,
+    n_envs: int,
+    steps: int,
+    seed: int = 0,
+    lock: str | None = None,
+    profile: bool = False,
+    trace: str | None = None,
 ) -> dict:
     """Random-action env-steps/s of `name` (an `env_spec`) with n_envs instances (per task), after compile.
 
     Compilation runs outside `lock`; the warm-up and the timed run inside it. With `profile`, a
-    Meta-World scene's row also holds `envs.metaworld.profile.stage_times` at the same batch."""
+    Meta-World scene's row also holds `envs.metaworld.profile.stage_times` at the same batch; with
+    `trace` (a folder), one more call runs under the profiler and the row holds its
+    `experiments.device_trace` summary."""
     base, options = env_spec(name)
     env = registry.make(base, **options)
     batch = compose(env, max(1, n_envs // env.tasks.n_tasks))
@@ -119,6 +129,11 @@ def env_throughput(
         t0 = time.perf_counter()
         jax.block_until_ready(fn(jax.random.PRNGKey(seed + 1)))
         run_s = time.perf_counter() - t0
+        traced = (
+            device_trace.traced(lambda: fn(jax.random.PRNGKey(seed + 2)), trace_folder(trace, name, n_envs), steps)
+            if trace
+            else None
+        )
     row = {
         "env": name,
         "n_envs": batch.n_envs,
@@ -126,29 +141,42 @@ def env_throughput(
         "compile_s": compile_s,
         "steps_per_s": batch.n_envs * steps / run_s,
     }
+    if traced:
+        row["trace"] = traced
     if profile and name in catalog.TASKS:
         row["profile"] = stage_profile.stage_times(env, batch.n_envs, lock=device_lock(lock))
     return row
 
 
-def env_throughputs_parallel(jobs_list: list[tuple[str, int, bool]], steps: int, jobs: int) -> list[dict]:
+def trace_folder(root: str, name: str, n_envs: int) -> Path:
+    """root/<env spec with its options made a file name>-<n_envs>."""
+    return Path(root) / (re.sub(r"[^A-Za-z0-9_.-]+", "_", name) + f"-{n_envs}")
+
+
+def env_throughputs_parallel(
+    jobs_list: list[tuple[str, int, bool]], steps: int, jobs: int, trace: str | None = None
+) -> list[dict]:
     """env_throughput of each (name, n_envs, profile) in its own process, `jobs` compiling at once."""
     lock = os.path.join(tempfile.mkdtemp(prefix="bench-"), "device.lock")
     child_env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
 
     def one(job):
         name, n, profile = job
-        cmd = [
-            sys.executable,
-            "-m",
-            "experiments.bench",
-            "--worker",
-            f"{name}:{n}",
-            "--steps",
-            str(steps),
-            "--lock",
-            lock,
-        ] + ["--profile"] * profile
+        cmd = (
+            [
+                sys.executable,
+                "-m",
+                "experiments.bench",
+                "--worker",
+                f"{name}:{n}",
+                "--steps",
+                str(steps),
+                "--lock",
+                lock,
+            ]
+            + ["--profile"] * profile
+            + (["--trace", trace] if trace else [])
+        )
         done = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
         if done.returncode != 0:
             last = [line for line in done.stderr.strip().splitlines() if line.strip("* ")][-1:]
@@ -440,7 +468,7 @@ def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> li
         )
         ours = f"{r['steps_per_s']:,.0f} | {r['compile_s']:.0f}" if ok else f"failed: {r['error'][0]} | -"
         lines.append(f"| {r['env']} | {r['n_envs']} | {ours} | {native_cells} | {ratios} |")
-    return lines + profile_table([r for r in rows if "profile" in r])
+    return lines + profile_table([r for r in rows if "profile" in r]) + trace_table([r for r in rows if "trace" in r])
 
 
 def profile_table(rows: list[dict]) -> list[str]:
@@ -464,6 +492,34 @@ def profile_table(rows: list[dict]) -> list[str]:
         lines.append(
             f"| {r['env']} | {f['n_envs']} | {f['contact_slots']} | {f['active_contacts']:.1f} | {f['constraint_rows']} | {stages} | "
             f"{f['step_ms']:.2f} | {top} {f['shares'][top]:.0%} |"
+        )
+    return lines
+
+
+def trace_table(rows: list[dict]) -> list[str]:
+    """Where an env step's device time goes (`--trace`); nothing without traced rows."""
+    if not rows:
+        return []
+    lines = [
+        "",
+        "Where an env step's device time goes (`--trace`: one call of the timed program under jax's profiler; per env",
+        "step: kernels launched, the device's busy time against the trace's span, the idle gaps between kernels):",
+        "",
+        "| env | envs | wall ms | kernels | median kernel us | busy ms | span ms | busy | median gap us | gaps ms | largest kernel |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        t = r["trace"]
+        if not t.get("device_events"):
+            lines.append(
+                f"| {r['env']} | {r['n_envs']} | {t['wall_ms_per_step']:.2f} | no device events | | | | | | | |"
+            )
+            continue
+        top, top_ms = next(iter(t["top_kernels_ms_per_step"].items()))
+        lines.append(
+            f"| {r['env']} | {r['n_envs']} | {t['wall_ms_per_step']:.2f} | {t['kernels_per_step']:,.0f} | {t['kernel_us_median']:.1f} | "
+            f"{t['busy_ms_per_step']:.2f} | {t['span_ms_per_step']:.2f} | {t['busy_fraction']:.0%} | {t['gap_us_median']:.1f} | "
+            f"{t['gap_ms_per_step']:.2f} | {top[:40]} {top_ms:.2f} ms |"
         )
     return lines
 
@@ -607,6 +663,12 @@ def main(argv=None) -> int:
         action="store_true",
         help="envs suite: also time each stage of a Meta-World scene's physics step at the largest batch size",
     )
+    p.add_argument(
+        "--trace",
+        default=None,
+        metavar="DIR",
+        help="envs suite: also run each benchmark once under jax's profiler, its trace in DIR/<env>-<envs>/ and its summary in the row (experiments.device_trace)",
+    )
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
     p.add_argument(
@@ -639,7 +701,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.worker:
         name, n = args.worker.rsplit(":", 1)
-        print(json.dumps(env_throughput(name, int(n), args.steps, lock=args.lock, profile=args.profile)), flush=True)
+        row = env_throughput(name, int(n), args.steps, lock=args.lock, profile=args.profile, trace=args.trace)
+        print(json.dumps(row), flush=True)
         return 0
     do_envs, do_train = args.suite in ("envs", "all"), args.suite in ("train", "all")
 
@@ -707,11 +770,11 @@ def main(argv=None) -> int:
     if do_envs:
         grid = [(name, n, args.profile and n == max(sizes)) for name in names for n in sizes]
         if args.jobs > 1:
-            rows = env_throughputs_parallel(grid, args.steps, args.jobs)
+            rows = env_throughputs_parallel(grid, args.steps, args.jobs, args.trace)
         else:
             rows = []
             for name, n, profile in grid:
-                rows.append(env_throughput(name, n, args.steps, profile=profile))
+                rows.append(env_throughput(name, n, args.steps, profile=profile, trace=args.trace))
                 print(json.dumps(rows[-1]), flush=True)
         result.update(envs=rows, native={})
         sections.append(envs_section(info, command, rows, {}))
