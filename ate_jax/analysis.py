@@ -124,3 +124,26 @@ def embedding_efficiency(means) -> Efficiency:
     with np.errstate(divide="ignore"):
         log_volume = float(np.sum(np.log(s[:m])))
     return Efficiency(float(np.linalg.det(z @ z.T)), s.tolist(), log_volume)
+
+
+def action_saturation(networks: Networks, params: Params, obs, task_id, n_tasks: int, limit: float = 1.0) -> dict:
+    """How far the policy's Gaussian lies outside an action box that the env clips to [-limit, limit].
+
+    At observations `obs` [N, O] of tasks `task_id` [N] (the encoder's mean latent): per task, the share of action
+    coordinates whose mean lies outside the box, and the probability mass outside it (two-sided normal tail) averaged
+    over coordinates. Where most of the mass lies beyond the clip the sampled actions are nearly all the same
+    clipped value: the policy has stopped exploring there, whatever its Gaussian's entropy says."""
+    from jax.scipy.stats import norm
+
+    emb = networks.embed(params.encoder, jnp.asarray(task_id))
+    pi = networks.act(params.policy, jnp.asarray(obs), emb.mean)
+    outside = jnp.abs(pi.mean) > limit
+    mass = norm.cdf((-limit - pi.mean) / pi.std) + norm.sf((limit - pi.mean) / pi.std)
+    task_id = np.asarray(task_id)
+    out = {"mean_outside": [], "mass_outside": [], "abs_mean_median": []}
+    for k in range(n_tasks):
+        rows = task_id == k
+        out["mean_outside"].append(float(np.asarray(outside)[rows].mean()))
+        out["mass_outside"].append(float(np.asarray(mass)[rows].mean()))
+        out["abs_mean_median"].append(float(np.median(np.abs(np.asarray(pi.mean)[rows]))))
+    return out

@@ -1,10 +1,16 @@
 """The paper's latent analysis of one trained run: ACE, importance, input perturbation, embedding efficiency.
 
     python -m experiments.analyze --run DIR [--rollouts 5] [--alphas -3,3,13] [--reference-ace] [--seed 0]
+    python -m experiments.analyze --run DIR --saturation [--seed 0]
 
 Loads DIR's latest checkpoint and writes into DIR: analysis.json (ACE per
 latent x alpha x task, normalised importance, det(Z Z^T), singular values and
 log-volume of the encoder means), ace.png, perturbation.png.
+
+--saturation (Meta-World runs, whose actions are clipped to [-1, 1]): instead of the
+latent analysis, the policy at every task's reset states (`ate_jax.analysis.action_saturation`:
+the share of action coordinates whose mean lies outside the box, the probability mass
+outside it); writes DIR/saturation.json.
 """
 
 from __future__ import annotations
@@ -112,6 +118,21 @@ def load_run(run: Path, flag: str = "--run"):
     return trainer, state.params, seed
 
 
+RESET_STATES_PER_TASK = 8
+
+
+def saturation(trainer, params, key) -> dict:
+    """`analysis.action_saturation` at RESET_STATES_PER_TASK reset states of every task of the run's env."""
+    from ate_jax import analysis
+    from envs.wrappers import compose
+
+    batch = compose(trainer.base_env, RESET_STATES_PER_TASK)
+    state = batch.reset(key)
+    names = list(trainer.base_env.tasks.names)
+    result = analysis.action_saturation(trainer.networks, params, state.obs, batch.task_ids, len(names))
+    return {"tasks": names, "reset_states_per_task": RESET_STATES_PER_TASK, "action_limit": 1.0, **result}
+
+
 def main(argv=None) -> int:
     p = OneLineParser(
         prog="python -m experiments.analyze", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -125,6 +146,11 @@ def main(argv=None) -> int:
         help="the reference code's ACE: one rollout per alpha, L2 of raw returns",
     )
     p.add_argument("--seed", type=int, default=0, help="rollout key (default 0)")
+    p.add_argument(
+        "--saturation",
+        action="store_true",
+        help="Meta-World runs: how far the policy lies outside the action box at the reset states (no latent analysis)",
+    )
     p.add_argument("--debug", action="store_true")
     args = p.parse_args(argv)
     try:
@@ -133,10 +159,21 @@ def main(argv=None) -> int:
         if args.seed < 0:
             raise ValueError(f"--seed {args.seed}: must be >= 0")
         alphas = parse_alphas(args.alphas)
+        if args.saturation:
+            from ate_jax.runner import read_run_config
+            from envs.metaworld.native import check_native
+
+            check_native(read_run_config(Path(args.run), "--run")[1].env)
         trainer, params, _ = load_run(Path(args.run))
     except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     import jax
+
+    if args.saturation:
+        result = saturation(trainer, params, jax.random.PRNGKey(args.seed))
+        (Path(args.run) / "saturation.json").write_text(json.dumps(result, indent=1))
+        print(json.dumps(result, indent=1))
+        return 0
 
     result = RunAnalyzer(trainer, args.rollouts, alphas, args.reference_ace)(
         params, jax.random.PRNGKey(args.seed), Path(args.run), Path(args.run).name

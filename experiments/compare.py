@@ -2,6 +2,7 @@
 
     python -m experiments.compare --sweep results/mt5-paper [--paper-success te-ppo=0.20,ate-ppo=0.41]
     python -m experiments.compare --ablation DIR --against V1[,V2] [--out FILE.md]
+    python -m experiments.compare --transfer DIR [--out FILE.md]
 
 Reads every member folder <algo>/s<seed>/ of the sweep: metrics.csv (the per-iteration log) and the
 evaluations that `experiments.evaluate` wrote there (eval-<backend>[-stochastic].json; the training's
@@ -17,6 +18,11 @@ log-likelihood per iteration).
 DIR/<variant>` writes); the table gives each variant's deterministic evaluation return with its 95 % bootstrap
 interval, Welch's test against each --against variant, success, and the last iteration's MI, policy entropy,
 encoder std and adversary clip fraction (mean over seeds).
+
+--transfer DIR: DIR holds experiments.transfer's folders, <task>-from-<source algo>/te-ppo/s<seed>/; the table gives,
+per task and source, the fine-tuned seeds' native return and success (deterministic and stochastic, from
+eval-native[-stochastic].json), the last training batch's MJX return, the MJX evaluation where the run wrote one,
+the paper's return, and Welch's test of the two sources' native returns over the fine-tuning seeds.
 """
 
 from __future__ import annotations
@@ -54,6 +60,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--sweep", help="a sweep folder with te-ppo/s*/ and ate-ppo/s*/ members")
     which.add_argument(
+        "--transfer", metavar="DIR", help="experiments.transfer's output folder (DIR/<task>-from-<algo>/te-ppo/s*/)"
+    )
+    which.add_argument(
         "--ablation",
         metavar="DIR",
         help="a folder of sweeps, one variant each (DIR/<variant>/<algo>/s*/): a table of every variant against --against",
@@ -65,7 +74,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="--ablation: the variants every other one is tested against (Welch over seeds)",
     )
     p.add_argument(
-        "--out", default=None, help="--ablation: the table's Markdown file (default DIR/ablation.md; JSON beside it)"
+        "--out",
+        default=None,
+        help="--ablation / --transfer: the table's Markdown file (default DIR/ablation.md or DIR/table.md; JSON beside it)",
     )
     p.add_argument(
         "--paper-success",
@@ -420,8 +431,110 @@ def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
     return rows, "\n".join(intro + lines + commands)
 
 
+TRANSFER_TASKS = ("push-wall", "coffee-button", "push-back", "faucet-open")
+
+
+def transfer_member(run: Path) -> dict:
+    """One fine-tuned seed: its last training batch (MJX), native evaluations and the MJX evaluation if written."""
+    log = read_metrics(run)
+    row = {
+        "seed": int(run.name[1:]),
+        "train_return": float(log["train_return/mean"][-1]),
+        "train_success": float(log["train_success/mean"][-1]),
+    }
+    for mode in MODES:
+        f = run / eval_file_name("native", mode == "stochastic")
+        if f.exists():
+            e = json.loads(f.read_text())
+            row[f"native_{mode}"] = {
+                "return": e["return_mean"],
+                "success": e["success_mean"],
+                "episodes": e["episodes"],
+            }
+    if (run / "summary.json").exists():
+        e = json.loads((run / "summary.json").read_text())["eval"]["deterministic"]
+        row["mjx_deterministic"] = {"return": e["return_mean"], "success": e["success_mean"]}
+    return row
+
+
+def transfer_cell(runs: list[Path]) -> dict:
+    members = [transfer_member(r) for r in runs]
+    cell = {"seeds": [m["seed"] for m in members], "members": members}
+    keys = [("train_return", None), ("train_success", None)] + [
+        (f"{kind}_{mode}", metric)
+        for kind, mode in (("native", "deterministic"), ("native", "stochastic"), ("mjx", "deterministic"))
+        for metric in ("return", "success")
+    ]
+    for key, metric in keys:
+        values = [m[key] if metric is None else m.get(key, {}).get(metric) for m in members]
+        if all(v is not None for v in values):
+            cell[key if metric is None else f"{key}_{metric}"] = stats.as_dict(stats.summarize(values)) | {
+                "per_seed": values
+            }
+    return cell
+
+
+def transfer(folder: Path) -> tuple[dict, str]:
+    from ate_jax.sweep import PAPER_TRANSFER
+
+    cells = {}
+    for task in TRANSFER_TASKS:
+        for algo in ALGOS:
+            runs = sorted((folder / f"{task}-from-{algo}").glob("te-ppo/s*"), key=lambda p: int(p.name[1:]))
+            if runs:
+                cells[(task, algo)] = transfer_cell(runs)
+    if not cells:
+        raise UsageError(
+            f"--transfer {folder}: no <task>-from-<algo>/te-ppo/s<seed>/ folders of {', '.join(TRANSFER_TASKS)}"
+        )
+    f = lambda c, k: (
+        stats.Summary(**{n: c[k][n] for n in ("n", "mean", "std", "ci_low", "ci_high")}).text() if k in c else "-"
+    )
+    lines = [
+        "| task | source | seeds | native return (det.) | native success (det.) | native return (stoch.) | "
+        "native success (stoch.) | last train-batch return (MJX) | MJX eval return (det.) | paper return |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (task, algo), c in cells.items():
+        paper = PAPER_TRANSFER.get(task, {}).get(algo)
+        c["paper_return"] = paper
+        lines.append(
+            f"| {task} | {algo} | {len(c['seeds'])} | {f(c, 'native_deterministic_return')} | "
+            f"{f(c, 'native_deterministic_success')} | {f(c, 'native_stochastic_return')} | "
+            f"{f(c, 'native_stochastic_success')} | {f(c, 'train_return')} | {f(c, 'mjx_deterministic_return')} | "
+            + (f"{paper[0]} +- {paper[1]} |" if paper else "- |")
+        )
+    tests = [
+        "",
+        "| task | native return (det.): TE-PPO source against ATE-PPO source, Welch over fine-tuning seeds |",
+        "|---|---|",
+    ]
+    result = {"cells": {f"{t}-from-{a}": c for (t, a), c in cells.items()}, "tests": {}}
+    for task in TRANSFER_TASKS:
+        pair = [cells.get((task, a), {}).get("native_deterministic_return") for a in ALGOS]
+        if all(pair):
+            p = stats.welch_p(pair[0]["per_seed"], pair[1]["per_seed"])
+            result["tests"][task] = {"welch_p_native_return": p}
+            tests.append(f"| {task} | {stats.verdict(p)} |")
+    return result, "\n".join(lines + (tests if result["tests"] else []))
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.transfer:
+        folder = Path(args.transfer)
+        try:
+            if not folder.is_dir():
+                raise UsageError(f"--transfer {folder}: no such folder")
+            result, text = transfer(folder)
+        except UsageError as e:
+            return report(e, args.debug)
+        out = Path(args.out) if args.out else folder / "table.md"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+        out.with_suffix(".json").write_text(relative(json.dumps(result, indent=1)))
+        print(text)
+        return 0
     if args.ablation:
         folder = Path(args.ablation)
         try:

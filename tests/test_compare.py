@@ -91,3 +91,40 @@ def test_ablation_table_against_a_baseline(tmp_path, capsys):
     assert rows["fixed"]["welch_p_return"]["base"] < 1e-3 and "base" not in rows["base"]["welch_p_return"]
     assert compare.main(["--ablation", str(tmp_path), "--against", "nope"]) == 2
     assert capsys.readouterr().err.strip().startswith("error: --against nope")
+
+
+def _transfer_member(folder, task, source, seed, ret, with_summary):
+    run = folder / f"{task}-from-{source}" / "te-ppo" / f"s{seed}"
+    run.mkdir(parents=True)
+    with open(run / "metrics.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["iteration", "train_return/mean", "train_success/mean"])
+        w.writeheader()
+        w.writerow({"iteration": 1, "train_return/mean": 0.0, "train_success/mean": 0.0})
+        w.writerow({"iteration": 2, "train_return/mean": ret / 2, "train_success/mean": 0.5})
+    body = {"episodes": 1, "return_mean": ret, "success_mean": 0.25, "per_task": {}}
+    (run / "eval-native.json").write_text(json.dumps(body))
+    if with_summary:
+        ev = {"return_mean": ret + 1, "success_mean": 0.5, "per_task": {}}
+        (run / "summary.json").write_text(json.dumps({"eval": {"deterministic": ev, "stochastic": ev}}))
+
+
+def test_transfer_table_reads_every_source_and_tests_the_two(tmp_path):
+    for seed in range(3):
+        _transfer_member(tmp_path, "push-wall", "te-ppo", seed, 10.0 + seed, with_summary=True)
+        _transfer_member(tmp_path, "push-wall", "ate-ppo", seed, 30.0 + seed, with_summary=False)
+        _transfer_member(tmp_path, "faucet-open", "te-ppo", seed, 5.0, with_summary=False)
+    result, text = compare.transfer(tmp_path)
+    te, ate = result["cells"]["push-wall-from-te-ppo"], result["cells"]["push-wall-from-ate-ppo"]
+    assert te["native_deterministic_return"]["per_seed"] == [10.0, 11.0, 12.0]
+    assert te["train_return"]["mean"] == pytest.approx(5.5)  # the last row: halves of 10, 11, 12
+    assert te["mjx_deterministic_return"]["mean"] == pytest.approx(12.0)
+    assert "mjx_deterministic_return" not in ate and "native_stochastic_return" not in ate
+    assert tuple(ate["paper_return"]) == (2.69, 0.18)
+    assert set(result["tests"]) == {"push-wall"}  # faucet-open has one source only
+    assert result["tests"]["push-wall"]["welch_p_native_return"] < 1e-3
+    assert "| push-wall | ate-ppo | 3 | 31.00 [" in text and "| faucet-open | te-ppo | 3 |" in text
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(compare.UsageError, match="^--transfer .*: no <task>-from-<algo>/te-ppo/s<seed>/ folders"):
+        compare.transfer(empty)
