@@ -516,7 +516,17 @@ def transfer(folder: Path) -> tuple[dict, str]:
             p = stats.welch_p(pair[0]["per_seed"], pair[1]["per_seed"])
             result["tests"][task] = {"welch_p_native_return": p}
             tests.append(f"| {task} | {stats.verdict(p)} |")
-    return result, "\n".join(lines + (tests if result["tests"] else []))
+    intro = [
+        f"# Transfer to unseen tasks: {folder.name}",
+        "",
+        "Each row: the seeds fine-tuned with TE-PPO from one source run (`experiments.transfer`), mean over seeds with "
+        "a 95 % bootstrap interval. Native: `experiments.evaluate --backend native` in each run folder (per task id, "
+        "as many episodes as its JSON records), deterministic and `--stochastic`. Last train batch: the final "
+        "iteration's stochastic training batch in MJX. MJX eval: the run's own evaluation after training, where it "
+        "finished. The paper's figures are average returns on a scale its text does not define.",
+        "",
+    ]
+    return result, "\n".join(intro + lines + (tests if result["tests"] else []))
 
 
 def main(argv=None) -> int:
