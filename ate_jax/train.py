@@ -130,6 +130,27 @@ class AdversaryPhase:
 
 
 @struct.dataclass
+class ProtagonistPhase:
+    """The protagonist's PPO step (encoder and policy): the params, its optimizer state, metrics, gradient flag."""
+
+    params: Params
+    pr_opt: Any
+    metrics: losses.ProtagonistMetrics
+    grads_finite: jax.Array
+
+
+@struct.dataclass
+class InferencePhase:
+    """The inference network's step: the params, its optimizer state, loss, log-likelihood, gradient flag."""
+
+    params: Params
+    inf_opt: Any
+    loss: jax.Array
+    loglik: jax.Array
+    grads_finite: jax.Array
+
+
+@struct.dataclass
 class Metrics:
     """Per-iteration figures (stacked over iterations by `run`)."""
 
@@ -144,6 +165,7 @@ class Metrics:
     inference_loglik: jax.Array
     kl: jax.Array  # mean KL(pi_old || pi_new) on the batch after the update
     policy_entropy: jax.Array
+    action_clipped: jax.Array  # share of sampled action coordinates beyond the env's clip (Env.action_bound)
     encoder_std: jax.Array  # mean encoder std over tasks and latent dims
     mutual_information: jax.Array  # H(z) - H(z|task) estimate after the update
     baseline_explained_variance: jax.Array
@@ -388,7 +410,7 @@ class Trainer:
         (encoder, ad_opt), metrics = self._repeat(c.adversary_steps, one, (params.encoder, ad_opt), key)
         return params.replace(encoder=encoder), ad_opt, metrics
 
-    def protagonist_update(self, h: Hyper, params: Params, pr_opt, data: PolicyData, key):
+    def protagonist_update(self, h: Hyper, params: Params, pr_opt, data: PolicyData, key) -> ProtagonistPhase:
         c, opt = self.config, self.optimizers()["pr"]
         loss = functools.partial(self._protagonist_loss, h)
 
@@ -396,12 +418,12 @@ class Trainer:
             trainable, o, m, grads_finite = minibatch_sgd(loss, *carry, opt, data, c.opt_epochs, c.pr_batch_size, k)
             return (trainable, o), (m, grads_finite)
 
-        ((encoder, policy), pr_opt), metrics = self._repeat(
+        ((encoder, policy), pr_opt), (metrics, grads_finite) = self._repeat(
             c.protagonist_steps, one, ((params.encoder, params.policy), pr_opt), key
         )
-        return params.replace(encoder=encoder, policy=policy), pr_opt, metrics
+        return ProtagonistPhase(params.replace(encoder=encoder, policy=policy), pr_opt, metrics, grads_finite)
 
-    def inference_update(self, h: Hyper, params: Params, inf_opt, data: InferenceData, key):
+    def inference_update(self, h: Hyper, params: Params, inf_opt, data: InferenceData, key) -> InferencePhase:
         c = self.config
         inference, inf_opt, (loss, loglik), grads_finite = minibatch_sgd(
             functools.partial(self._inference_loss, h),
@@ -413,7 +435,7 @@ class Trainer:
             c.inf_batch_size,
             key,
         )
-        return params.replace(inference=inference), inf_opt, (loss, loglik), grads_finite
+        return InferencePhase(params.replace(inference=inference), inf_opt, loss, loglik, grads_finite)
 
     def refit_baseline(
         self, h: Hyper, baseline: baselines.BaselineState, data: ValueData, key
@@ -521,47 +543,27 @@ class Trainer:
         data = self.policy_data(h, batch, reward, values, behaviour)
 
         adversary = self.adversary_phase(h, state.params, state.ad_opt, data, batch, k_adv, adversary_on)
-        params, pr_opt, (protagonist_metrics, protagonist_grads_finite) = self.protagonist_update(
-            h, adversary.params, state.pr_opt, adversary.data, k_pro
+        protagonist = self.protagonist_update(h, adversary.params, state.pr_opt, adversary.data, k_pro)
+        inference = self.inference_update(
+            h, protagonist.params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf
         )
-        params, inf_opt, (inf_loss, inf_loglik), inference_grads_finite = self.inference_update(
-            h, params, state.inf_opt, InferenceData(windows, batch.latent, batch.valid), k_inf
-        )
+        params = inference.params
 
         # refit on returns recomputed with the updated networks, as the reference
         refit_reward = self.augmented_rewards(h, params, batch, windows, k_refit_aug)
         returns = jax.vmap(advantages.discounted_returns, in_axes=(0, 0, None))(refit_reward, batch.valid, h.discount)
         baseline = self.refit_baseline(h, state.baseline, ValueData(features, returns, batch.valid), k_vf)
 
-        metrics = self._metrics(
-            state,
-            params,
-            batch,
-            reward,
-            values,
-            returns,
-            adversary.data,
-            protagonist_metrics,
-            adversary.metrics,
-            inf_loss,
-            inf_loglik,
-        )
-        grads_finite = {
-            "adversary": adversary.grads_finite,
-            "protagonist": protagonist_grads_finite,
-            "inference": inference_grads_finite,
-        }
-        finite = self.finite_flags(
-            batch, params, baseline, adversary.metrics, protagonist_metrics, inf_loss, grads_finite
-        )
+        metrics = self._metrics(state, batch, reward, values, returns, adversary, protagonist, inference)
+        finite = self.finite_flags(batch, baseline, adversary, protagonist, inference)
         metrics = metrics.replace(
             finite=finite, all_finite=metrics.all_finite & jnp.all(jnp.stack(jax.tree.leaves(finite)))
         )
         new_state = state.replace(
             params=params,
-            pr_opt=pr_opt,
+            pr_opt=protagonist.pr_opt,
             ad_opt=adversary.ad_opt,
-            inf_opt=inf_opt,
+            inf_opt=inference.inf_opt,
             baseline=baseline,
             env_steps=state.env_steps + batch.valid.size,
         )
@@ -601,16 +603,28 @@ class Trainer:
             return ran
         return jax.tree.map(lambda a, b: jnp.where(adversary_on, a, b), ran, unchanged)
 
-    def finite_flags(self, batch, params, baseline, adversary_metrics, protagonist_metrics, inf_loss, grads_finite):
-        """bool per quantity, logged as finite/<group>/<name>: rollout, losses, gradients, parameters."""
+    def finite_flags(
+        self,
+        batch: Batch,
+        baseline: baselines.BaselineState,
+        adversary: AdversaryPhase,
+        protagonist: ProtagonistPhase,
+        inference: InferencePhase,
+    ) -> dict:
+        """bool per quantity, logged as finite/<group>/<name>: rollout, losses, gradients, parameters (the final ones)."""
+        params = inference.params
         return {
             "rollout": {"reward": _all_finite(batch.rewards), "obs": _all_finite(batch.obs)},
             "loss": {
-                "adversary": _all_finite(adversary_metrics.loss),
-                "protagonist": _all_finite(protagonist_metrics.loss),
-                "inference": _all_finite(inf_loss),
+                "adversary": _all_finite(adversary.metrics.loss),
+                "protagonist": _all_finite(protagonist.metrics.loss),
+                "inference": _all_finite(inference.loss),
             },
-            "grad": grads_finite,
+            "grad": {
+                "adversary": adversary.grads_finite,
+                "protagonist": protagonist.grads_finite,
+                "inference": inference.grads_finite,
+            },
             "params": {
                 "encoder": _all_finite(params.encoder),
                 "policy": _all_finite(params.policy),
@@ -624,7 +638,18 @@ class Trainer:
         per_task = lambda x: x.reshape(self.derived.n_tasks, -1).mean(axis=1)
         return per_task(batch.rewards.sum(axis=1)), per_task(batch.success.any(axis=1).astype(jnp.float32))
 
-    def _metrics(self, state, params, batch, reward, values, returns, data, pro, adv, inf_loss, inf_loglik) -> Metrics:
+    def _metrics(
+        self,
+        state: TrainState,
+        batch: Batch,
+        reward: jax.Array,
+        values: jax.Array,
+        returns: jax.Array,
+        adversary: AdversaryPhase,
+        protagonist: ProtagonistPhase,
+        inference: InferencePhase,
+    ) -> Metrics:
+        params = inference.params  # after every step of the update
         train_return, train_success = self.task_returns_and_success(batch)
         old_mu = self.networks.embed(state.params.encoder, batch.task_id).mean[:, None]
         new_mu = self.networks.embed(params.encoder, batch.task_id).mean[:, None]
@@ -646,12 +671,15 @@ class Trainer:
             train_success=train_success,
             augmented_return=reward.sum(axis=1).mean(),
             episode_length=batch.valid.sum(axis=1).mean(),
-            protagonist=pro,
-            adversary=adv,
-            inference_loss=inf_loss,
-            inference_loglik=inf_loglik,
+            protagonist=protagonist.metrics,
+            adversary=adversary.metrics,
+            inference_loss=inference.loss,
+            inference_loglik=inference.loglik,
             kl=losses.masked_mean(kl, batch.valid),
             policy_entropy=losses.masked_mean(new_pi.entropy(), batch.valid),
+            action_clipped=losses.masked_mean(
+                (jnp.abs(batch.actions) > self.base_env.action_bound).mean(axis=-1), batch.valid
+            ),
             encoder_std=emb.std.mean(),
             mutual_information=losses.task_latent_mutual_information(emb.mean, emb.log_std),
             baseline_explained_variance=advantages.explained_variance(values, returns, batch.valid),

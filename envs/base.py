@@ -54,6 +54,7 @@ class Env(Protocol):
     tasks: TaskSet
     obs_size: int
     action_size: int
+    action_bound: float  # each action coordinate acts as if clipped to [-action_bound, action_bound]
     max_episode_steps: int
 
     def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState: ...

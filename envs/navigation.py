@@ -68,6 +68,10 @@ class Navigation:
     def action_scale(self) -> float:
         return 1.0 if self.variant == "paper" else 0.1
 
+    @property
+    def action_bound(self) -> float:
+        return self.velocity_limit / self.action_scale
+
     def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
         del key
         point = jnp.zeros(2, jnp.float32)

@@ -57,6 +57,10 @@ class PointMass:
     def coverage_arena(self) -> tuple[float, float]:
         return (-self.arena_size, self.arena_size)
 
+    @property
+    def action_bound(self) -> float:
+        return self.action_limit
+
     def position(self, obs: jax.Array) -> jax.Array:
         return obs[..., :2]
 

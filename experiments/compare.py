@@ -44,6 +44,7 @@ MODES = ("deterministic", "stochastic")
 DIAGNOSTICS = (
     ("mutual_information", "task-latent MI (nats)"),
     ("policy_entropy", "policy entropy"),
+    ("action_clipped", "sampled actions beyond the clip"),
     ("encoder_std", "encoder std"),
     ("adversary/surrogate/clip_fraction", "adversary clip fraction"),
     ("kl", "protagonist KL"),

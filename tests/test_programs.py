@@ -41,6 +41,7 @@ class TwoPartPointMass:
     tasks = PointMass.tasks
     obs_size = PointMass.obs_size
     action_size = PointMass.action_size
+    action_bound = PointMass.action_limit
 
     @property
     def max_episode_steps(self) -> int:

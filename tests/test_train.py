@@ -73,9 +73,9 @@ def test_protagonist_raises_surrogate(ate_trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     data = _policy_data(trainer, state, jax.random.PRNGKey(1))
     before = _protagonist_objective(trainer, state.params, data)
-    params, _, _ = jax.jit(trainer.protagonist_update)(
+    params = jax.jit(trainer.protagonist_update)(
         state.hyper, state.params, state.pr_opt, data, jax.random.PRNGKey(2)
-    )
+    ).params
     assert float(_protagonist_objective(trainer, params, data)) > float(before)
 
 
@@ -202,3 +202,12 @@ def test_reparameterized_policy_latent_scores_the_latent_actually_used():
         ).sum()
     )(p.encoder)
     assert sum(float(jnp.abs(g).sum()) for g in jax.tree.leaves(grads)) > 0
+
+
+@pytest.mark.parametrize("bound, low, high", [(1e-6, 0.99, 1.0), (1e3, 0.0, 0.0)])
+def test_action_clipped_counts_the_sampled_actions_beyond_the_envs_bound(bound, low, high):
+    from envs.point_mass import PointMass
+
+    trainer = make_trainer(tiny("pointmass/te-ppo", n_epochs=1, log_every=1), PointMass(action_limit=bound))
+    _, metrics = jax.jit(trainer.run, static_argnums=1)(trainer.init(jax.random.PRNGKey(0)), 1)
+    assert low <= float(metrics.action_clipped[0]) <= high

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -177,6 +178,7 @@ class MultiSceneTasks:
     max_episode_steps: int = MAX_PATH_LENGTH
     obs_size: int = 39
     action_size: int = 4
+    action_bound: ClassVar[float] = 1.0
     physics_batches: str = "plan"  # which consecutive tasks share a physics batch (PHYSICS_BATCHES)
 
     def __post_init__(self):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -207,6 +207,7 @@ class SawyerEnv:
     max_episode_steps: int = MAX_PATH_LENGTH
     obs_size: int = 39
     action_size: int = 4
+    action_bound: ClassVar[float] = 1.0  # metaworld clips actions to its [-1, 1] action space
     solver_loop: str = "while"  # MJX's solver loop: while (as MJX has it) or scan (envs.metaworld.solver_loop)
     cholesky: str = "auto"  # MJX's dense Cholesky: auto, lapack or unrolled (envs.metaworld.cholesky)
 
