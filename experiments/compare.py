@@ -17,7 +17,7 @@ log-likelihood per iteration).
 --ablation DIR: DIR holds one sweep per variant (DIR/<variant>/<algo>/s<seed>/, as `experiments.sweep --out
 DIR/<variant>` writes); the table gives each variant's deterministic evaluation return with its 95 % bootstrap
 interval, Welch's test against each --against variant, success, and the last iteration's MI, policy entropy,
-encoder std and adversary clip fraction (mean over seeds).
+share of actions clipped, encoder std and adversary clip fraction (mean over seeds).
 
 --transfer DIR: DIR holds experiments.transfer's folders, <task>-from-<source algo>/te-ppo/s<seed>/; the table gives,
 per task and source, the fine-tuned seeds' native return and success (deterministic and stochastic, from
@@ -357,7 +357,13 @@ def relative(text: str) -> str:
     return text.replace(str(Path.cwd()) + "/", "")
 
 
-ABLATION_DIAGNOSTICS = ("mutual_information", "policy_entropy", "encoder_std", "adversary/surrogate/clip_fraction")
+ABLATION_DIAGNOSTICS = (
+    "mutual_information",
+    "policy_entropy",
+    "action_clipped",
+    "encoder_std",
+    "adversary/surrogate/clip_fraction",
+)
 
 
 def variant_runs(folder: Path) -> list[Path]:
@@ -407,7 +413,7 @@ def ablation(folder: Path, against: list[str]) -> tuple[dict, str]:
         "| variant | algo | seeds | eval return (det.), mean [95 % CI] | success (det.) | success (stoch.) | "
         + " | ".join(f"Welch vs {a}" for a in against)
     )
-    head += " | MI | policy entropy | encoder std | adversary clip fraction |"
+    head += " | MI | policy entropy | actions clipped | encoder std | adversary clip fraction |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for name, row in rows.items():
         cells = [
