@@ -332,6 +332,22 @@ def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_pat
     assert len(list(out.glob("*-ppo/s*"))) == 6 and steps == {50}  # trained to the end
 
 
+def test_the_committed_transfer_table_is_what_the_archived_runs_give(tmp_path):
+    """results/transfer/table.json is `experiments.compare --transfer` of runs-archive/transfer-mt5-s0.tgz: every
+    task from both sources, 5 seeds each, every figure as the archive's run folders give it."""
+    import tarfile
+
+    from experiments import compare
+
+    with tarfile.open(ROOT / "runs-archive" / "transfer-mt5-s0.tgz") as tar:
+        tar.extractall(tmp_path, filter="data")
+    result, _ = compare.transfer(tmp_path / "runs" / "transfer")
+    committed = json.loads((ROOT / "results" / "transfer" / "table.json").read_text())
+    assert set(result["cells"]) == {f"{t}-from-{a}" for t in compare.TRANSFER_TASKS for a in compare.ALGOS}
+    assert all(len(c["seeds"]) == 5 for c in result["cells"].values())
+    assert json.loads(json.dumps(result)) == committed
+
+
 def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
     from experiments import bench
 
