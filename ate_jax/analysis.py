@@ -137,13 +137,11 @@ def action_saturation(networks: Networks, params: Params, obs, task_id, n_tasks:
 
     emb = networks.embed(params.encoder, jnp.asarray(task_id))
     pi = networks.act(params.policy, jnp.asarray(obs), emb.mean)
-    outside = jnp.abs(pi.mean) > limit
-    mass = norm.cdf((-limit - pi.mean) / pi.std) + norm.sf((limit - pi.mean) / pi.std)
-    task_id = np.asarray(task_id)
-    out = {"mean_outside": [], "mass_outside": [], "abs_mean_median": []}
-    for k in range(n_tasks):
-        rows = task_id == k
-        out["mean_outside"].append(float(np.asarray(outside)[rows].mean()))
-        out["mass_outside"].append(float(np.asarray(mass)[rows].mean()))
-        out["abs_mean_median"].append(float(np.median(np.abs(np.asarray(pi.mean)[rows]))))
-    return out
+    mass = np.asarray(norm.cdf((-limit - pi.mean) / pi.std) + norm.sf((limit - pi.mean) / pi.std))
+    abs_mean, task_id = np.abs(np.asarray(pi.mean)), np.asarray(task_id)
+    per_task = [task_id == k for k in range(n_tasks)]
+    return {
+        "mean_outside": [float((abs_mean[rows] > limit).mean()) for rows in per_task],
+        "mass_outside": [float(mass[rows].mean()) for rows in per_task],
+        "abs_mean_median": [float(np.median(abs_mean[rows])) for rows in per_task],
+    }

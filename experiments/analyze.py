@@ -128,9 +128,9 @@ def saturation(trainer, params, key) -> dict:
 
     batch = compose(trainer.base_env, RESET_STATES_PER_TASK)
     state = batch.reset(key)
-    names = list(trainer.base_env.tasks.names)
-    result = analysis.action_saturation(trainer.networks, params, state.obs, batch.task_ids, len(names))
-    return {"tasks": names, "reset_states_per_task": RESET_STATES_PER_TASK, "action_limit": 1.0, **result}
+    names, limit = list(trainer.base_env.tasks.names), trainer.base_env.action_bound
+    result = analysis.action_saturation(trainer.networks, params, state.obs, batch.task_ids, len(names), limit)
+    return {"tasks": names, "reset_states_per_task": RESET_STATES_PER_TASK, "action_limit": limit, **result}
 
 
 def main(argv=None) -> int:

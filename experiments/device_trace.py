@@ -48,19 +48,10 @@ def device_threads(events: list[dict]) -> set[tuple[int, int]]:
 def busy_union(starts: np.ndarray, ends: np.ndarray) -> tuple[float, np.ndarray]:
     """Total time covered by the intervals, and the idle gaps between them (same units), over all streams."""
     order = np.argsort(starts)
-    busy, gaps, cur_start, cur_end = 0.0, [], None, None
-    for s, e in zip(starts[order], ends[order]):
-        if cur_end is None:
-            cur_start, cur_end = s, e
-        elif s > cur_end:
-            busy += cur_end - cur_start
-            gaps.append(s - cur_end)
-            cur_start, cur_end = s, e
-        else:
-            cur_end = max(cur_end, e)
-    if cur_end is not None:
-        busy += cur_end - cur_start
-    return float(busy), np.asarray(gaps, np.float64)
+    starts, reach = starts[order], np.maximum.accumulate(ends[order])  # reach: the latest end so far
+    gaps = starts[1:] - reach[:-1]
+    gaps = gaps[gaps > 0]
+    return float(reach[-1] - starts[0] - gaps.sum()), gaps.astype(np.float64)
 
 
 def summarize(events: list[dict], steps: int) -> dict:
