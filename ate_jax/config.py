@@ -281,10 +281,18 @@ def parse_value(name: str, text: str) -> Any:
 
 # --- the paper's three hyperparameter tables (appendix), both algorithms.
 # batch_size: the paper's 4096 / 3072 / 25000 rounded to whole episodes of
-# every task (10 per task in each case); n_epochs as printed.
+# every task (10 per task in each case); n_epochs as printed. The tables do not give the
+# inference network's std: every row takes garage's (inference_std=tanh), which the paper's code ran.
 _TABLES: dict[str, dict[str, dict[str, Any]]] = {
     "pointmass": {
-        "common": dict(batch_size=4000, n_epochs=600, policy_ent_coeff=1e-3, enc_ent_coeff=1e-3, inf_ent_coeff=5e-2),
+        "common": dict(
+            batch_size=4000,
+            n_epochs=600,
+            policy_ent_coeff=1e-3,
+            enc_ent_coeff=1e-3,
+            inf_ent_coeff=5e-2,
+            inference_std="tanh",
+        ),
         "te-ppo": dict(latent_length=2, pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
         "ate-ppo": dict(
             latent_length=4, pr_batch_size=64, ad_batch_size=64, inf_batch_size=64, pr_lr=1e-3, ad_lr=1e-4, inf_lr=1e-3
@@ -298,6 +306,7 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
             policy_ent_coeff=1e-3,
             enc_ent_coeff=1e-3,
             inf_ent_coeff=5e-2,
+            inference_std="tanh",
         ),
         "te-ppo": dict(pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
         "ate-ppo": dict(pr_batch_size=64, ad_batch_size=32, inf_batch_size=64, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
@@ -312,6 +321,7 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
             inf_ent_coeff=5e-2,
             policy_min_std=0.5,
             policy_max_std=1.5,
+            inference_std="tanh",
         ),
         "te-ppo": dict(pr_batch_size=256, inf_batch_size=256, pr_lr=1e-3, inf_lr=1e-3),
         "ate-ppo": dict(pr_batch_size=256, ad_batch_size=256, inf_batch_size=256, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
@@ -337,9 +347,26 @@ GPU_ROLLOUTS_PER_ITERATION: dict[str, int] = {"pointmass": 8, "navigation": 8, "
 GPU_SUFFIX = "gpu"
 
 
+# The tuned protocol (`<env>/<algo>/tuned`, `sweep --protocol tuned`): one row for both algorithms, ATE-PPO's
+# paper row (so that the rows' differences do not confound the comparison), with these departures from it, each
+# a config field; docs/algorithms.md ("The tuned protocol") gives each one's reason and the sweep that chose it.
+TUNED_SUFFIX = "tuned"
+_TUNED: dict[str, dict[str, Any]] = {
+    # for every table: score actions under the latent that produced them; the protagonist's ratio against
+    # the rollout's policy (the adversary's own step is unchanged)
+    "common": dict(policy_latent="reparameterized", protagonist_old_policy="rollout"),
+    # a larger policy-entropy bonus: PointMass (tuning sweep: 1e-3 .. 1e-1) and navigation (1e-3, 1e-2) learned more
+    # with it; the reference variant of navigation scales the action by 0.1 before the velocity clip, so a
+    # unit-std policy is not bang-bang
+    "pointmass": dict(policy_ent_coeff=1e-1),
+    "navigation": dict(env_variant="reference", pr_lr=1e-3, policy_ent_coeff=1e-2),
+    "mt5": dict(),
+}
+
+
 def preset_names() -> tuple[str, ...]:
     paper = tuple(f"{env}/{algo}" for env in _TABLES for algo in ALGOS)
-    return paper + tuple(f"{name}/{GPU_SUFFIX}" for name in paper)
+    return paper + tuple(f"{name}/{suffix}" for suffix in (GPU_SUFFIX, TUNED_SUFFIX) for name in paper)
 
 
 def preset(name: str) -> Config:
@@ -348,16 +375,21 @@ def preset(name: str) -> Config:
     A single Meta-World task (`push/te-ppo`, `push-wall/ate-ppo`, ...) takes the MT5 row with its own env name.
     `/gpu` (`mt5/ate-ppo/gpu`): the same row with rollouts_per_iteration = GPU_ROLLOUTS_PER_ITERATION[table]
     and n_epochs divided by it: the paper's total env steps and per-update batch, fewer, wider rollouts.
+    `/tuned` (`navigation/te-ppo/tuned`): ATE-PPO's row for either algorithm, with the tuned protocol's
+    departures (`_TUNED`).
     """
     env, _, rest = name.partition("/")
     algo, _, variant = rest.partition("/")
     table_name = _table_name(env)
-    if table_name is None or algo not in ALGOS or variant not in ("", GPU_SUFFIX):
+    if table_name is None or algo not in ALGOS or variant not in ("", GPU_SUFFIX, TUNED_SUFFIX):
         raise ConfigError(
-            f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>[/gpu])"
+            f"unknown preset {name!r}: expected one of {', '.join(preset_names())} (or <meta-world task>/<algo>[/gpu|/tuned])"
         )
     table = _TABLES[table_name]
-    values = {**table["common"], **table[algo]}
+    row = "ate-ppo" if variant == TUNED_SUFFIX else algo
+    values = {**table["common"], **table[row]}
+    if variant == TUNED_SUFFIX:
+        values.update(_TUNED["common"], **_TUNED[table_name])
     # the adversary's alpha' defaults to the encoder entropy coefficient, as in the reference
     values.setdefault("ad_mi_coeff", values["enc_ent_coeff"])
     if variant == GPU_SUFFIX:

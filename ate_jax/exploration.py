@@ -1,6 +1,7 @@
 """Exploration measures of a task-major batch on a planar env (`envs.base.PlanarGoals`).
 
-Per task: how close the episodes came to their own goal, and how much of the arena they covered.
+Per task: how close the episodes came to their own goal, and how much of the arena they covered, in this
+batch and since training began (the cells visited so far are kept in the train state).
 First discovery (the first iteration with a success) is read from the logged per-task success.
 """
 
@@ -37,6 +38,27 @@ def visited_cells(env: PlanarGoals, obs: jax.Array, valid: jax.Array) -> jax.Arr
     return hits[:, :-1]
 
 
+def n_cells(env) -> int:
+    """Coverage cells of the arena on a planar env; on any other one placeholder cell, never visited (a
+    checkpoint holds no empty arrays)."""
+    return n_cells_per_side(env) ** 2 if isinstance(env, PlanarGoals) else 1
+
+
+def task_cells(env, obs: jax.Array, valid: jax.Array, n_tasks: int) -> jax.Array:
+    """[E, T, O], [E, T] (task-major) -> [K, n_cells(env)] bool: the cells any episode of each task visited."""
+    if not isinstance(env, PlanarGoals):
+        return jnp.zeros((n_tasks, 1), bool)
+    return visited_cells(env, obs, valid).reshape(n_tasks, -1, n_cells(env)).any(axis=1)
+
+
+def with_cumulative_coverage(env, metrics: dict[str, jax.Array], visited: jax.Array) -> dict[str, jax.Array]:
+    """The batch's exploration metrics plus `coverage_so_far` [K]: the fraction of the arena each task's
+    episodes have visited since training began (`visited`: TrainState.visited). Unchanged off planar envs."""
+    if not isinstance(env, PlanarGoals):
+        return metrics
+    return {**metrics, "coverage_so_far": visited.mean(axis=-1)}
+
+
 def exploration_metrics(
     env, obs: jax.Array, valid: jax.Array, task_id: jax.Array, n_tasks: int
 ) -> dict[str, jax.Array]:
@@ -46,5 +68,5 @@ def exploration_metrics(
         return {}
     per_task = lambda x: x.reshape((n_tasks, -1) + x.shape[1:])
     closest = per_task(closest_goal_distance(env, obs, valid, task_id)).mean(axis=1)
-    coverage = per_task(visited_cells(env, obs, valid)).any(axis=1).mean(axis=-1)
+    coverage = task_cells(env, obs, valid, n_tasks).mean(axis=-1)
     return {"closest_goal_distance": closest, "coverage": coverage}

@@ -41,7 +41,7 @@ from ate_jax.runner import (
 from ate_jax.stopping import StopControl
 from ate_jax.train import TRACED_FIELDS, Trainer, TrainState, hyper_from_config, make_trainer
 
-PROTOCOLS = ("paper", "matched", "gpu")
+PROTOCOLS = ("paper", "matched", "gpu", "tuned")
 
 # What the paper printed (REFERENCE.md "Headline figures"): (mean, std) or a value.
 PAPER = {
@@ -101,11 +101,12 @@ class Group:
 def base_config(env: str, algo: str, protocol: str) -> cfg.Config:
     """`paper`: each algorithm's own preset; `matched`: ATE-PPO's preset for both (REFERENCE.md's confound);
     `gpu`: each algorithm's GPU preset (`<env>/<algo>/gpu`: the paper's total env steps and per-update
-    batch, rollouts_per_iteration paper batches collected per rollout)."""
+    batch, rollouts_per_iteration paper batches collected per rollout); `tuned`: the `<env>/<algo>/tuned`
+    presets (ATE-PPO's row for both, with the tuned protocol's departures)."""
     if protocol not in PROTOCOLS:
         raise cfg.ConfigError(f"protocol {protocol!r}: expected one of {', '.join(PROTOCOLS)}")
     source = "ate-ppo" if protocol == "matched" else algo
-    suffix = f"/{cfg.GPU_SUFFIX}" if protocol == "gpu" else ""
+    suffix = {"gpu": f"/{cfg.GPU_SUFFIX}", "tuned": f"/{cfg.TUNED_SUFFIX}"}.get(protocol, "")
     if not cfg.has_preset(env):
         return cfg.Config(env=env, algo=algo)
     return cfg.preset(f"{env}/{source}{suffix}").replace(algo=algo)

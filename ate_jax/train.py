@@ -88,6 +88,9 @@ class TrainState:
     key: jax.Array
     iteration: jax.Array  # [] int32 iterations done
     env_steps: jax.Array  # [] int32 env steps simulated (episode slots x length)
+    # [K, cells] bool: the arena cells each task's episodes have visited so far (ate_jax.exploration; [K, 1]
+    # and never set off planar envs). Absent from checkpoints written before it: restored as none visited.
+    visited: jax.Array
 
 
 @struct.dataclass
@@ -311,6 +314,7 @@ class Trainer:
             key=key,
             iteration=jnp.zeros((), jnp.int32),
             env_steps=jnp.zeros((), jnp.int32),
+            visited=jnp.zeros((self.derived.n_tasks, exploration.n_cells(self.base_env)), bool),
         )
 
     def policy_logp(self, encoder: dict, policy: dict, obs, actions, task_id, latent_noise) -> jax.Array:
@@ -509,7 +513,11 @@ class Trainer:
             metrics = combine_slice_metrics(metrics).replace(
                 train_return=train_return, train_success=train_success, exploration=explored
             )
-        return new_state.replace(key=key, iteration=state.iteration + 1), metrics
+        visited = state.visited | exploration.task_cells(self.base_env, batch.obs, batch.valid, self.derived.n_tasks)
+        metrics = metrics.replace(
+            exploration=exploration.with_cumulative_coverage(self.base_env, metrics.exploration, visited)
+        )
+        return new_state.replace(key=key, iteration=state.iteration + 1, visited=visited), metrics
 
     def update_on_batch(
         self,

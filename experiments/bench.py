@@ -153,15 +153,36 @@ def trace_folder(root: str, name: str, n_envs: int) -> Path:
     return Path(root) / (re.sub(r"[^A-Za-z0-9_.-]+", "_", name) + f"-{n_envs}")
 
 
+def parse_variants(items: list[str]) -> dict[str, str]:
+    """`LABEL=FLAGS` items (`--xla-variant`) -> {label: XLA flags}; ValueError naming a bad one."""
+    variants = {}
+    for item in items:
+        label, sep, flags = item.partition("=")
+        if not sep or not label.strip() or not flags.strip().startswith("--"):
+            raise ValueError(f"--xla-variant {item!r}: expected LABEL=--xla_flag=value[ --xla_flag=value ...]")
+        if label.strip() in variants:
+            raise ValueError(f"--xla-variant: label {label.strip()!r} given twice")
+        variants[label.strip()] = flags.strip()
+    return variants
+
+
 def env_throughputs_parallel(
-    jobs_list: list[tuple[str, int, bool]], steps: int, jobs: int, trace: str | None = None
+    jobs_list: list[tuple[str, int, bool]],
+    steps: int,
+    jobs: int,
+    trace: str | None = None,
+    variants: dict[str, str] | None = None,
 ) -> list[dict]:
-    """env_throughput of each (name, n_envs, profile) in its own process, `jobs` compiling at once."""
+    """env_throughput of each (name, n_envs, profile) in its own process, `jobs` compiling at once. A name
+    `SPEC#LABEL` runs with its process's XLA_FLAGS extended by `variants[LABEL]`, its row labelled `variant`."""
     lock = os.path.join(tempfile.mkdtemp(prefix="bench-"), "device.lock")
     child_env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
 
     def one(job):
-        name, n, profile = job
+        spec, n, profile = job
+        name, _, label = spec.partition("#")
+        flags = (variants or {}).get(label, "")
+        env = {**child_env, "XLA_FLAGS": f"{child_env.get('XLA_FLAGS', '')} {flags}".strip()}
         cmd = (
             [
                 sys.executable,
@@ -175,9 +196,9 @@ def env_throughputs_parallel(
                 lock,
             ]
             + ["--profile"] * profile
-            + (["--trace", trace] if trace else [])
+            + (["--trace", str(Path(trace) / label) if label else trace] if trace else [])
         )
-        done = subprocess.run(cmd, capture_output=True, text=True, env=child_env)
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if done.returncode != 0:
             last = [line for line in done.stderr.strip().splitlines() if line.strip("* ")][-1:]
             why = (
@@ -186,6 +207,8 @@ def env_throughputs_parallel(
             row = {"env": name, "n_envs": n, "steps": steps, "error": why}
         else:
             row = json.loads(done.stdout.strip().splitlines()[-1])
+        if label:
+            row.update(variant=label, xla_flags=flags)
         print(json.dumps(row), flush=True)
         return row
 
@@ -448,6 +471,11 @@ def machine_line(info: dict) -> str:
     return f"Machine: {info['device']} ({info['backend']}), {info['cpu_cores']} CPU cores, jax {info['jax']}{flags}."
 
 
+def row_name(row: dict) -> str:
+    """The env, with its `--xla-variant` label where it ran under one: `mt5 [streams]`."""
+    return f"{row['env']} [{row['variant']}]" if row.get("variant") else row["env"]
+
+
 def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> list[str]:
     lines = [
         "## Env throughput (suite envs)",
@@ -467,7 +495,7 @@ def envs_section(info: dict, command: str, rows: list[dict], native: dict) -> li
             else "- | -"
         )
         ours = f"{r['steps_per_s']:,.0f} | {r['compile_s']:.0f}" if ok else f"failed: {r['error'][0]} | -"
-        lines.append(f"| {r['env']} | {r['n_envs']} | {ours} | {native_cells} | {ratios} |")
+        lines.append(f"| {row_name(r)} | {r['n_envs']} | {ours} | {native_cells} | {ratios} |")
     return lines + profile_table([r for r in rows if "profile" in r]) + trace_table([r for r in rows if "trace" in r])
 
 
@@ -512,12 +540,12 @@ def trace_table(rows: list[dict]) -> list[str]:
         t = r["trace"]
         if not t.get("device_events"):
             lines.append(
-                f"| {r['env']} | {r['n_envs']} | {t['wall_ms_per_step']:.2f} | no device events | | | | | | | |"
+                f"| {row_name(r)} | {r['n_envs']} | {t['wall_ms_per_step']:.2f} | no device events | | | | | | | |"
             )
             continue
         top, top_ms = next(iter(t["top_kernels_ms_per_step"].items()))
         lines.append(
-            f"| {r['env']} | {r['n_envs']} | {t['wall_ms_per_step']:.2f} | {t['kernels_per_step']:,.0f} | {t['kernel_us_median']:.1f} | "
+            f"| {row_name(r)} | {r['n_envs']} | {t['wall_ms_per_step']:.2f} | {t['kernels_per_step']:,.0f} | {t['kernel_us_median']:.1f} | "
             f"{t['busy_ms_per_step']:.2f} | {t['span_ms_per_step']:.2f} | {t['busy_fraction']:.0%} | {t['gap_us_median']:.1f} | "
             f"{t['gap_ms_per_step']:.2f} | {top[:40]} {top_ms:.2f} ms |"
         )
@@ -669,6 +697,14 @@ def main(argv=None) -> int:
         metavar="DIR",
         help="envs suite: also run each benchmark once under jax's profiler, its trace in DIR/<env>-<envs>/ and its summary in the row (experiments.device_trace)",
     )
+    p.add_argument(
+        "--xla-variant",
+        dest="xla_variants",
+        action="append",
+        default=[],
+        metavar="LABEL=FLAGS",
+        help="envs suite: a named set of XLA flags (repeatable); an --envs item SPEC#LABEL runs with them added, in a process of its own, its row named `SPEC [LABEL]` (e.g. --xla-variant cb=--xla_gpu_enable_command_buffer=WHILE --envs push,push#cb)",
+    )
     p.add_argument("--no-peer", action="store_true", help="train suite: skip the Brax PPO peer row")
     p.add_argument("--no-shard", action="store_true", help="train suite: keep all members on the first device")
     p.add_argument(
@@ -707,12 +743,16 @@ def main(argv=None) -> int:
     do_envs, do_train = args.suite in ("envs", "all"), args.suite in ("train", "all")
 
     # every check before anything compiles
-    names, sizes = [], []
+    names, sizes, variants = [], [], {}
     if do_envs:
         names = _names(args.envs)
         try:
+            variants = parse_variants(args.xla_variants)
             for n in names:
-                env_spec(n)
+                spec, _, label = n.partition("#")
+                env_spec(spec)
+                if label and label not in variants:
+                    raise ValueError(f"--envs {n}: no --xla-variant named {label!r}")
             sizes = [int(b) for b in args.batch_sizes.split(",")]
         except ValueError as e:
             p.error(str(e) if names else "--envs: give at least one env")
@@ -769,8 +809,8 @@ def main(argv=None) -> int:
 
     if do_envs:
         grid = [(name, n, args.profile and n == max(sizes)) for name in names for n in sizes]
-        if args.jobs > 1:
-            rows = env_throughputs_parallel(grid, args.steps, args.jobs, args.trace)
+        if args.jobs > 1 or any("#" in n for n in names):  # a variant's flags need a process of its own
+            rows = env_throughputs_parallel(grid, args.steps, args.jobs, args.trace, variants)
         else:
             rows = []
             for name, n, profile in grid:
@@ -779,7 +819,7 @@ def main(argv=None) -> int:
         result.update(envs=rows, native={})
         sections.append(envs_section(info, command, rows, {}))
         write()  # the MJX rows are kept if the native runs are cut short
-        native_names = [n for n in names if n in catalog.TASKS]
+        native_names = sorted({n for n in names if n in catalog.TASKS})
         native = (
             native_throughputs(native_names, args.native_steps, os.cpu_count() or 1)
             if args.native_steps and native_names

@@ -50,6 +50,7 @@ DIAGNOSTICS = (
     ("kl", "protagonist KL"),
     ("inference_loglik", "inference log-likelihood"),
     ("exploration/coverage/mean", "arena cells visited per iteration"),  # planar envs only
+    ("exploration/coverage_so_far/mean", "arena cells visited so far"),
     ("exploration/closest_goal_distance/mean", "closest approach to the goal"),
 )
 
@@ -245,17 +246,18 @@ def markdown(
     lines += ["", f"Log-rank test of the times to first success: {stats.verdict(found['logrank_p'])}."]
     lines += [
         "",
-        "## Diagnostics (mean over seeds, first and last logged iteration)",
+        "## Diagnostics (mean over seeds, first and last logged iteration; Welch over the seeds' last values)",
         "",
-        "| quantity | TE-PPO | ATE-PPO |",
-        "|---|---|---|",
+        "| quantity | TE-PPO | ATE-PPO | Welch (last) |",
+        "|---|---|---|---|",
     ]
     for key, label in DIAGNOSTICS:
         if all(key in diag[a] for a in ALGOS):
+            last = [diag[a][key]["last_per_seed"] for a in ALGOS]
             lines.append(
                 f"| {label} | "
                 + " | ".join(f"{diag[a][key]['first']:.3g} -> {diag[a][key]['last']:.3g}" for a in ALGOS)
-                + " |"
+                + f" | {stats.verdict(stats.welch_p(*last))} |"
             )
     lines += ["", "![success per task](task_curves.png)", "![diagnostics](diagnostics.png)", ""]
     return "\n".join(lines)
@@ -345,6 +347,7 @@ def diagnostics_summary(logs: dict[str, list[dict[str, np.ndarray]]]) -> dict:
             key: {
                 "first": float(np.mean([m[key][0] for m in runs])),
                 "last": float(np.mean([m[key][-1] for m in runs])),
+                "last_per_seed": [float(m[key][-1]) for m in runs],
             }
             for key, _ in DIAGNOSTICS
             if all(key in m for m in runs)

@@ -76,6 +76,9 @@ def summarize(events: list[dict], steps: int) -> dict:
         "span_ms_per_step": span / 1e3 / steps,
         "busy_ms_per_step": busy / 1e3 / steps,
         "busy_fraction": busy / span if span else 0.0,
+        # kernels on several streams at once: the summed kernel time exceeds the time the device was busy
+        "streams": len({(e["pid"], e["tid"]) for e in kernels}),
+        "overlap": float((ends - starts).sum()) / busy if busy else 0.0,
         "gap_us_median": float(np.median(gaps)) if gaps.size else 0.0,
         "gap_ms_per_step": float(gaps.sum()) / 1e3 / steps,
         "gaps_by_length_us": {

@@ -1,7 +1,7 @@
 """The paper's experiments in one command: seeds x algorithms (x hyperparameter values), vmapped.
 
     python -m experiments.sweep --env pointmass [--algos te-ppo,ate-ppo] [--seeds 5]
-        [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched|gpu]
+        [--total-steps N] [--set field=v1,v2,...] [--protocol paper|matched|gpu|tuned]
         [--reference-mode] [--env-option key=value] [--out results/<name>] [--overwrite] [--no-analysis]
         [--max-minutes M] [--fuse-algos] [--native-eval [--native-episodes 50] [--workers N]]
     python -m experiments.sweep --resume results/<name> [--max-minutes M] [--fuse-algos] [--until-now] [--native-eval ...]
@@ -87,7 +87,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--protocol",
         default="paper",
         choices=PROTOCOLS,
-        help="paper: each algorithm's preset; matched: ATE-PPO's hyperparameters for both; gpu: the <env>/<algo>/gpu presets (README 'GPU presets')",
+        help="paper: each algorithm's preset; matched: ATE-PPO's hyperparameters for both; gpu: the <env>/<algo>/gpu presets (README 'GPU presets'); tuned: the <env>/<algo>/tuned presets (docs/algorithms.md 'The tuned protocol')",
     )
     p.add_argument("--reference-mode", action="store_true", help="the authors' code variants")
     p.add_argument(

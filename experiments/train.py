@@ -51,6 +51,7 @@ RUN_FLAGS = (
     "env_options",
     "reference_mode",
     "gpu",
+    "tuned",
 )  # fixed by a resumed run
 
 
@@ -74,6 +75,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--gpu",
         action="store_true",
         help="the <env>/<algo>/gpu preset: rollouts_per_iteration paper batches per rollout, n_epochs / rollouts_per_iteration (same total env steps, same per-update batch; README 'GPU presets')",
+    )
+    p.add_argument(
+        "--tuned",
+        action="store_true",
+        help="the <env>/<algo>/tuned preset: ATE-PPO's paper row for either algorithm with the tuned protocol's departures (docs/algorithms.md 'The tuned protocol')",
     )
     p.add_argument("--out", default=None, help="run folder (default runs/<env>-<algo>-s<seed>-<time>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing non-empty --out folder")
@@ -155,8 +161,11 @@ def build_config(args: argparse.Namespace) -> cfg.Config:
     registry.check_env_name(args.env)
     if args.algo not in cfg.ALGOS:
         raise UsageError(f"unknown algo {args.algo!r}: expected one of {', '.join(cfg.ALGOS)}")
+    if args.gpu and args.tuned:
+        raise UsageError("--gpu and --tuned: pick one preset variant")
+    variant = "/gpu" if args.gpu else "/tuned" if args.tuned else ""
     config = (
-        cfg.preset(f"{args.env}/{args.algo}" + ("/gpu" if args.gpu else ""))
+        cfg.preset(f"{args.env}/{args.algo}{variant}")
         if cfg.has_preset(args.env)
         else cfg.Config(env=args.env, algo=args.algo)
     )
@@ -278,6 +287,9 @@ def main(argv=None) -> int:
             },
             indent=1,
         )
+    )
+    print(
+        f"learning curve: {out / 'learning_curve.png'}; metrics: {out / 'metrics.csv'}; summary: {out / 'summary.json'}"
     )
     if summary["status"] == "failed":
         print(

@@ -8,7 +8,7 @@ import pytest
 
 from ate_jax import config as cfg
 from ate_jax.networks import make_networks
-from ate_jax.train import make_train
+from ate_jax.train import make_train, make_trainer
 from envs import make
 
 TINY = dict(batch_size=800, n_epochs=2, opt_epochs=2, log_every=2, pr_batch_size=4, ad_batch_size=4, inf_batch_size=4)
@@ -53,6 +53,8 @@ def test_inference_std_modes(mode, lo, hi):
 def test_reference_mode_and_paper_presets_take_the_tanh_inference_std():
     assert cfg.resolve(cfg.Config(reference_mode=True)).inference_std == "tanh"
     assert cfg.Config().inference_std == "learned"
+    for name in cfg.preset_names():
+        assert cfg.preset(name).inference_std == "tanh", name
 
 
 def test_exploration_measures_of_a_known_batch():
@@ -82,3 +84,51 @@ def test_training_logs_exploration_per_task():
     for task in make("pointmass").tasks.names:
         assert 0 < rows[-1][f"exploration/coverage/{task}"] <= 1
         assert 0 <= rows[-1][f"exploration/closest_goal_distance/{task}"] <= 3.0 + 1e-6  # never farther than the start
+        so_far = [r[f"exploration/coverage_so_far/{task}"] for r in rows]
+        assert so_far == sorted(so_far)  # never shrinks
+        assert all(r[f"exploration/coverage/{task}"] <= s + 1e-7 for r, s in zip(rows, so_far))
+    assert so_far[-1] > rows[0][f"exploration/coverage/{task}"]  # later batches add cells
+
+
+def test_cells_visited_so_far_are_the_union_of_the_batches():
+    from ate_jax import exploration
+    from envs.point_mass import PointMass
+
+    env = PointMass()
+    right = np.stack([np.linspace(0, 1.0, 10), np.zeros(10), np.zeros(10)], axis=-1)[None].astype(np.float32)
+    left = right * np.array([-1.0, 1.0, 1.0], np.float32)
+    valid = np.ones((1, 10), np.float32)
+    a, b = (exploration.task_cells(env, o, valid, 1) for o in (right, left))
+    both = exploration.with_cumulative_coverage(env, {}, a | b)["coverage_so_far"]
+    np.testing.assert_allclose(both, (a.sum() + b.sum() - 1) / a.shape[-1])  # the origin's cell counted once
+    assert exploration.task_cells(object(), right, valid, 1).shape == (1, 1) == (1, exploration.n_cells(object()))
+    assert exploration.with_cumulative_coverage(object(), {"x": 1}, np.ones((1, 1), bool)) == {"x": 1}
+
+
+def test_a_checkpoint_from_before_the_visited_cells_restores_with_none_visited(tmp_path):
+    from ate_jax import checkpoint
+
+    config = cfg.preset("pointmass/ate-ppo").replace(**TINY)
+    trainer = make_trainer(config, make("pointmass"))
+    state = trainer.init(jax.random.PRNGKey(0))
+    state = state.replace(visited=state.visited.at[0, 3].set(True))
+    checkpoint.save(tmp_path / "ck", 1, state.replace(visited=None), {"env": "pointmass"}, [{"iteration": 1}])
+    restored, _ = checkpoint.restore(tmp_path / "ck", state, {"env": "pointmass"})
+    assert not np.asarray(restored.visited).any() and restored.visited.shape == state.visited.shape
+    for a, b in zip(jax.tree.leaves(restored.params), jax.tree.leaves(state.params)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_tuned_presets_give_both_algorithms_ate_ppos_row_with_the_named_departures():
+    from ate_jax import sweep
+
+    departures = {"policy_latent", "protagonist_old_policy", "env_variant", "pr_lr", "policy_ent_coeff"}
+    for env in ("pointmass", "navigation", "mt5", "push-wall"):
+        te, ate = (cfg.preset(f"{env}/{algo}/tuned") for algo in cfg.ALGOS)
+        assert te.replace(algo="ate-ppo") == ate  # one row for both
+        paper = cfg.to_dict(cfg.preset(f"{env}/ate-ppo"))
+        assert {k for k, v in cfg.to_dict(ate).items() if paper[k] != v} <= departures
+        assert (ate.policy_latent, ate.protagonist_old_policy) == ("reparameterized", "rollout")
+        assert sweep.base_config(env, "te-ppo", "tuned") == te
+    assert cfg.preset("navigation/te-ppo/tuned").env_variant == "reference"
+    assert cfg.preset("pointmass/te-ppo/tuned").env_variant == "paper"  # the sparse reward stays the default

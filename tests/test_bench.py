@@ -97,9 +97,21 @@ def test_envs_suite_keeps_its_table_and_json(tmp_path):
     assert lines[7].startswith("| pointmass | 8 | ")
 
 
+def test_an_xla_variant_runs_in_its_own_process_with_its_flags(tmp_path):
+    out = tmp_path / "V.md"
+    argv = ["--envs", "pointmass,pointmass#dump", "--xla-variant", f"dump=--xla_dump_to={tmp_path / 'hlo'}"]
+    assert bench.main(argv + ["--batch-sizes", "8", "--steps", "5", "--native-steps", "0", "--out", str(out)]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())["envs"]
+    assert [r.get("variant") for r in rows] == [None, "dump"] and all(r["steps_per_s"] > 0 for r in rows)
+    assert any((tmp_path / "hlo").iterdir())  # the variant's process compiled under its flags
+    assert "| pointmass [dump] | 8 | " in out.read_text()
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
+        (["--suite", "envs", "--envs", "pointmass#cb"], "--envs pointmass#cb: no --xla-variant named 'cb'"),
+        (["--suite", "envs", "--xla-variant", "cb"], "--xla-variant 'cb': expected LABEL=--xla_flag=value"),
         (["--train-presets", "pointmass/nope"], "unknown preset 'pointmass/nope'"),
         (["--train-presets", "mt5/te-ppo/bogus"], "unknown preset 'mt5/te-ppo/bogus'"),
         (["--train-iterations", "0"], "--train-iterations must be >= 1, got 0"),

@@ -38,6 +38,7 @@ def test_only_the_device_streams_count_and_overlaps_are_busy_once():
     assert s["gaps_by_length_us"] == {"0-5": 0, "5-20": 1, "20-100": 0, "100-inf": 1}
     assert s["gap_ms_per_step"] == pytest.approx(105.0 / 1e3 / 2)
     assert next(iter(s["top_kernels_ms_per_step"])) == "solver"
+    assert s["streams"] == 2 and s["overlap"] == pytest.approx(50.0 / 45.0)  # 5 us of the copy ran beside a kernel
 
 
 def test_a_trace_without_a_device_says_so():

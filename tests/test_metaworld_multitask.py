@@ -14,13 +14,17 @@ from envs.wrappers import compose
 pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
 
 SHORT = 20  # steps per episode: enough to exercise everything, cheap on CPU
+# MJX's own Cholesky (LAPACK) compiles in about 0.6x the time of the CPU default's unrolled one; these tests compare
+# two batchings of the same physics, and tests/test_solver_loop.py checks the two Cholesky kinds replay alike
+FAST = dict(cholesky="lapack")
 
 
 @pytest.fixture(scope="module")
 def two_scenes():
     # two push scenes with different variation tables stand in for two tasks
     return MultiSceneTasks(
-        (make_task("push"), make_task("push", n_variations=3, variation_seed=1)), max_episode_steps=SHORT
+        (make_task("push", **FAST), make_task("push", n_variations=3, variation_seed=1, **FAST)),
+        max_episode_steps=SHORT,
     )
 
 
@@ -69,21 +73,25 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
     assert union_plan([DrawerOpen().plan, DrawerClose().plan]) == DrawerClose().plan
     with pytest.raises(ValueError, match="differ in xml"):
         union_plan([DrawerOpen().plan, Push().plan])
-    batch = compose(make_mt5(physics_batches="scene"), 2)
-    assert len(batch.scenes) == 3
+    batch = compose(make_mt5(physics_batches="scene", **FAST), 2)
+    assert len(batch.scenes) == 3 and batch.part_sizes() == (2, 4, 4)
+    drawers = batch.parts[2]  # traced alone: the other scenes' steps would only cost tracing time
 
     def reset_and_step(key):
-        state = batch.step(batch.reset(key), jnp.zeros((batch.n_envs, 4)))
-        return state.obs, state.reward, state.parts[2].metrics
+        state = drawers.step(drawers.reset(key), jnp.zeros((drawers.n_envs, 4)))
+        return state.obs, state.reward, state.metrics
 
     obs, reward, drawer_metrics = jax.eval_shape(reset_and_step, jax.random.PRNGKey(0))
-    assert obs.shape == (10, 39) and reward.shape == (10,)
+    assert obs.shape == (4, 39) and reward.shape == (4,)
     assert [type(m).__name__ for m in drawer_metrics] == ["DrawerOpenMetrics", "DrawerCloseMetrics"]
 
 
 def test_shared_physics_batch_equals_one_batch_per_task():
     """window-open and window-close on one physics batch (SharedModelScenes) give what their own batches give."""
-    scenes = (make_task("window-open", n_variations=2), make_task("window-close", n_variations=3, variation_seed=1))
+    scenes = (
+        make_task("window-open", n_variations=2, **FAST),
+        make_task("window-close", n_variations=3, variation_seed=1, **FAST),
+    )
     shared = compose(MultiSceneTasks(scenes, max_episode_steps=3), 2)
     apart = compose(MultiSceneTasks(scenes, max_episode_steps=3, physics_batches="task"), 2)
     assert len(shared.scenes) == 1 and len(apart.scenes) == 2

@@ -18,6 +18,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.experimental.compute_on import compute_on
 
 from envs.base import Env, EnvState, TaskSet
 from envs.metaworld.catalog import (
@@ -68,6 +69,9 @@ class SceneBatch(TaskMajor):
     tasks: TaskSet
     episodes_per_task: int
     max_episode_steps: int
+    # each physics batch's step on a CUDA stream of its own (`gpu_stream:<b+1>`), so that XLA may run the
+    # scenes' small kernels side by side; takes effect only with --xla_gpu_experimental_stream_annotation=true
+    scene_streams: bool = False
 
     @property
     def parts(self) -> tuple["SceneBatchPart", ...]:
@@ -94,12 +98,14 @@ class SceneBatch(TaskMajor):
         return SceneBatchState(tuple(self.reset_part(key, b) for b in range(len(self.scenes))))
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        return SceneBatchState(
-            tuple(
-                part.step(p, action[part.span[0] : part.span[0] + part.n_envs])
-                for part, p in zip(self.parts, state.parts)
-            )
-        )
+        def one(part: SceneBatchPart, p: EnvState) -> EnvState:
+            a = action[part.span[0] : part.span[0] + part.n_envs]
+            if not self.scene_streams:
+                return part.step(p, a)
+            with compute_on(f"gpu_stream:{part.index + 1}"):
+                return jax.jit(part.step)(p, a)
+
+        return SceneBatchState(tuple(one(part, p) for part, p in zip(self.parts, state.parts)))
 
 
 @dataclass(frozen=True)
@@ -180,6 +186,7 @@ class MultiSceneTasks:
     action_size: int = 4
     action_bound: ClassVar[float] = 1.0
     physics_batches: str = "plan"  # which consecutive tasks share a physics batch (PHYSICS_BATCHES)
+    scene_streams: bool = False  # SceneBatch.scene_streams
 
     def __post_init__(self):
         physics_batches(self.scenes, self.physics_batches)  # a bad mode fails here, before anything is traced
@@ -196,4 +203,12 @@ class MultiSceneTasks:
             env: Env = EpisodeLimit(scene, self.max_episode_steps)
             wrapped.append(AutoReset(env) if auto_reset else env)
         n_variations = tuple(s.n_variations for s in self.scenes)
-        return SceneBatch(tuple(wrapped), members, n_variations, self.tasks, episodes_per_task, self.max_episode_steps)
+        return SceneBatch(
+            tuple(wrapped),
+            members,
+            n_variations,
+            self.tasks,
+            episodes_per_task,
+            self.max_episode_steps,
+            self.scene_streams,
+        )
