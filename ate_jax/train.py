@@ -513,11 +513,14 @@ class Trainer:
             metrics = combine_slice_metrics(metrics).replace(
                 train_return=train_return, train_success=train_success, exploration=explored
             )
-        visited = state.visited | exploration.task_cells(self.base_env, batch.obs, batch.valid, self.derived.n_tasks)
-        metrics = metrics.replace(
-            exploration=exploration.with_cumulative_coverage(self.base_env, metrics.exploration, visited)
-        )
+        visited, metrics = self.explored_so_far(state, batch, metrics)
         return new_state.replace(key=key, iteration=state.iteration + 1, visited=visited), metrics
+
+    def explored_so_far(self, state: TrainState, batch: Batch, metrics: Metrics) -> tuple[jax.Array, Metrics]:
+        """The cells visited so far once this rollout is added, and the metrics with their coverage."""
+        visited = state.visited | exploration.task_cells(self.base_env, batch.obs, batch.valid, self.derived.n_tasks)
+        explored = exploration.with_cumulative_coverage(self.base_env, metrics.exploration, visited)
+        return visited, metrics.replace(exploration=explored)
 
     def update_on_batch(
         self,

@@ -244,6 +244,7 @@ def markdown(
             else f"| {algo} | 0 of {len(f['found'])} | - |"
         )
     lines += ["", f"Log-rank test of the times to first success: {stats.verdict(found['logrank_p'])}."]
+    lines += ["", "![share of (seed, task) pairs not yet solved](discovery.png)"]
     lines += [
         "",
         "## Diagnostics (mean over seeds, first and last logged iteration; Welch over the seeds' last values)",
@@ -306,6 +307,33 @@ def plot(logs: dict[str, list[dict[str, np.ndarray]]], tasks: list[str], sweep: 
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(sweep / "diagnostics.png", dpi=100)
+    plt.close(fig)
+
+
+def undiscovered(env_steps: list[float], found: list[bool], grid: np.ndarray) -> np.ndarray:
+    """The share of (seed, task) pairs with no training success yet at each env-step count of `grid`."""
+    first = np.where(found, env_steps, np.inf)
+    return (first[None, :] > grid[:, None]).mean(axis=1)
+
+
+def plot_discovery(found: dict, sweep: Path) -> None:
+    """discovery.png: per algorithm, the share of (seed, task) pairs not yet solved against env steps (the
+    first-discovery survival curve; pairs never solved stay in it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    end = max(max(found[a]["env_steps"]) for a in ALGOS)
+    grid = np.linspace(0.0, end, 200)
+    fig, ax = plt.subplots(figsize=(4.5, 3.4))
+    for algo in ALGOS:
+        ax.step(grid, undiscovered(found[algo]["env_steps"], found[algo]["found"], grid), where="post", label=algo)
+    ax.set(xlabel="env steps", ylabel="(seed, task) pairs not yet solved", ylim=(-0.02, 1.02))
+    ax.set_title(f"first success (log-rank {stats.verdict(found['logrank_p'])})", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(sweep / "discovery.png", dpi=100)
     plt.close(fig)
 
 
@@ -611,6 +639,7 @@ def main(argv=None) -> int:
     everything = {algo: {run.name: e for run, e in zip(runs_of[algo], evals[algo])} for algo in ALGOS}
     (sweep / "evaluations.json").write_text(relative(json.dumps(everything, indent=1)))
     plot(logs, tasks, sweep)
+    plot_discovery(found, sweep)
     text = markdown(comp, tasks, seeds, episodes, paper, sweep, found, diag, returns)
     (sweep / "comparison.md").write_text(text)
     print(text)

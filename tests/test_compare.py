@@ -78,7 +78,7 @@ def test_sweep_comparison_tables_tests_and_first_discovery(tmp_path):
         and out["first_success"]["ate-ppo"]["fraction_found"] == 0.0
     )
     assert out["first_success"]["logrank_p"] < 1e-3
-    for name in ("comparison.md", "task_curves.png", "diagnostics.png", "evaluations.json"):
+    for name in ("comparison.md", "task_curves.png", "diagnostics.png", "discovery.png", "evaluations.json"):
         assert (tmp_path / name).stat().st_size > 0
 
 
@@ -128,3 +128,11 @@ def test_transfer_table_reads_every_source_and_tests_the_two(tmp_path):
     empty.mkdir()
     with pytest.raises(compare.UsageError, match="^--transfer .*: no <task>-from-<algo>/te-ppo/s<seed>/ folders"):
         compare.transfer(empty)
+
+
+def test_undiscovered_share_falls_at_each_first_success_and_never_solved_pairs_stay():
+    from experiments.compare import undiscovered
+
+    grid = np.array([0.0, 10.0, 20.0, 30.0])
+    got = undiscovered([10.0, 20.0, 30.0], [True, True, False], grid)
+    np.testing.assert_allclose(got, [1.0, 2 / 3, 1 / 3, 1 / 3])

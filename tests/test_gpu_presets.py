@@ -38,8 +38,12 @@ SUM_RTOL = 1e-4
 EXTRA = {"navigation/ate-ppo": dict(batch_size=600, baseline="mlp", protagonist_old_policy="rollout")}
 
 
+# the recording predates the presets' tanh inference std: the runs keep the std they were recorded with
+RECORDED_WITH = dict(inference_std="learned")
+
+
 def _config(name, **changes):
-    return preset(name).replace(**{**TINY, **EXTRA.get(name, {}), **changes})
+    return preset(name).replace(**{**TINY, **RECORDED_WITH, **EXTRA.get(name, {}), **changes})
 
 
 def _run(name, **changes):
@@ -56,7 +60,8 @@ def _single_rollout_train(config, env):
         keys = jax.random.split(state.key, 8)
         batch = rollout(trainer.networks, state.params, trainer.env, keys[1], sharding=trainer.env_sharding)
         new_state, metrics = trainer.update_on_batch(state, batch, keys[2:])
-        return new_state.replace(key=keys[0], iteration=state.iteration + 1), metrics
+        visited, metrics = trainer.explored_so_far(state, batch, metrics)
+        return new_state.replace(key=keys[0], iteration=state.iteration + 1, visited=visited), metrics
 
     return lambda key: jax.lax.scan(iteration, trainer.init(key), None, length=trainer.config.n_epochs)
 
