@@ -143,20 +143,10 @@ def restore(directory: str | os.PathLike, like: Any, expect: dict, step: int | N
     manager = _manager(directory)
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
 
-    def read(target):
-        return manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))).state
-
-    # a state written before TrainState.visited: the rest as saved, no cell visited yet (orbax gives the
-    # missing leaf as None, or refuses the full target, by version)
-    has_visited = getattr(like, "visited", None) is not None
     try:
-        try:
-            state = read(abstract)
-        except Exception:
-            if not has_visited:
-                raise
-            state = read(abstract.replace(visited=None))
-        if has_visited and state.visited is None:
+        state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))).state
+        if getattr(like, "visited", None) is not None and state.visited is None:
+            # written before TrainState.visited (orbax gives the missing leaf as None): no cell visited yet
             state = state.replace(visited=jnp.zeros(like.visited.shape, like.visited.dtype))
     except Exception as e:
         raise CheckpointUnreadable(

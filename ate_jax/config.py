@@ -281,18 +281,10 @@ def parse_value(name: str, text: str) -> Any:
 
 # --- the paper's three hyperparameter tables (appendix), both algorithms.
 # batch_size: the paper's 4096 / 3072 / 25000 rounded to whole episodes of
-# every task (10 per task in each case); n_epochs as printed. The tables do not give the
-# inference network's std: every row takes garage's (inference_std=tanh), which the paper's code ran.
+# every task (10 per task in each case); n_epochs as printed.
 _TABLES: dict[str, dict[str, dict[str, Any]]] = {
     "pointmass": {
-        "common": dict(
-            batch_size=4000,
-            n_epochs=600,
-            policy_ent_coeff=1e-3,
-            enc_ent_coeff=1e-3,
-            inf_ent_coeff=5e-2,
-            inference_std="tanh",
-        ),
+        "common": dict(batch_size=4000, n_epochs=600, policy_ent_coeff=1e-3, enc_ent_coeff=1e-3, inf_ent_coeff=5e-2),
         "te-ppo": dict(latent_length=2, pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
         "ate-ppo": dict(
             latent_length=4, pr_batch_size=64, ad_batch_size=64, inf_batch_size=64, pr_lr=1e-3, ad_lr=1e-4, inf_lr=1e-3
@@ -306,7 +298,6 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
             policy_ent_coeff=1e-3,
             enc_ent_coeff=1e-3,
             inf_ent_coeff=5e-2,
-            inference_std="tanh",
         ),
         "te-ppo": dict(pr_batch_size=32, inf_batch_size=32, pr_lr=1e-4, inf_lr=1e-3),
         "ate-ppo": dict(pr_batch_size=64, ad_batch_size=32, inf_batch_size=64, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
@@ -321,7 +312,6 @@ _TABLES: dict[str, dict[str, dict[str, Any]]] = {
             inf_ent_coeff=5e-2,
             policy_min_std=0.5,
             policy_max_std=1.5,
-            inference_std="tanh",
         ),
         "te-ppo": dict(pr_batch_size=256, inf_batch_size=256, pr_lr=1e-3, inf_lr=1e-3),
         "ate-ppo": dict(pr_batch_size=256, ad_batch_size=256, inf_batch_size=256, pr_lr=5e-4, ad_lr=1e-4, inf_lr=5e-4),
@@ -346,6 +336,9 @@ def _table_name(env: str) -> str | None:
 GPU_ROLLOUTS_PER_ITERATION: dict[str, int] = {"pointmass": 8, "navigation": 8, "mt5": 20}
 GPU_SUFFIX = "gpu"
 
+
+# What the tables do not give and every row takes: garage's inference std, which the paper's code ran.
+_EVERY_TABLE: dict[str, Any] = dict(inference_std="tanh")
 
 # The tuned protocol (`<env>/<algo>/tuned`, `sweep --protocol tuned`): one row for both algorithms, ATE-PPO's
 # paper row (so that the rows' differences do not confound the comparison), with these departures from it, each
@@ -387,7 +380,7 @@ def preset(name: str) -> Config:
         )
     table = _TABLES[table_name]
     row = "ate-ppo" if variant == TUNED_SUFFIX else algo
-    values = {**table["common"], **table[row]}
+    values = {**_EVERY_TABLE, **table["common"], **table[row]}
     if variant == TUNED_SUFFIX:
         values.update(_TUNED["common"], **_TUNED[table_name])
     # the adversary's alpha' defaults to the encoder entropy coefficient, as in the reference
