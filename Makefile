@@ -2,7 +2,7 @@
 #   make train [ENV=pointmass] [ALGO=ate-ppo] [SEED=0] [ARGS="--total-steps 200000 --set pr_lr=3e-4"]
 #   make test        (make test-fast: without the MJX / Meta-World and slow tests, for the inner loop)
 #   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
-#   make paper [PAPER_ENVS=pointmass,navigation]   (add mt5 on a GPU)
+#   make paper [PAPER_ENVS=pointmass,navigation] [PAPER_SEEDS=N]   (add mt5 on a GPU; seeds: each experiment's own)
 #   make transfer [FROM=runs/mt5-gpu]   (its te-ppo/s0 and ate-ppo/s0 -> the four transfer tasks; GPU; the archived
 #                                        MT5 sweep unpacks there: tar xzf runs-archive/mt5-paper.tgz)
 PYTHON ?= python3
@@ -36,7 +36,7 @@ sweep: $(VENV)/.installed
 	$(PY) -m experiments.sweep --env $(ENV) --seeds $(SEEDS) $(ARGS)
 
 paper: $(VENV)/.installed
-	$(PY) -m experiments.paper --envs $(PAPER_ENVS) --seeds $(SEEDS) $(ARGS)
+	$(PY) -m experiments.paper --envs $(PAPER_ENVS) $(if $(PAPER_SEEDS),--seeds $(PAPER_SEEDS)) $(ARGS)
 
 FROM ?= runs/mt5-gpu
 TRANSFER_TASKS ?= push-wall coffee-button push-back faucet-open

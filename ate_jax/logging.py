@@ -44,6 +44,11 @@ def flatten_metrics(metrics: Any, task_names: Iterable[str]) -> list[dict[str, f
     return [{k: float(v[i]) for k, v in columns.items()} for i in range(n)]
 
 
+def _header(path: Path) -> list[str]:
+    with open(path, newline="") as f:
+        return next(csv.reader(f))
+
+
 class CsvSink:
     """metrics.csv, one row per iteration; flushed after each chunk (nothing lost on a crash).
     A no-op on processes other than 0."""
@@ -59,8 +64,10 @@ class CsvSink:
             return
         if self._writer is None:
             new = not self.path.exists() or self.path.stat().st_size == 0
+            # a resumed run keeps the file's columns: a column added since is not written, one dropped is empty
+            fields = list(rows[0]) if new else _header(self.path)
             self._file = open(self.path, "a", newline="")
-            self._writer = csv.DictWriter(self._file, fieldnames=list(rows[0]))
+            self._writer = csv.DictWriter(self._file, fieldnames=fields, extrasaction="ignore")
             if new:
                 self._writer.writeheader()
         self._writer.writerows(rows)

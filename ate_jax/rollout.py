@@ -7,13 +7,15 @@ max_episode_steps steps; steps after an episode's end are masked by `valid`
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from ate_jax.distributed import constrain
 from ate_jax.networks import Networks, Params
-from envs.base import BatchPart
+from envs.base import BatchPart, concatenate_terms
 
 
 @struct.dataclass
@@ -30,6 +32,7 @@ class Batch:
     task_id: jax.Array  # [E] int32
     latent: jax.Array  # [E, D] the episode's latent
     latent_noise: jax.Array  # [E, D] eps with latent = mu + std * eps (0 when not sampled)
+    env_terms: dict  # `<term>/<task>` -> [E] the env's diagnostics averaged over the episode (BatchPart.terms)
 
 
 @struct.dataclass
@@ -40,6 +43,31 @@ class _StepOut:
     terminated: jax.Array
     truncated: jax.Array
     success: jax.Array
+    terms: dict
+
+
+@dataclass(frozen=True)
+class _Members:
+    """The rollout's view of sweep members: params, keys and the Batch carry a leading axis of
+    `count` members, while the env steps all count x E envs as one batch. `count` None: no members axis."""
+
+    count: int | None
+
+    def map(self, f, in_axes=0):
+        """`f` per member."""
+        return f if self.count is None else jax.vmap(f, in_axes=in_axes)
+
+    def flat(self, tree):
+        """[M, E, ..] -> [M * E, ..], the env's view (no -1: MJX has empty leaves)."""
+        if self.count is None:
+            return tree
+        return jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), tree)
+
+    def unflat(self, tree):
+        """[M * E, ..] -> [M, E, ..], the policy's view."""
+        if self.count is None:
+            return tree
+        return jax.tree.map(lambda x: x.reshape((self.count, x.shape[0] // self.count) + x.shape[1:]), tree)
 
 
 def valid_mask(done: jax.Array) -> jax.Array:
@@ -90,22 +118,10 @@ def rollout(
     the numbers are those of `jax.vmap` over members, but the env steps all M x E envs as one batch, so
     the MJX step is traced once and never batched over members (a third less tracing for MT5's parts).
     """
-    per_member = (lambda f, in_axes=0: jax.vmap(f, in_axes=in_axes)) if members else (lambda f, in_axes=0: f)
-    # [M, E, ..] <-> [M * E, ..] between the policy's view (per member) and the env's (one batch); no -1:
-    # MJX has empty leaves
-    flat = (
-        (lambda t: jax.tree.map(lambda x: x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:]), t))
-        if members
-        else (lambda t: t)
-    )
-    m = key.shape[0]  # members, where members
-    unflat = (
-        (lambda t: jax.tree.map(lambda x: x.reshape((m, x.shape[0] // m) + x.shape[1:]), t))
-        if members
-        else (lambda t: t)
-    )
+    axis = _Members(key.shape[0] if members else None)
+    per_member = axis.map
     k_reset, k_latent, k_steps = per_member(lambda k: tuple(jax.random.split(k, 3)))(key)
-    state = constrain(_depending_on(flat(per_member(env.reset)(k_reset)), k_reset), sharding)
+    state = constrain(_depending_on(axis.flat(per_member(env.reset)(k_reset)), k_reset), sharding)
     embedding = per_member(networks.embed, (0, None))(params.encoder, env.task_ids)
     first, total = env.span
 
@@ -119,14 +135,24 @@ def rollout(
         latent = latent_override
 
     def step(state, step_key):
-        obs = unflat(state.obs)
+        obs = axis.unflat(state.obs)
         dist = per_member(networks.act)(params.policy, obs, latent)
         action = dist.mean + dist.std * per_member(normal)(step_key, dist.mean) * jnp.asarray(
             sample_action, dist.mean.dtype
         )
-        next_state = constrain(env.step(state, flat(action)), sharding)
+        next_state = constrain(env.step(state, axis.flat(action)), sharding)
         out = _StepOut(
-            obs, action, *unflat((next_state.reward, next_state.terminated, next_state.truncated, next_state.success))
+            obs,
+            action,
+            *axis.unflat(
+                (
+                    next_state.reward,
+                    next_state.terminated,
+                    next_state.truncated,
+                    next_state.success,
+                    env.terms(next_state),
+                )
+            ),
         )
         return next_state, out
 
@@ -134,6 +160,7 @@ def rollout(
     _, traj = jax.lax.scan(step, state, jnp.swapaxes(keys, 0, 1) if members else keys)
     traj = jax.tree.map(lambda x: jnp.moveaxis(x, 0, 2 if members else 1), traj)  # [T, (M,) E, ..] -> [(M,) E, T, ..]
     valid = valid_mask(traj.terminated | traj.truncated)
+    per_episode = lambda x: (x * valid).sum(axis=-1) / valid.sum(axis=-1)
     batch = Batch(
         obs=traj.obs,
         actions=traj.action,
@@ -145,6 +172,7 @@ def rollout(
         task_id=jnp.broadcast_to(env.task_ids, latent.shape[:-1]),
         latent=latent,
         latent_noise=noise,
+        env_terms={name: per_episode(x) for name, x in traj.terms.items()},
     )
     return constrain(batch, sharding)
 
@@ -152,7 +180,9 @@ def rollout(
 def concatenate(parts: list[Batch] | tuple[Batch, ...], axis: int = 0) -> Batch:
     """The rollouts of a batch's `parts`, in order, as the rollout of the whole batch (episode axis
     `axis`: 1 under a leading members axis)."""
-    return jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=axis), *parts)
+    terms = concatenate_terms([p.env_terms for p in parts], [p.rewards[..., 0] for p in parts], axis)
+    parts = [p.replace(env_terms={}) for p in parts]
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=axis), *parts).replace(env_terms=terms)
 
 
 def observation_windows(obs: jax.Array, valid: jax.Array, window: int) -> jax.Array:

@@ -173,6 +173,7 @@ class Metrics:
     mutual_information: jax.Array  # H(z) - H(z|task) estimate after the update
     baseline_explained_variance: jax.Array
     exploration: dict  # per task [K] on planar envs (ate_jax.exploration): closest_goal_distance, coverage; else {}
+    env: dict  # `<term>/<task>` -> [] the env's diagnostics (reward terms, distances), mean over the task's episodes
     finite: dict  # bool per quantity: {"rollout": {reward, obs}, "loss"/"grad": {per update}, "params": {per network}}
     all_finite: jax.Array  # bool: every entry of `finite` and every metric
 
@@ -649,6 +650,12 @@ class Trainer:
         per_task = lambda x: x.reshape(self.derived.n_tasks, -1).mean(axis=1)
         return per_task(batch.rewards.sum(axis=1)), per_task(batch.success.any(axis=1).astype(jnp.float32))
 
+    def task_env_terms(self, batch: Batch) -> dict[str, jax.Array]:
+        """`<term>/<task>` -> [] each of the batch's env terms averaged over that task's episodes (task-major)."""
+        task = {name: k for k, name in enumerate(self.base_env.tasks.names)}
+        of_task = lambda key, x: x.reshape(self.derived.n_tasks, -1)[task[key.rpartition("/")[2]]].mean()
+        return {key: of_task(key, x) for key, x in batch.env_terms.items()}
+
     def _metrics(
         self,
         state: TrainState,
@@ -697,6 +704,7 @@ class Trainer:
             exploration=exploration.exploration_metrics(
                 self.base_env, batch.obs, batch.valid, batch.task_id, self.derived.n_tasks
             ),
+            env=self.task_env_terms(batch),
             finite={},
             all_finite=jnp.zeros((), bool),
         )

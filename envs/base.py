@@ -8,9 +8,11 @@ one `vmap`, never a Python loop.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, Sequence, runtime_checkable
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -107,6 +109,8 @@ class BatchPart(Protocol):
 
     def step(self, state: BatchState, action: jax.Array) -> BatchState: ...  # action [n_envs, action_size]
 
+    def terms(self, state: BatchState) -> dict[str, jax.Array]: ...  # `task_terms`: `<term>/<task>` -> [n_envs]
+
 
 class BatchedEnv(BatchPart, Protocol):
     """What `ate_jax` sees of a batched env (`envs.wrappers.compose`'s result): a BatchPart over the
@@ -135,3 +139,37 @@ class PlanarGoals(Protocol):
     coverage_arena: tuple[float, float]  # the square [lo, hi]^2 whose cells the coverage counts
 
     def position(self, obs: jax.Array) -> jax.Array: ...  # [..., obs_size] -> [..., 2]
+
+
+def metric_terms(metrics: Any) -> dict[str, jax.Array]:
+    """An EnvState's `metrics` as named float terms: each leaf under its pytree path joined by '/'."""
+    leaves, _ = jax.tree_util.tree_flatten_with_path(metrics)
+    name = lambda path: "/".join(str(getattr(p, "name", getattr(p, "key", getattr(p, "idx", p)))) for p in path)
+    return {name(path): jnp.asarray(leaf, jnp.float32) for path, leaf in leaves}
+
+
+def task_terms(metrics: Any, batch: BatchPart) -> dict[str, jax.Array]:
+    """The diagnostics (`metrics`, [n_envs] leaves) of `batch`'s envs as `<term>/<task>` -> [n_envs]:
+    every term for every task the batch holds, except that a term under a task's name (a batch of
+    tasks with different metrics, `envs.metaworld.sawyer.SharedModelScenes`) is that task's alone. An env
+    of another task keeps its value under the key: readers average a task's key over its own envs."""
+    with jax.ensure_compile_time_eval():  # the layout is static, also under a trace
+        present = [batch.tasks.names[k] for k in np.unique(np.asarray(batch.task_ids))]
+    out = {}
+    for name, value in metric_terms(metrics).items():
+        owner, _, rest = name.partition("/")
+        if owner in present and rest:
+            out[f"{rest}/{owner}"] = value
+        else:
+            out.update({f"{name}/{task}": value for task in present})
+    return out
+
+
+def concatenate_terms(terms: Sequence[dict[str, jax.Array]], like: Sequence[jax.Array], axis: int = 0):
+    """Several batches' `task_terms` as one batch's: the union of their keys, each zero on the batches
+    without it (`like[i]`: an array of batch i's shape)."""
+    keys = list(dict.fromkeys(k for t in terms for k in t))
+    return {
+        k: jnp.concatenate([t[k] if k in t else jnp.zeros(x.shape, jnp.float32) for t, x in zip(terms, like)], axis)
+        for k in keys
+    }

@@ -72,7 +72,6 @@ class ResetCache:
     current: Any
     first_sim: Any
     first_obs: jax.Array
-    first_metrics: Any
 
 
 @dataclass(frozen=True)
@@ -80,13 +79,13 @@ class AutoReset(Wrapper):
     """On `done`, returns to the cached reset state (no reset call per step).
 
     The returned state keeps the step's reward / terminated / truncated /
-    success, so the transition that ended the episode is reported as usual;
-    its obs, sim, metrics and steps are those of the fresh episode.
+    success / metrics, so the transition that ended the episode is reported as usual;
+    its obs, sim and steps are those of the fresh episode.
     """
 
     def reset(self, key: jax.Array, task_id: jax.Array) -> EnvState:
         state = self.env.reset(key, task_id)
-        cache = ResetCache(state.sim, state.sim, state.obs, state.metrics)
+        cache = ResetCache(state.sim, state.sim, state.obs)
         return state.replace(sim=cache)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
@@ -97,7 +96,6 @@ class AutoReset(Wrapper):
         return inner.replace(
             sim=cache.replace(current=pick(cache.first_sim, inner.sim)),
             obs=pick(cache.first_obs, inner.obs),
-            metrics=pick(cache.first_metrics, inner.metrics),
             steps=jnp.where(done, 0, inner.steps),
         )
 
@@ -118,6 +116,10 @@ class TaskMajor:
     def span(self) -> tuple[int, int]:
         """(first env, envs of the whole batch): the batch is all of it (a part of one narrows this)."""
         return 0, self.n_envs
+
+    def terms(self, state: EnvState) -> dict[str, jax.Array]:
+        """The step's diagnostics per task (`envs.base.task_terms`)."""
+        return base.task_terms(state.metrics, self)
 
 
 @dataclass(frozen=True)

@@ -200,9 +200,13 @@ def env_throughputs_parallel(
         )
         done = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if done.returncode != 0:
-            last = [line for line in done.stderr.strip().splitlines() if line.strip("* ")][-1:]
+            last = _error_line(done.stderr)
             why = (
-                [f"killed by signal {-done.returncode}"] if done.returncode < 0 else last or [f"exit {done.returncode}"]
+                [f"killed by signal {-done.returncode}"]
+                if done.returncode < 0
+                else [last]
+                if last
+                else [f"exit {done.returncode}"]
             )
             row = {"env": name, "n_envs": n, "steps": steps, "error": why}
         else:
@@ -394,6 +398,14 @@ def train_throughput(
         "devices": len(jax.tree.leaves(state)[0].sharding.device_set),  # where place_members put the members
         "program_s_per_iteration": program_s,  # split: seconds of each part's rollout and of the update
     }
+
+
+def _error_line(stderr: str) -> str | None:
+    """A failed worker's exception, `Type: message`, from its stderr: the last line that reads like one (JAX
+    appends a note on its filtered frames after it), else the last line that is not blank."""
+    lines = [line.strip() for line in stderr.splitlines() if line.strip("* -")]
+    raised = [line for line in lines if re.match(r"^[\w.]+(Error|Exception|Exit|Interrupt)\b:?", line)]
+    return (raised or lines or [None])[-1]
 
 
 def _one_line(e: BaseException) -> str:

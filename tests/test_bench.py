@@ -243,3 +243,15 @@ def test_split_rows_say_where_compile_and_iteration_go():
         "mt5/ate-ppo, traced in worker processes at once, 47.2 s in all, seconds in each worker: collect-0-push-members 40.5."
         in apart
     )
+
+
+def test_a_failed_workers_row_names_its_exception_not_jaxs_note_after_it():
+    stderr = (
+        'Traceback (most recent call last):\n  File "x.py", line 1, in <module>\n'
+        "TypeError: compute_on() missing 2 required keyword-only arguments\n"
+        "--------------------\n"
+        "For simplicity, JAX has removed its internal frames from the traceback of the following exception.\n"
+    )
+    assert bench._error_line(stderr) == "TypeError: compute_on() missing 2 required keyword-only arguments"
+    assert bench._error_line("warning: x\nsegfault somewhere\n") == "segfault somewhere"
+    assert bench._error_line("") is None

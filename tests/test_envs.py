@@ -283,13 +283,13 @@ def test_autoreset_after_termination():
     start_obs = np.asarray(s0.obs)
     s = s0.replace(sim=s0.sim.replace(current=jnp.array([0.0, 2.85])), steps=jnp.int32(7))
     s = env.step(s, jnp.array([0.0, 0.1]))
-    # the done step's flags and reward are kept ...
+    # the done step's flags, reward and metrics are kept ...
     assert bool(s.terminated) and not bool(s.truncated) and bool(s.success)
     np.testing.assert_allclose(s.reward, 10.0 - 0.05, atol=1e-5)
-    # ... its obs / sim / metrics / steps are the fresh episode's
+    np.testing.assert_allclose(s.metrics.distance, 0.05, atol=1e-5)
+    # ... its obs / sim / steps are the fresh episode's
     np.testing.assert_allclose(s.obs, start_obs)
     np.testing.assert_allclose(s.sim.current, [0.0, 0.0])
-    np.testing.assert_allclose(s.metrics.distance, 3.0)
     assert int(s.steps) == 0
     # the next step is an ordinary first step of a new episode
     s = env.step(s, jnp.array([0.0, 0.1]))

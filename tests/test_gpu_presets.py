@@ -149,6 +149,7 @@ def test_split_rollout_gives_every_slice_every_task_equally():
         task_id=task_id,
         latent=episode[:, None] * jnp.ones((1, 2)),
         latent_noise=jnp.zeros((e, 2)),
+        env_terms={"distance/a": episode.astype(jnp.float32)},
     )
     slices = split_rollout(fake, n_tasks, k)
     assert slices.obs.shape == (k, n_tasks * m, 5, 2) and slices.task_id.shape == (k, n_tasks * m)
@@ -159,6 +160,7 @@ def test_split_rollout_gives_every_slice_every_task_equally():
         np.testing.assert_array_equal(np.asarray(task_id)[ep], slices.task_id[j])  # each episode moved with its fields
         np.testing.assert_array_equal(slices.obs[j, :, :, 1], np.asarray(slices.task_id[j])[:, None] * np.ones(5))
         np.testing.assert_array_equal(slices.latent[j, :, 0], ep)
+        np.testing.assert_array_equal(slices.env_terms["distance/a"][j], ep)
         seen += list(ep)
     assert sorted(seen) == list(range(e))  # every episode in exactly one slice
     with pytest.raises(ValueError, match="do not split"):

@@ -79,11 +79,17 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
 
     def reset_and_step(key):
         state = drawers.step(drawers.reset(key), jnp.zeros((drawers.n_envs, 4)))
-        return state.obs, state.reward, state.metrics
+        return state.obs, state.reward, state.metrics, drawers.terms(state)
 
-    obs, reward, drawer_metrics = jax.eval_shape(reset_and_step, jax.random.PRNGKey(0))
+    obs, reward, drawer_metrics, terms = jax.eval_shape(reset_and_step, jax.random.PRNGKey(0))
     assert obs.shape == (4, 39) and reward.shape == (4,)
-    assert [type(m).__name__ for m in drawer_metrics] == ["DrawerOpenMetrics", "DrawerCloseMetrics"]
+    assert {k: type(m).__name__ for k, m in drawer_metrics.items()} == {
+        "drawer-open": "DrawerOpenMetrics",
+        "drawer-close": "DrawerCloseMetrics",
+    }
+    # each task's own reward terms only: drawer-open's caging term, drawer-close's in_place
+    assert "caging/drawer-open" in terms and "in_place/drawer-close" in terms
+    assert "caging/drawer-close" not in terms and "in_place/drawer-open" not in terms
 
 
 def test_shared_physics_batch_equals_one_batch_per_task():
@@ -141,6 +147,9 @@ def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes
     np.testing.assert_array_equal(np.asarray(metrics.episode_length), SHORT)
     np.testing.assert_array_equal(np.asarray(want[0].env_steps), SHORT * 2)
     np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(metrics.train_return), rtol=1e-5, atol=1e-5)
+    assert "in_place/push" in metrics.env and set(got[1].env) == set(metrics.env)  # the reward terms, logged as env/
+    for name, value in metrics.env.items():
+        np.testing.assert_allclose(np.asarray(got[1].env[name]), np.asarray(value), rtol=1e-5, atol=1e-5)
     for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)
     assert not np.allclose(

@@ -70,8 +70,9 @@ sharding = distributed.env_sharding(trainer.env.n_envs)
 sharded = dataclasses.replace(trainer, env_sharding=sharding)
 state = distributed.place(jax.jit(sharded.init)(jax.random.PRNGKey(0)), distributed.replicated(sharding))
 batch = jax.jit(lambda p, k: rollout(sharded.networks, p, sharded.env, k, sharding=sharded.env_sharding))(state.params, jax.random.PRNGKey(1))
-spread = {k: len(v.sharding.device_set) for k, v in vars(batch).items() if not v.sharding.is_fully_replicated}
-assert spread == {k: 4 for k in vars(batch)}, spread  # every Batch field split over the 4 devices along episodes
+leaves = [(jax.tree_util.keystr(k), v) for k, v in jax.tree_util.tree_flatten_with_path(batch)[0]]
+spread = {k: len(v.sharding.device_set) for k, v in leaves if not v.sharding.is_fully_replicated}
+assert spread == {k: 4 for k, _ in leaves}, spread  # every Batch leaf split over the 4 devices along episodes
 new_state, _ = jax.jit(sharded.run, static_argnums=1)(state, 1)
 assert all(x.sharding.is_fully_replicated for x in jax.tree.leaves(new_state.params))  # params replicated
 

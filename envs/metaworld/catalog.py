@@ -37,8 +37,7 @@ OPTIONS = {
 # plan (default: tasks of one collision plan, the windows), scene (tasks of one XML under the union of their
 # plans: the drawers too), task (none)
 PHYSICS_BATCHES = ("plan", "scene", "task")
-# and scene_streams (envs.metaworld.multitask.SceneBatch): each physics batch's step on its own CUDA stream
-MT5_OPTIONS = {**OPTIONS, "physics_batches": PHYSICS_BATCHES, "scene_streams": bool}  # a tuple: one of these names
+MT5_OPTIONS = {**OPTIONS, "physics_batches": PHYSICS_BATCHES}  # a tuple: one of these names
 MAX_VARIATIONS = 50  # metaworld's MT1 train tasks per env
 
 
@@ -94,11 +93,10 @@ def make_mt5(
     solver_loop: str = "while",
     max_contacts: int | None = None,
     cholesky: str = "auto",
-    scene_streams: bool = False,
 ):
     """MT5: five tasks, each episode on one of its task's first `n_variations` variations (the paper: 1)."""
     from envs.metaworld.multitask import MultiSceneTasks
 
     check_options(n_variations, variation_seed)
     tasks = tuple(make_task(name, n_variations, variation_seed, solver_loop, max_contacts, cholesky) for name in MT5)
-    return MultiSceneTasks(tasks, physics_batches=physics_batches, scene_streams=scene_streams)
+    return MultiSceneTasks(tasks, physics_batches=physics_batches)

@@ -18,9 +18,8 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 from flax import struct
-from jax.experimental.compute_on import compute_on
 
-from envs.base import Env, EnvState, TaskSet
+from envs.base import Env, EnvState, TaskSet, concatenate_terms, task_terms
 from envs.metaworld.catalog import (
     PHYSICS_BATCHES,
 )  # which consecutive tasks share a physics batch: same plan, same XML, none
@@ -69,9 +68,6 @@ class SceneBatch(TaskMajor):
     tasks: TaskSet
     episodes_per_task: int
     max_episode_steps: int
-    # each physics batch's step on a CUDA stream of its own (`gpu_stream:<b+1>`), so that XLA may run the
-    # scenes' small kernels side by side; takes effect only with --xla_gpu_experimental_stream_annotation=true
-    scene_streams: bool = False
 
     @property
     def parts(self) -> tuple["SceneBatchPart", ...]:
@@ -98,14 +94,17 @@ class SceneBatch(TaskMajor):
         return SceneBatchState(tuple(self.reset_part(key, b) for b in range(len(self.scenes))))
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        def one(part: SceneBatchPart, p: EnvState) -> EnvState:
-            a = action[part.span[0] : part.span[0] + part.n_envs]
-            if not self.scene_streams:
-                return part.step(p, a)
-            with compute_on(f"gpu_stream:{part.index + 1}"):
-                return jax.jit(part.step)(p, a)
+        return SceneBatchState(
+            tuple(
+                part.step(p, action[part.span[0] : part.span[0] + part.n_envs])
+                for part, p in zip(self.parts, state.parts)
+            )
+        )
 
-        return SceneBatchState(tuple(one(part, p) for part, p in zip(self.parts, state.parts)))
+    def terms(self, state: SceneBatchState) -> dict[str, jax.Array]:
+        return concatenate_terms(
+            [part.terms(p) for part, p in zip(self.parts, state.parts)], [p.reward for p in state.parts]
+        )
 
 
 @dataclass(frozen=True)
@@ -148,6 +147,9 @@ class SceneBatchPart:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         return jax.vmap(self.batch.scenes[self.index].step)(state, action)
 
+    def terms(self, state: EnvState) -> dict[str, jax.Array]:
+        return task_terms(state.metrics, self)
+
 
 def physics_batches(scenes: tuple[SawyerEnv, ...], mode: str = "plan") -> tuple[tuple[int, ...], ...]:
     """Runs of consecutive tasks that share one physics batch: with the same collision plan (`plan`),
@@ -186,7 +188,6 @@ class MultiSceneTasks:
     action_size: int = 4
     action_bound: ClassVar[float] = 1.0
     physics_batches: str = "plan"  # which consecutive tasks share a physics batch (PHYSICS_BATCHES)
-    scene_streams: bool = False  # SceneBatch.scene_streams
 
     def __post_init__(self):
         physics_batches(self.scenes, self.physics_batches)  # a bad mode fails here, before anything is traced
@@ -210,5 +211,4 @@ class MultiSceneTasks:
             self.tasks,
             episodes_per_task,
             self.max_episode_steps,
-            self.scene_streams,
         )

@@ -390,8 +390,8 @@ class SharedModelScenes(SawyerEnv):
     physics and the kernel launches per env step). Task id t indexes the members' variations in
     turn: member k's variation v is v plus the earlier members' n_variations. Every member's placement, object readout and
     reward is computed for every env (under vmap a per-env switch computes all branches anyway, and
-    they are cheap beside the physics) and the env's own member picks the result; `task_state` and
-    `metrics` hold one entry per member. Build with `SharedModelScenes.of(members)`.
+    they are cheap beside the physics) and the env's own member picks the result; `task_state` holds one
+    entry per member, and so do `metrics` where the members' differ in kind (by task name). Build with `SharedModelScenes.of(members)`.
     """
 
     members: tuple = ()  # the SawyerEnvs merged, each keeping its own task, variations and seed
@@ -480,4 +480,8 @@ class SharedModelScenes(SawyerEnv):
     def _reward(self, task_id, action, r: Readout, sim: SawyerSim):
         outs = [m.task.reward(action, r, sim.replace(task_state=st)) for m, st in zip(self.members, sim.task_state)]
         reward, success, metrics = zip(*outs)
-        return self._pick(task_id, list(reward)), self._pick(task_id, list(success)), tuple(metrics)
+        if len({jax.tree.structure(m) for m in metrics}) == 1:  # e.g. window-open and -close: the env's own task's
+            picked = jax.tree.map(lambda *xs: self._pick(task_id, list(xs)), *metrics)
+        else:  # each member's under its task's name (envs.base.task_terms: that task's alone)
+            picked = {m.task.name: mm for m, mm in zip(self.members, metrics)}
+        return self._pick(task_id, list(reward)), self._pick(task_id, list(success)), picked
