@@ -1,5 +1,5 @@
 # ate-jax: two commands do all set-up.
-#   make train [ENV=pointmass] [ALGO=ate-ppo] [SEED=0] [ARGS="--total-steps 200000 --set pr_lr=3e-4"]
+#   make train [ENV=navigation] [ALGO=ate-ppo] [SEED=0] [PROTOCOL=tuned|paper|gpu] [ARGS="--total-steps 200000 --set pr_lr=3e-4"]
 #   make test        (make test-fast: without the MJX / Meta-World and slow tests, for the inner loop)
 #   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
 #   make paper [PAPER_ENVS=pointmass,navigation] [PAPER_SEEDS=N]   (add mt5 on a GPU; seeds: each experiment's own)
@@ -8,12 +8,15 @@
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
-ENV    ?= pointmass
+ENV    ?= navigation
 ALGO   ?= ate-ppo
 SEED   ?= 0
+# the preset variant: tuned (<env>/<algo>/tuned, the default: the first run learns), paper, or gpu
+PROTOCOL ?= tuned
 ARGS   ?=
 SEEDS  ?= 5
 PAPER_ENVS ?= pointmass,navigation
+PRESET_FLAG = $(if $(filter tuned,$(PROTOCOL)),--tuned,$(if $(filter gpu,$(PROTOCOL)),--gpu,$(if $(filter paper,$(PROTOCOL)),,$(error PROTOCOL=$(PROTOCOL): expected tuned, paper or gpu))))
 # The tests are compile-bound and XLA compiles mostly on one core: one pytest worker per CI core
 # (CI has 2); --dist loadfile keeps a file's tests, and its module fixtures, on one worker.
 TEST_WORKERS ?= 2
@@ -30,7 +33,7 @@ $(VENV)/.installed: pyproject.toml
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
-	$(PY) -m experiments.train --env $(ENV) --algo $(ALGO) --seed $(SEED) $(ARGS)
+	$(PY) -m experiments.train --env $(ENV) --algo $(ALGO) --seed $(SEED) $(PRESET_FLAG) $(ARGS)
 
 sweep: $(VENV)/.installed
 	$(PY) -m experiments.sweep --env $(ENV) --seeds $(SEEDS) $(ARGS)

@@ -141,10 +141,22 @@ class Config:
     vf_batch_size: int = _f(64, "MLP critic minibatch, in episodes", gt=0)
     # --- run
     log_every: int = _f(10, "iterations per jitted chunk (progress, metrics, checkpoints between chunks)", gt=0)
-    eval_episodes: int = _f(10, "evaluation episodes per task (deterministic and stochastic each)", gt=0)
+    eval_episodes: int = _f(
+        10, "stochastic evaluation episodes per task (and deterministic ones, unless eval_deterministic_episodes)", gt=0
+    )
+    eval_deterministic_episodes: int = _f(
+        0,
+        "deterministic evaluation episodes per task (0: eval_episodes); 1 where every episode of a task starts alike "
+        "(PointMass, navigation), as its deterministic episodes are then identical",
+        ge=0,
+    )
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
+
+    def eval_episodes_in(self, deterministic: bool) -> int:
+        """Evaluation episodes per task of one mode."""
+        return (self.eval_deterministic_episodes or self.eval_episodes) if deterministic else self.eval_episodes
 
     @property
     def env_steps_per_iteration(self) -> int:
@@ -344,6 +356,9 @@ _EVERY_TABLE: dict[str, Any] = dict(inference_std="tanh")
 # paper row (so that the rows' differences do not confound the comparison), with these departures from it, each
 # a config field; docs/algorithms.md ("The tuned protocol") gives each one's reason and the sweep that chose it.
 TUNED_SUFFIX = "tuned"
+# PointMass and navigation start every episode of a task alike, so one deterministic episode per task says all the
+# deterministic ones would; 100 stochastic ones give Fisher's test over pooled episodes its power
+_TOY_EVALUATION = dict(eval_episodes=100, eval_deterministic_episodes=1)
 _TUNED: dict[str, dict[str, Any]] = {
     # for every table: score actions under the latent that produced them; the protagonist's ratio against
     # the rollout's policy (the adversary's own step is unchanged)
@@ -351,8 +366,8 @@ _TUNED: dict[str, dict[str, Any]] = {
     # a larger policy-entropy bonus: PointMass (tuning sweep: 1e-3 .. 1e-1) and navigation (1e-3, 1e-2) learned more
     # with it; the reference variant of navigation scales the action by 0.1 before the velocity clip, so a
     # unit-std policy is not bang-bang
-    "pointmass": dict(policy_ent_coeff=1e-1),
-    "navigation": dict(env_variant="reference", pr_lr=1e-3, policy_ent_coeff=1e-2),
+    "pointmass": dict(policy_ent_coeff=1e-1, **_TOY_EVALUATION),
+    "navigation": dict(env_variant="reference", pr_lr=1e-3, policy_ent_coeff=1e-2, **_TOY_EVALUATION),
     "mt5": dict(),
 }
 
@@ -400,7 +415,7 @@ def has_preset(env: str) -> bool:
 # they hold their default, so a config that doesn't use them serialises as before and older
 # checkpoints (whose saved config the restore compares with `to_dict` of the current one) still
 # restore; `from_dict` fills any missing field with its default.
-_OMITTED_AT_DEFAULT = ("rollouts_per_iteration",)
+_OMITTED_AT_DEFAULT = ("rollouts_per_iteration", "eval_deterministic_episodes")
 
 
 def to_dict(config: Config) -> dict[str, Any]:

@@ -33,9 +33,21 @@ def eval_key(key: jax.Array, deterministic: bool) -> jax.Array:
     return jax.random.fold_in(key, int(deterministic))
 
 
-def eval_report(result: EvalResult, names) -> dict:
-    """One mode's EvalResult (host arrays) as the summary's JSON."""
+def eval_programs(networks, env, config: Config, members: bool = False) -> dict:
+    """Each of EVAL_MODES' `evaluate_program`, by mode name: one program (one compile) where the modes' episode
+    counts (`Config.eval_episodes_in`) agree."""
+    by_count = {}
+    for _, deterministic in EVAL_MODES:
+        n = config.eval_episodes_in(deterministic)
+        if n not in by_count:
+            by_count[n] = evaluate_program(networks, env, n, members=members)
+    return {mode: by_count[config.eval_episodes_in(deterministic)] for mode, deterministic in EVAL_MODES}
+
+
+def eval_report(result: EvalResult, names, episodes: int) -> dict:
+    """One mode's EvalResult (host arrays) of `episodes` per task as the summary's JSON."""
     return {
+        "episodes": episodes,
         "return_mean": float(np.mean(result.return_mean)),
         "success_mean": float(np.mean(result.success)),
         "per_task": {
@@ -52,11 +64,12 @@ def eval_report(result: EvalResult, names) -> dict:
 
 def evaluate_policy(trainer: Trainer, params, key: jax.Array) -> dict:
     """Deterministic (encoder mean, mean action) and stochastic evaluation, per task."""
-    evaluate = evaluate_program(trainer.networks, trainer.base_env, trainer.config.eval_episodes)
+    programs = eval_programs(trainer.networks, trainer.base_env, trainer.config)
     out = {}
     for mode, deterministic in EVAL_MODES:
-        result, _ = evaluate(params, eval_key(key, deterministic), jnp.asarray(deterministic))
-        out[mode] = eval_report(jax.device_get(result), trainer.base_env.tasks.names)
+        result, _ = programs[mode](params, eval_key(key, deterministic), jnp.asarray(deterministic))
+        episodes = trainer.config.eval_episodes_in(deterministic)
+        out[mode] = eval_report(jax.device_get(result), trainer.base_env.tasks.names, episodes)
     return out
 
 

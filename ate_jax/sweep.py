@@ -22,12 +22,12 @@ import numpy as np
 
 from ate_jax import checkpoint, distributed, plots
 from ate_jax import config as cfg
-from ate_jax.evaluate import evaluate_program
 from ate_jax.logging import CsvSink, Progress, TensorBoardSink
 from ate_jax.programs import ChunkRunner
 from ate_jax.runner import (
     EVAL_MODES,
     eval_key,
+    eval_programs,
     eval_report,
     first_non_finite,
     metric_rows,
@@ -379,17 +379,18 @@ def run_groups(
 
     # the evaluation compiles a program of its own (minutes for MJX scenes): say so before the wait
     print(
-        f"{prefix}evaluating {len(members)} members after {end.done} iterations: {c.eval_episodes} episodes, "
-        f"{' and '.join(mode for mode, _ in EVAL_MODES)}",
+        f"{prefix}evaluating {len(members)} members after {end.done} iterations: "
+        + " and ".join(f"{c.eval_episodes_in(d)} {mode}" for mode, d in EVAL_MODES)
+        + " episodes per task",
         flush=True,
     )
-    evaluate = evaluate_program(program.networks, program.base_env, c.eval_episodes, members=True)
+    programs = eval_programs(program.networks, program.base_env, c, members=True)
     reports, trajectories = [{} for _ in members], None
     for mode, deterministic in EVAL_MODES:
         eval_keys = jax.vmap(lambda k: eval_key(k, deterministic))(k_eval)
-        result, batch = jax.device_get(evaluate(state.params, eval_keys, jnp.asarray(deterministic)))
+        result, batch = jax.device_get(programs[mode](state.params, eval_keys, jnp.asarray(deterministic)))
         for i in range(len(members)):
-            reports[i][mode] = eval_report(_member(result, i), names)
+            reports[i][mode] = eval_report(_member(result, i), names, c.eval_episodes_in(deterministic))
         if not deterministic:  # the paper's trajectory plots show sampled rollouts
             trajectories = batch
     embeddings = jax.device_get(jax.vmap(program.all_task_embeddings)(state.params.encoder))

@@ -113,9 +113,11 @@ def read_evaluations(run: Path) -> dict[str, dict[str, dict]]:
                 out.setdefault(backend, {})[mode] = json.loads(f.read_text())
     if "mjx" not in out and (run / "summary.json").exists():
         ev = json.loads((run / "summary.json").read_text())["eval"]
-        episodes = json.loads((run / "config.json").read_text())["config"]["eval_episodes"]
+        episodes = json.loads((run / "config.json").read_text())["config"][
+            "eval_episodes"
+        ]  # summaries before "episodes"
         out["mjx"] = {
-            mode: {**ev[mode], "episodes": episodes, "source": "summary.json"} for mode in MODES if mode in ev
+            mode: {"episodes": episodes, **ev[mode], "source": "summary.json"} for mode in MODES if mode in ev
         }
     return out
 

@@ -109,7 +109,7 @@ def run_mjx(trainer, params, episodes: int, key, deterministic: bool) -> dict:
 
     evaluate = evaluate_program(trainer.networks, trainer.base_env, episodes)
     result, _ = evaluate(params, key, jnp.asarray(deterministic))
-    return eval_report(jax.device_get(result), trainer.base_env.tasks.names)
+    return eval_report(jax.device_get(result), trainer.base_env.tasks.names, episodes)
 
 
 def run_native(trainer, params, episodes: int, workers: int, key, stochastic: bool) -> dict:
@@ -130,7 +130,7 @@ def run_native(trainer, params, episodes: int, workers: int, key, stochastic: bo
     return {
         "reset_obs_max_err": reset_err,
         "reset_obs_tol": native.RESET_OBS_TOL,
-        **eval_report(result, env.tasks.names),
+        **eval_report(result, env.tasks.names, episodes),
     }
 
 

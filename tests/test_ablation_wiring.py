@@ -123,12 +123,19 @@ def test_tuned_presets_give_both_algorithms_ate_ppos_row_with_the_named_departur
     from ate_jax import sweep
 
     departures = {"policy_latent", "protagonist_old_policy", "env_variant", "pr_lr", "policy_ent_coeff"}
+    departures |= {"eval_episodes", "eval_deterministic_episodes"}  # what is measured, not what is trained
     for env in ("pointmass", "navigation", "mt5", "push-wall"):
         te, ate = (cfg.preset(f"{env}/{algo}/tuned") for algo in cfg.ALGOS)
         assert te.replace(algo="ate-ppo") == ate  # one row for both
         paper = cfg.to_dict(cfg.preset(f"{env}/ate-ppo"))
-        assert {k for k, v in cfg.to_dict(ate).items() if paper[k] != v} <= departures
+        assert {k for k, v in cfg.to_dict(ate).items() if paper.get(k) != v} <= departures
         assert (ate.policy_latent, ate.protagonist_old_policy) == ("reparameterized", "rollout")
         assert sweep.base_config(env, "te-ppo", "tuned") == te
     assert cfg.preset("navigation/te-ppo/tuned").env_variant == "reference"
     assert cfg.preset("pointmass/te-ppo/tuned").env_variant == "paper"  # the sparse reward stays the default
+    # the toy tasks' episodes start alike: 1 deterministic episode per task (they are identical), 100 stochastic
+    for env in ("pointmass", "navigation"):
+        tuned = cfg.preset(f"{env}/ate-ppo/tuned")
+        assert (tuned.eval_episodes_in(True), tuned.eval_episodes_in(False)) == (1, 100)
+    mt5 = cfg.preset("mt5/ate-ppo/tuned")
+    assert mt5.eval_episodes_in(True) == mt5.eval_episodes_in(False) == mt5.eval_episodes

@@ -118,7 +118,13 @@ def test_every_preset_is_valid():
 
 def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
     out = tmp_path / "run"
-    assert cli.main(["--env", "pointmass", "--algo", "ate-ppo", "--seed", "1", "--out", str(out)] + TINY) == 0
+    one_deterministic = ["--set", "eval_deterministic_episodes=1"]
+    assert (
+        cli.main(
+            ["--env", "pointmass", "--algo", "ate-ppo", "--seed", "1", "--out", str(out)] + TINY + one_deterministic
+        )
+        == 0
+    )
     for name in ("config.json", "metrics.csv", "learning_curve.png", "summary.json"):
         assert (out / name).is_file(), name
     assert any((out / "tb").iterdir())
@@ -138,8 +144,9 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env"] == "pointmass" and summary["algo"] == "ate-ppo" and summary["seed"] == 1
     assert summary["env_steps"] == 3200 and summary["wall_s"] > 0
-    for mode in ("deterministic", "stochastic"):
+    for mode, episodes in (("deterministic", 1), ("stochastic", 2)):
         assert set(summary["eval"][mode]["per_task"]) == {"up", "right", "down", "left"}
+        assert summary["eval"][mode]["episodes"] == episodes
     assert summary["eval_return_mean"] == summary["eval"]["deterministic"]["return_mean"]
     saved = json.loads((out / "config.json").read_text())
     assert saved["config"]["batch_size"] == 800 and saved["config"]["latent_length"] == 4

@@ -3,6 +3,8 @@ fixed-length scan gives the while loop's numbers, and the while loop is really g
 The `cholesky` env option: the unrolled factor and solves give LAPACK's numbers, and on the CPU the step
 holds no LAPACK call by default (jaxlib 0.10's batched LAPACK kernels can deadlock there)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,17 +35,24 @@ def _replay(env):
 
 
 @pytest.fixture(scope="module")
-def default_replay():
-    """push as registered (solver_loop while, cholesky unrolled on the CPU): the baseline of both swaps'
-    replays, compiled once (an MJX replay compiles for about 40 s on the 2-core CPU)."""
-    return _replay(registry.make("push", solver_loop="while", cholesky="unrolled"))
+def lapack_replay():
+    """push with MJX's while loop and LAPACK's Cholesky: the baseline of both swaps' replays, compiled once (an MJX
+    replay compiles for about 40 s on the 2-core CPU, LAPACK's in about 0.6x the unrolled one's time)."""
+    return _replay(registry.make("push", solver_loop="while", cholesky="lapack"))
 
 
-def _primitives(env) -> set[str]:
+@functools.lru_cache(maxsize=None)
+def _step_primitives(solver_loop: str, cholesky_kind: str) -> frozenset[str]:
+    env = registry.make("push", solver_loop=solver_loop, cholesky=cholesky_kind)
     batch = compose(env, 1)
     state = jax.eval_shape(batch.reset, jax.random.PRNGKey(0))
     jaxpr = jax.make_jaxpr(batch.step)(state, jnp.zeros((batch.n_envs, env.action_size)))
-    return {eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr)}
+    return frozenset(eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr))
+
+
+def _primitives(solver_loop: str = "while", cholesky_kind: str = "auto") -> frozenset[str]:
+    """The primitives of push's traced step under these options (each traced once per module: about 10 s each)."""
+    return _step_primitives(solver_loop, cholesky.resolved(cholesky_kind))
 
 
 CONTROL_FLOW = ("while", "cond", "scan")
@@ -67,16 +76,16 @@ def _subjaxprs(params):
                 yield v
 
 
-def test_scan_solver_loop_replays_the_while_loop(default_replay):
-    want, got = default_replay, _replay(registry.make("push", solver_loop="scan", cholesky="unrolled"))
+def test_scan_solver_loop_replays_the_while_loop(lapack_replay):
+    want, got = lapack_replay, _replay(registry.make("push", solver_loop="scan", cholesky="lapack"))
     for w, g in zip(want, got):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-5, atol=1e-5)
     assert float(jnp.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
 
 
 def test_scan_solver_loop_leaves_no_while_loop_in_the_step():
-    assert "while" in _primitives(registry.make("push", solver_loop="while"))  # MJX's Newton loop
-    assert "while" not in _primitives(registry.make("push", solver_loop="scan"))
+    assert "while" in _primitives(solver_loop="while")  # MJX's Newton loop
+    assert "while" not in _primitives(solver_loop="scan")
 
 
 def _loops(jaxpr) -> list[tuple[tuple[str, ...], str, int | None]]:
@@ -164,15 +173,15 @@ def test_unrolled_cho_solve_reads_only_its_triangle():
 
 def test_cpu_step_holds_no_lapack_call_by_default():
     assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "unrolled"
-    default = _primitives(registry.make("push"))
+    default = _primitives()
     assert not {"cholesky", "triangular_solve"} & default
-    assert {"cholesky", "triangular_solve"} <= _primitives(registry.make("push", cholesky="lapack"))
-    both = _primitives(registry.make("push", cholesky="unrolled", solver_loop="scan"))  # the two swaps nest
+    assert {"cholesky", "triangular_solve"} <= _primitives(cholesky_kind="lapack")
+    both = _primitives(solver_loop="scan", cholesky_kind="unrolled")  # the two swaps nest
     assert not {"cholesky", "triangular_solve", "while"} & both
 
 
-def test_unrolled_cholesky_replays_lapack(default_replay):
-    want, got = _replay(registry.make("push", solver_loop="while", cholesky="lapack")), default_replay
+def test_unrolled_cholesky_replays_lapack(lapack_replay):
+    want, got = lapack_replay, _replay(registry.make("push", solver_loop="while", cholesky="unrolled"))
     for w, g in zip(want, got):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-4)
 
