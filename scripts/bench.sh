@@ -8,7 +8,7 @@
 #   --no-profile     skip the per-stage profile of each scene
 #   JOBS=N           compiles at once, one process each (default: the cores, at most 11)
 # On a CPU pick small batches, e.g. --batch-sizes 64,256 --steps 10 --jobs 1 (docs/benchmarks.md has the CPU command);
-# an A/B of env options is --suite envs --envs push,push@solver_loop=scan --batch-sizes 1024,8192.
+# an A/B of env options is --suite envs --envs push,push@cholesky=lapack --batch-sizes 1024,8192.
 set -u
 NAME=bench
 source "$(dirname "$0")/common.sh"

@@ -21,7 +21,7 @@ def compiled_env(task, n_variations: int) -> tuple[SawyerEnv, Callable, Callable
     """The MJX env and its jitted reset and step (a module fixture keeps them, so each compiles once).
 
     With MJX's own Cholesky (LAPACK), which compiles in about 0.6x the time of the CPU default's unrolled one;
-    tests/test_solver_loop.py checks that the two replay alike, so parity holds for either."""
+    tests/test_mjx_swaps.py checks that the two replay alike, so parity holds for either."""
     env = SawyerEnv(task, n_variations=n_variations, cholesky="lapack")
     return env, jax.jit(env.reset), jax.jit(env.step)
 

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-he
 
 SHORT = 20  # steps per episode: enough to exercise everything, cheap on CPU
 # MJX's own Cholesky (LAPACK) compiles in about 0.6x the time of the CPU default's unrolled one; these tests compare
-# two batchings of the same physics, and tests/test_solver_loop.py checks the two Cholesky kinds replay alike
+# two batchings of the same physics, and tests/test_mjx_swaps.py checks the two Cholesky kinds replay alike
 FAST = dict(cholesky="lapack")
 
 

@@ -220,8 +220,8 @@ def test_the_bench_header_examples_are_accepted(capsys):
     assert last_json(capsys.readouterr().out)["envs"] == [
         "push:1024",
         "push:8192",
-        "push@solver_loop=scan:1024",
-        "push@solver_loop=scan:8192",
+        "push@cholesky=lapack:1024",
+        "push@cholesky=lapack:8192",
     ]
 
 
@@ -242,10 +242,10 @@ def test_the_mt5_training_call_is_accepted(tmp_path):
         assert group.config.n_epochs * group.config.env_steps_per_iteration == 25000 * 1000  # the paper's env steps
     (batch,) = sweep_lib.fuse_groups(groups, trainers)  # one program for both algorithms
     assert len(batch[0]) == 2 and batch[2].use_adversary
-    # --env-option solver_loop=scan (the script's options array) reaches every group's env
-    (_, _), (_, scan_argv) = commands(SCRIPTS / "mt5_sweep.sh", options="--env-option solver_loop=scan")
-    _, scan_groups, _, _ = sweep.build_plan(sweep.parse_args(scan_argv))
-    assert {g.config.env_options for g in scan_groups} == {"solver_loop=scan"}
+    # --env-option physics_batches=scene (the script's options array) reaches every group's env
+    (_, _), (_, scene_argv) = commands(SCRIPTS / "mt5_sweep.sh", options="--env-option physics_batches=scene")
+    _, scene_groups, _, _ = sweep.build_plan(sweep.parse_args(scene_argv))
+    assert {g.config.env_options for g in scene_groups} == {"physics_batches=scene"}
     # the later calls' resume line: the sweep's own settings come back from sweep.json, --fuse-algos from the line
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "sweep.json").write_text(json.dumps({"argv": [a for a in argv if a != "--fuse-algos"]}))
@@ -279,7 +279,7 @@ def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
         "--minutes",
         "7",
         "--env-option",
-        "solver_loop=scan",
+        "physics_batches=scene",
         "--env-option",
         "cholesky=unrolled",
         "--",
@@ -291,7 +291,7 @@ def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
     assert code == 0 and (args.seeds, args.max_minutes, args.env_options, args.out) == (
         2,
         7.0,
-        ["solver_loop=scan", "cholesky=unrolled"],
+        ["physics_batches=scene", "cholesky=unrolled"],
         out,
     )
     assert args.sets == ["log_every=2", "log_every=1"]  # the extra flags come last
@@ -307,7 +307,7 @@ def test_the_mt5_sweep_script_starts_then_resumes(tmp_path):
     assert (resumed.seeds, resumed.max_minutes, resumed.env_options, resumed.fuse_algos) == (
         2,
         3.0,
-        ["solver_loop=scan", "cholesky=unrolled"],
+        ["physics_batches=scene", "cholesky=unrolled"],
         True,
     )
     code, log, calls = run_script(tmp_path, "mt5_sweep.sh", "--out", out, "--bogus")

@@ -6,7 +6,6 @@ import dataclasses
 import importlib
 
 from envs.metaworld.cholesky import CHOLESKY_KINDS, check_cholesky
-from envs.metaworld.solver_loop import SOLVER_LOOPS, check_solver_loop
 
 # name -> (module, class) of the task description in envs/metaworld/tasks/
 TASKS: dict[str, tuple[str, str]] = {
@@ -25,11 +24,10 @@ TRANSFER = ("push-wall", "coffee-button", "push-back", "faucet-open")
 # goal variations per task by default: the paper trains MT5 on one per task and
 # transfers to 50 (metaworld's MT1 train tasks)
 DEFAULT_VARIATIONS = {**{name: 1 for name in MT5}, **{name: 50 for name in TRANSFER}}
-# solver_loop: envs.metaworld.solver_loop; cholesky: envs.metaworld.cholesky; max_contacts: overrides the plan's contact-slot cap (scene.py step 8; 0: none)
+# cholesky: envs.metaworld.cholesky; max_contacts: overrides the plan's contact-slot cap (scene.py step 8; 0: none)
 OPTIONS = {
     "n_variations": int,
     "variation_seed": int,
-    "solver_loop": SOLVER_LOOPS,
     "cholesky": CHOLESKY_KINDS,
     "max_contacts": int,
 }
@@ -68,7 +66,6 @@ def make_task(
     name: str,
     n_variations: int | None = None,
     variation_seed: int = 0,
-    solver_loop: str = "while",
     max_contacts: int | None = None,
     cholesky: str = "auto",
 ):
@@ -78,19 +75,15 @@ def make_task(
 
     n = DEFAULT_VARIATIONS[name] if n_variations is None else n_variations
     check_options(n, variation_seed)
-    check_solver_loop(solver_loop)
     check_cholesky(cholesky)
     description = with_max_contacts(task(name), max_contacts)
-    return SawyerEnv(
-        description, n_variations=n, variation_seed=variation_seed, solver_loop=solver_loop, cholesky=cholesky
-    )
+    return SawyerEnv(description, n_variations=n, variation_seed=variation_seed, cholesky=cholesky)
 
 
 def make_mt5(
     n_variations: int = 1,
     variation_seed: int = 0,
     physics_batches: str = "plan",
-    solver_loop: str = "while",
     max_contacts: int | None = None,
     cholesky: str = "auto",
 ):
@@ -98,5 +91,5 @@ def make_mt5(
     from envs.metaworld.multitask import MultiSceneTasks
 
     check_options(n_variations, variation_seed)
-    tasks = tuple(make_task(name, n_variations, variation_seed, solver_loop, max_contacts, cholesky) for name in MT5)
+    tasks = tuple(make_task(name, n_variations, variation_seed, max_contacts, cholesky) for name in MT5)
     return MultiSceneTasks(tasks, physics_batches=physics_batches)

@@ -14,7 +14,7 @@ one elementwise op over the batch. `lapack` leaves MJX as it is. `auto` (the def
 where the step is traced for the CPU and `lapack` elsewhere, where cuSOLVER has no such wait;
 `experiments.bench` measures both on any backend (`--envs push,push@cholesky=unrolled`).
 
-Like `solver_loop`, MJX has no switch for this: `factor_and_solves` swaps the `jax` name seen by MJX's
+MJX has no switch for this: `factor_and_solves` swaps the `jax` name seen by MJX's
 `smooth` and `solver` modules for a view whose `scipy.linalg.cho_factor` / `cho_solve` are these,
 for the duration of a trace (`envs.metaworld.mjx_swap`).
 """

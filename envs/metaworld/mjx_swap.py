@@ -3,8 +3,8 @@
 MJX calls `jax.lax.while_loop` and `jax.scipy.linalg.cho_factor` through the `jax` name of each of its
 modules and offers no switch for either. `swapped_jax` puts a view of `jax` in those modules' place
 for the duration of a trace: every attribute the module's `jax` had, but the named `lax` and
-`scipy.linalg` functions replaced. Views nest (each wraps whatever the module held), so the
-`solver_loop` and `cholesky` env options compose. Traces running meanwhile in other threads would see
+`scipy.linalg` functions replaced. Views nest (each wraps whatever the module held), so swaps
+compose. Traces running meanwhile in other threads would see
 the swap too; ate-jax lowers its programs one at a time (`ate_jax.programs.compile_in_order`).
 """
 

@@ -22,7 +22,6 @@ from flax import struct
 from envs.base import EnvState, TaskSet
 from envs.metaworld.cholesky import factor_and_solves
 from envs.metaworld.scene import CollisionPlan, make_mjx_ready
-from envs.metaworld.solver_loop import fixed_iterations
 
 FRAME_SKIP = 5
 ACTION_SCALE = 0.01  # mocap displacement per unit action, metaworld's 1/100
@@ -208,7 +207,6 @@ class SawyerEnv:
     obs_size: int = 39
     action_size: int = 4
     action_bound: ClassVar[float] = 1.0  # metaworld clips actions to its [-1, 1] action space
-    solver_loop: str = "while"  # MJX's solver loop: while (as MJX has it) or scan (envs.metaworld.solver_loop)
     cholesky: str = "auto"  # MJX's dense Cholesky: auto, lapack or unrolled (envs.metaworld.cholesky)
 
     # ---- host-side constants, built once
@@ -350,8 +348,8 @@ class SawyerEnv:
 
     @contextlib.contextmanager
     def mjx_swaps(self):
-        """While tracing inside: MJX's solver loop and dense Cholesky as this env's options say."""
-        with fixed_iterations(self.solver_loop, self.model.opt.iterations), factor_and_solves(self.cholesky):
+        """While tracing inside: MJX's dense Cholesky as this env's option says."""
+        with factor_and_solves(self.cholesky):
             yield
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:

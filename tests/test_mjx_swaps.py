@@ -1,7 +1,6 @@
-"""MJX's trace-time swaps (envs.metaworld.mjx_swap). The `solver_loop` env option: MJX's solver loop as a
-fixed-length scan gives the while loop's numbers, and the while loop is really gone from the traced step.
-The `cholesky` env option: the unrolled factor and solves give LAPACK's numbers, and on the CPU the step
-holds no LAPACK call by default (jaxlib 0.10's batched LAPACK kernels can deadlock there)."""
+"""MJX's trace-time swaps (envs.metaworld.mjx_swap), and the loops of a scene's rollout. The `cholesky` env option:
+the unrolled factor and solves give LAPACK's numbers, and on the CPU the step holds no LAPACK call by default
+(jaxlib 0.10's batched LAPACK kernels can deadlock there)."""
 
 import functools
 
@@ -12,7 +11,6 @@ import pytest
 
 from envs import registry
 from envs.metaworld import cholesky
-from envs.metaworld.solver_loop import fixed_iterations
 from envs.wrappers import compose
 
 pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
@@ -34,25 +32,18 @@ def _replay(env):
     return jax.jit(run)(jax.random.PRNGKey(3))
 
 
-@pytest.fixture(scope="module")
-def lapack_replay():
-    """push with MJX's while loop and LAPACK's Cholesky: the baseline of both swaps' replays, compiled once (an MJX
-    replay compiles for about 40 s on the 2-core CPU, LAPACK's in about 0.6x the unrolled one's time)."""
-    return _replay(registry.make("push", solver_loop="while", cholesky="lapack"))
-
-
 @functools.lru_cache(maxsize=None)
-def _step_primitives(solver_loop: str, cholesky_kind: str) -> frozenset[str]:
-    env = registry.make("push", solver_loop=solver_loop, cholesky=cholesky_kind)
+def _step_primitives(cholesky_kind: str) -> frozenset[str]:
+    env = registry.make("push", cholesky=cholesky_kind)
     batch = compose(env, 1)
     state = jax.eval_shape(batch.reset, jax.random.PRNGKey(0))
     jaxpr = jax.make_jaxpr(batch.step)(state, jnp.zeros((batch.n_envs, env.action_size)))
     return frozenset(eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr))
 
 
-def _primitives(solver_loop: str = "while", cholesky_kind: str = "auto") -> frozenset[str]:
-    """The primitives of push's traced step under these options (each traced once per module: about 10 s each)."""
-    return _step_primitives(solver_loop, cholesky.resolved(cholesky_kind))
+def _primitives(cholesky_kind: str = "auto") -> frozenset[str]:
+    """The primitives of push's traced step with this Cholesky (each traced once per module: about 10 s each)."""
+    return _step_primitives(cholesky.resolved(cholesky_kind))
 
 
 CONTROL_FLOW = ("while", "cond", "scan")
@@ -76,18 +67,6 @@ def _subjaxprs(params):
                 yield v
 
 
-def test_scan_solver_loop_replays_the_while_loop(lapack_replay):
-    want, got = lapack_replay, _replay(registry.make("push", solver_loop="scan", cholesky="lapack"))
-    for w, g in zip(want, got):
-        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-5, atol=1e-5)
-    assert float(jnp.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
-
-
-def test_scan_solver_loop_leaves_no_while_loop_in_the_step():
-    assert "while" in _primitives(solver_loop="while")  # MJX's Newton loop
-    assert "while" not in _primitives(solver_loop="scan")
-
-
 def _loops(jaxpr) -> list[tuple[tuple[str, ...], str, int | None]]:
     """Every while / cond / scan of a jaxpr, outermost first: (enclosing loops, primitive, scan length)."""
     return [
@@ -97,40 +76,36 @@ def _loops(jaxpr) -> list[tuple[tuple[str, ...], str, int | None]]:
     ]
 
 
-@pytest.mark.parametrize("solver_loop", ["while", "scan"])
-def test_push_rollout_program_loops_only_where_expected(solver_loop):
+def test_push_rollout_program_loops_only_where_expected():
     """On a GPU each iteration of a data-dependent while and each cond reads a flag back to the host (jax issue
     2491): the training rollout of a scene (the program ate_jax.programs compiles per physics batch) holds the
-    episode's scan, the frame skip's, MJX's Newton loop as its one while (a scan with solver_loop=scan) and the
-    line search's scan, and no cond."""
+    episode's scan, the frame skip's, MJX's Newton loop as its one while and the line search's scan, and no cond."""
     from ate_jax.config import preset
     from ate_jax.train import make_trainer
     from envs.metaworld.sawyer import FRAME_SKIP
 
-    env = registry.make("push", solver_loop=solver_loop)
+    env = registry.make("push")
     trainer = make_trainer(preset("push/ate-ppo").replace(batch_size=env.max_episode_steps, opt_epochs=1), env)
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
     (part,) = trainer.env.parts
     jaxpr = jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
     options = env.model.opt  # the scene plan's Newton and line-search iterations
-    newton = ("scan", options.iterations) if solver_loop == "scan" else ("while", None)
     assert _loops(jaxpr) == [
         ((), "scan", env.max_episode_steps),
         (("scan",), "scan", FRAME_SKIP),
-        (("scan", "scan"), *newton),
-        (("scan", "scan", newton[0]), "scan", options.ls_iterations),  # MJX's line search
+        (("scan", "scan"), "while", None),  # MJX's Newton loop
+        (("scan", "scan", "while"), "scan", options.ls_iterations),  # MJX's line search
     ]
 
 
-def test_swap_is_undone_and_bad_kinds_are_refused():
+def test_swap_is_undone():
     from mujoco.mjx._src import solver
 
     original = solver.jax
-    with fixed_iterations("scan", 5):
+    with cholesky.factor_and_solves("unrolled"):
         assert solver.jax is not original and solver.jax.numpy is original.numpy
+        assert solver.jax.scipy.linalg.cho_factor is cholesky.cho_factor
     assert solver.jax is original
-    with pytest.raises(ValueError, match="solver_loop='loop': expected one of while, scan"):
-        registry.make("push", solver_loop="loop")
 
 
 def _spd(rng, batch: int, n: int) -> np.ndarray:
@@ -175,15 +150,15 @@ def test_cpu_step_holds_no_lapack_call_by_default():
     assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "unrolled"
     default = _primitives()
     assert not {"cholesky", "triangular_solve"} & default
-    assert {"cholesky", "triangular_solve"} <= _primitives(cholesky_kind="lapack")
-    both = _primitives(solver_loop="scan", cholesky_kind="unrolled")  # the two swaps nest
-    assert not {"cholesky", "triangular_solve", "while"} & both
+    assert {"cholesky", "triangular_solve"} <= _primitives("lapack")
 
 
-def test_unrolled_cholesky_replays_lapack(lapack_replay):
-    want, got = lapack_replay, _replay(registry.make("push", solver_loop="while", cholesky="unrolled"))
+def test_unrolled_cholesky_replays_lapack():
+    """(an MJX replay compiles for about 40 s on the 2-core CPU, LAPACK's in about 0.6x the unrolled one's time)"""
+    want, got = (_replay(registry.make("push", cholesky=kind)) for kind in ("lapack", "unrolled"))
     for w, g in zip(want, got):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-4)
+    assert float(jnp.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
 
 
 def test_bad_cholesky_kind_is_refused():
