@@ -213,7 +213,8 @@ def markdown(
                 if backend == "mjx"
                 else "native metaworld"
             )
-            lines += ["", f"## Success: {where}, {mode} ({count} episodes per task and seed)", ""]
+            noun = "episode" if n == [1] else "episodes"
+            lines += ["", f"## Success: {where}, {mode} ({count} {noun} per task and seed)", ""]
             head = "| task | TE-PPO | ATE-PPO | Welch |" + (" Fisher (pooled) |" if mode == "stochastic" else "")
             lines += [head, "|" + "---|" * (head.count("|") - 1)]
             for name, c in cells.items():
