@@ -33,6 +33,14 @@ class Experiment:
 
 EXPERIMENTS = (
     Experiment("pointmass", "paper", 5, "pointmass-paper", "PointMass, sparse reward (the paper's), paper protocol"),
+    Experiment(
+        "pointmass",
+        "paper",
+        5,
+        "pointmass-dense-paper",
+        "PointMass, dense reward (the reference code's), paper protocol",
+        ("env_variant=reference",),
+    ),
     Experiment("navigation", "paper", 5, "navigation-paper", "navigation, paper protocol"),
     Experiment("mt5", "gpu", 3, "mt5-paper", "MT5, paper protocol (GPU presets)"),
     Experiment("pointmass", "tuned", 20, "pointmass-sparse-tuned", "PointMass, sparse reward, tuned protocol"),

@@ -9,6 +9,7 @@ def test_envs_and_protocols_pick_the_experiments_mt5_paper_being_its_gpu_preset(
     pick = lambda argv: [e.name for e in paper.parse_args(argv)[0].experiments]
     assert pick([]) == [
         "pointmass-paper",
+        "pointmass-dense-paper",
         "navigation-paper",
         "pointmass-sparse-tuned",
         "pointmass-dense-tuned",
