@@ -16,7 +16,10 @@ PROTOCOL ?= tuned
 ARGS   ?=
 SEEDS  ?= 5
 PAPER_ENVS ?= pointmass,navigation
-PRESET_FLAG = $(if $(filter tuned,$(PROTOCOL)),--tuned,$(if $(filter gpu,$(PROTOCOL)),--gpu,$(if $(filter paper,$(PROTOCOL)),,$(error PROTOCOL=$(PROTOCOL): expected tuned, paper or gpu))))
+# experiments.train's flag for each PROTOCOL
+PRESET_FLAG_tuned := --tuned
+PRESET_FLAG_paper :=
+PRESET_FLAG_gpu := --gpu
 # The tests are compile-bound and XLA compiles mostly on one core: one pytest worker per CI core
 # (CI has 2); --dist loadfile keeps a file's tests, and its module fixtures, on one worker.
 TEST_WORKERS ?= 2
@@ -33,7 +36,8 @@ $(VENV)/.installed: pyproject.toml
 install: $(VENV)/.installed
 
 train: $(VENV)/.installed
-	$(PY) -m experiments.train --env $(ENV) --algo $(ALGO) --seed $(SEED) $(PRESET_FLAG) $(ARGS)
+	$(if $(filter $(PROTOCOL),tuned paper gpu),,$(error PROTOCOL=$(PROTOCOL): expected tuned, paper or gpu))
+	$(PY) -m experiments.train --env $(ENV) --algo $(ALGO) --seed $(SEED) $(PRESET_FLAG_$(PROTOCOL)) $(ARGS)
 
 sweep: $(VENV)/.installed
 	$(PY) -m experiments.sweep --env $(ENV) --seeds $(SEEDS) $(ARGS)

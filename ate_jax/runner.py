@@ -33,15 +33,12 @@ def eval_key(key: jax.Array, deterministic: bool) -> jax.Array:
     return jax.random.fold_in(key, int(deterministic))
 
 
-def eval_programs(networks, env, config: Config, members: bool = False) -> dict:
-    """Each of EVAL_MODES' `evaluate_program`, by mode name: one program (one compile) where the modes' episode
-    counts (`Config.eval_episodes_in`) agree."""
-    by_count = {}
-    for _, deterministic in EVAL_MODES:
-        n = config.eval_episodes_in(deterministic)
-        if n not in by_count:
-            by_count[n] = evaluate_program(networks, env, n, members=members)
-    return {mode: by_count[config.eval_episodes_in(deterministic)] for mode, deterministic in EVAL_MODES}
+def eval_programs(networks, env, config: Config, members: bool = False) -> dict[str, tuple[object, int]]:
+    """mode name -> (its `evaluate_program`, its episodes per task) for each of EVAL_MODES; one program (one
+    compile) where the modes' episode counts (`Config.eval_episodes_in`) agree."""
+    counts = {mode: config.eval_episodes_in(deterministic) for mode, deterministic in EVAL_MODES}
+    programs = {n: evaluate_program(networks, env, n, members=members) for n in set(counts.values())}
+    return {mode: (programs[n], n) for mode, n in counts.items()}
 
 
 def eval_report(result: EvalResult, names, episodes: int) -> dict:
@@ -67,8 +64,8 @@ def evaluate_policy(trainer: Trainer, params, key: jax.Array) -> dict:
     programs = eval_programs(trainer.networks, trainer.base_env, trainer.config)
     out = {}
     for mode, deterministic in EVAL_MODES:
-        result, _ = programs[mode](params, eval_key(key, deterministic), jnp.asarray(deterministic))
-        episodes = trainer.config.eval_episodes_in(deterministic)
+        evaluate, episodes = programs[mode]
+        result, _ = evaluate(params, eval_key(key, deterministic), jnp.asarray(deterministic))
         out[mode] = eval_report(jax.device_get(result), trainer.base_env.tasks.names, episodes)
     return out
 

@@ -388,9 +388,10 @@ def run_groups(
     reports, trajectories = [{} for _ in members], None
     for mode, deterministic in EVAL_MODES:
         eval_keys = jax.vmap(lambda k: eval_key(k, deterministic))(k_eval)
-        result, batch = jax.device_get(programs[mode](state.params, eval_keys, jnp.asarray(deterministic)))
+        evaluate, episodes = programs[mode]
+        result, batch = jax.device_get(evaluate(state.params, eval_keys, jnp.asarray(deterministic)))
         for i in range(len(members)):
-            reports[i][mode] = eval_report(_member(result, i), names, c.eval_episodes_in(deterministic))
+            reports[i][mode] = eval_report(_member(result, i), names, episodes)
         if not deterministic:  # the paper's trajectory plots show sampled rollouts
             trajectories = batch
     embeddings = jax.device_get(jax.vmap(program.all_task_embeddings)(state.params.encoder))

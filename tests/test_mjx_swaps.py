@@ -154,7 +154,6 @@ def test_cpu_step_holds_no_lapack_call_by_default():
 
 
 def test_unrolled_cholesky_replays_lapack():
-    """(an MJX replay compiles for about 40 s on the 2-core CPU, LAPACK's in about 0.6x the unrolled one's time)"""
     want, got = (_replay(registry.make("push", cholesky=kind)) for kind in ("lapack", "unrolled"))
     for w, g in zip(want, got):
         np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-4)
