@@ -1,7 +1,9 @@
 """Test setup: CPU only, strict rank promotion, repo root importable."""
 
 import os
+import shutil
 import sys
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -19,8 +21,33 @@ FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expe
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE_FLAGS).strip()
 
+# One persistent compilation cache for the whole run, made empty at its start: the xdist workers and every
+# subprocess a test starts inherit it, so a program that several tests compile (the same scene, the same tiny
+# training step) compiles once. A loaded executable is the one XLA compiled, so results are unchanged.
+# Set here, before jax is imported: jax reads the variable at import. The process that made it removes it.
+if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="ate-jax-suite-cache-")
+    os.environ["ATE_JAX_SUITE_CACHE_OWNER"] = str(os.getpid())
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")  # tests' programs are small
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
+
+# The slowest files (two to six minutes each on the 2-core CPU) handed out first: `make test`'s workers take whole
+# files (--dist loadfile), so a long file started late would leave one worker running alone at the end.
+SLOWEST_FILES = ("test_metaworld_multitask.py", "test_resume.py", "test_mjx_swaps.py", "test_train.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(SLOWEST_FILES)))  # stable: the rest keep their order
+
+
+def pytest_unconfigure(config):
+    if os.environ.get("ATE_JAX_SUITE_CACHE_OWNER") == str(os.getpid()):
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
+
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 

@@ -18,20 +18,6 @@ pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-he
 STEPS = 20
 
 
-def _replay(env):
-    """obs and rewards of STEPS random-action steps on two push envs (the block is in reach of contact)."""
-    batch = compose(env, 2)
-
-    def run(key):
-        def body(state, k):
-            state = batch.step(state, jax.random.uniform(k, (batch.n_envs, env.action_size), minval=-1.0, maxval=1.0))
-            return state, (state.obs, state.reward)
-
-        return jax.lax.scan(body, batch.reset(key), jax.random.split(key, STEPS))[1]
-
-    return jax.jit(run)(jax.random.PRNGKey(3))
-
-
 @functools.lru_cache(maxsize=None)
 def _step_primitives(cholesky_kind: str) -> frozenset[str]:
     env = registry.make("push", cholesky=cholesky_kind)
@@ -153,11 +139,32 @@ def test_cpu_step_holds_no_lapack_call_by_default():
     assert {"cholesky", "triangular_solve"} <= _primitives("lapack")
 
 
+def _single_env_replay(cholesky_kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """obs and rewards of STEPS random-action steps of one push env (the block is in reach of contact), stepped by
+    jitted reset and step built as tests/side_by_side.py builds them: the LAPACK side and the reset (which holds no
+    Cholesky) are then the programs tests/test_metaworld_push.py compiles, loaded from the suite's cache."""
+    from envs.metaworld.sawyer import SawyerEnv
+    from envs.metaworld.tasks.push import Push
+    from tests.test_metaworld_push import N_VARIATIONS
+
+    env = SawyerEnv(Push(), n_variations=N_VARIATIONS, cholesky=cholesky_kind)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    state = reset(jax.random.PRNGKey(0), 0)
+    actions = jax.random.uniform(jax.random.PRNGKey(3), (STEPS, env.action_size), minval=-1.0, maxval=1.0)
+    obs, rewards = [], []
+    for action in actions:
+        state = step(state, action)
+        obs.append(np.asarray(state.obs))
+        rewards.append(float(state.reward))
+    return np.stack(obs), np.asarray(rewards)
+
+
 def test_unrolled_cholesky_replays_lapack():
-    want, got = (_replay(registry.make("push", cholesky=kind)) for kind in ("lapack", "unrolled"))
+    """The two Cholesky kinds replay alike (the unrolled one under vmap: test_unrolled_cholesky_solves_as_lapack_does)."""
+    want, got = (_single_env_replay(kind) for kind in ("lapack", "unrolled"))
     for w, g in zip(want, got):
-        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-4, atol=1e-4)
-    assert float(jnp.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
+        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4)
+    assert float(np.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
 
 
 def test_bad_cholesky_kind_is_refused():

@@ -34,13 +34,27 @@ def _model_and_data(n: int):
     return model, jax.vmap(lambda q: data.replace(qpos=q))(qpos)
 
 
-def test_the_stages_in_order_are_mjx_step():
+@pytest.fixture(scope="module")
+def jitted():
+    """The model, 3 placed datas, and the batched mjx.step / mjx.forward / post_step_positions, jitted once for the
+    module: op by op, MJX would compile every op on its own."""
+    from envs.metaworld.sawyer import post_step_positions
+
     model, data = _model_and_data(3)
-    with jax.numpy_rank_promotion("allow"):
-        d = data
+    batched = lambda f: jax.jit(jax.vmap(lambda x: f(model, x)))
+    return model, data, batched(mjx.step), batched(mjx.forward), batched(post_step_positions)
+
+
+def test_the_stages_in_order_are_mjx_step(jitted):
+    model, data, step, _, _ = jitted
+
+    def staged(d):
         for fn in profile._stage_fns(model).values():
             d = jax.vmap(fn)(d)
-        want = jax.vmap(lambda x: mjx.step(model, x))(data)
+        return d
+
+    with jax.numpy_rank_promotion("allow"):
+        d, want = jax.jit(staged)(data), step(data)
     assert list(profile._stage_fns(model)) == list(profile.STAGES)
     for field in ("qpos", "qvel", "qacc"):
         np.testing.assert_allclose(getattr(d, field), getattr(want, field), atol=1e-6)
@@ -68,16 +82,13 @@ def test_profile_table_lists_each_profiled_scene_and_its_largest_stage():
     assert bench.profile_table([]) == []
 
 
-def test_kinematics_after_the_substeps_gives_what_a_full_forward_would():
+def test_kinematics_after_the_substeps_gives_what_a_full_forward_would(jitted):
     """sawyer.post_step_positions: the kinematic fields the env reads, and the next step, are those of mjx.forward."""
-    from envs.metaworld.sawyer import post_step_positions
-
-    model, data = _model_and_data(3)
+    _, data, step, forward, kinematics = jitted
     with jax.numpy_rank_promotion("allow"):
-        stepped = jax.vmap(lambda x: mjx.step(model, x))(data)
-        full = jax.vmap(lambda x: mjx.forward(model, x))(stepped)
-        light = jax.vmap(lambda x: post_step_positions(model, x))(stepped)
-        after_full, after_light = (jax.vmap(lambda x: mjx.step(model, x))(d) for d in (full, light))
+        stepped = step(data)
+        full, light = forward(stepped), kinematics(stepped)
+        after_full, after_light = step(full), step(light)
     for field in ("xpos", "xquat", "geom_xpos", "geom_xmat", "qpos", "time", "qacc_warmstart"):
         np.testing.assert_allclose(getattr(light, field), getattr(full, field), atol=1e-6)
     for field in ("qpos", "qvel", "qacc_warmstart"):
@@ -85,15 +96,12 @@ def test_kinematics_after_the_substeps_gives_what_a_full_forward_would():
     assert not np.allclose(full.qacc, light.qacc)  # the forward did run a solve that kinematics skipped
 
 
-def test_kinematics_at_reset_gives_the_first_step_a_forward_would():
+def test_kinematics_at_reset_gives_the_first_step_a_forward_would(jitted):
     """SawyerEnv.reset: kinematics on the freshly placed data, not mjx.forward; the first step is unchanged."""
-    from envs.metaworld.sawyer import post_step_positions
-
-    model, data = _model_and_data(3)  # blank data with placed qpos, as a reset builds it
+    _, data, step, forward, kinematics = jitted  # blank data with placed qpos, as a reset builds it
     with jax.numpy_rank_promotion("allow"):
-        full = jax.vmap(lambda x: mjx.forward(model, x))(data)
-        light = jax.vmap(lambda x: post_step_positions(model, x))(data)
-        after_full, after_light = (jax.vmap(lambda x: mjx.step(model, x))(d) for d in (full, light))
+        full, light = forward(data), kinematics(data)
+        after_full, after_light = step(full), step(light)
     for field in ("xpos", "xquat", "geom_xpos", "geom_xmat", "site_xpos"):
         np.testing.assert_allclose(getattr(light, field), getattr(full, field), atol=1e-6)
     for field in ("qpos", "qvel", "qacc_warmstart", "xpos"):

@@ -9,7 +9,6 @@ import random
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,18 +48,10 @@ def train_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "experiments.train", *args]
 
 
-# one persistent compilation cache for this module's subprocesses: each run compiles the same
-# tiny training step, so only the first pays for it (the executables, hence results, are the same)
-COMPILE_CACHE = tempfile.mkdtemp(prefix="ate-jax-test-cache-")
-
-
 def child_env() -> dict:
-    cache = {
-        "JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE,
-        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
-    }
-    return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT), **cache}
+    # the suite's compilation cache (tests/conftest.py) comes with os.environ: each run here compiles the
+    # same tiny training step, so only the first pays for it
+    return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
 
 
 def run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
