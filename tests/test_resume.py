@@ -80,7 +80,16 @@ def uninterrupted(tmp_path_factory) -> Path:
     return out
 
 
-def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path, capsys):
+@pytest.fixture
+def compiled_here():
+    """This process compiles afresh: the suite's cache would hand it the executable a subprocess compiled."""
+    enabled = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    yield
+    jax.config.update("jax_enable_compilation_cache", enabled)
+
+
+def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path, compiled_here):
     from experiments import train as cli
 
     out = tmp_path / "again"  # this process (the reference ran in a subprocess), compiled afresh
