@@ -140,15 +140,14 @@ def test_cpu_step_holds_no_lapack_call_by_default():
 
 
 def _single_env_replay(cholesky_kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """obs and rewards of STEPS random-action steps of one push env (the block is in reach of contact), stepped by
-    jitted reset and step built as tests/side_by_side.py builds them: the LAPACK side and the reset (which holds no
-    Cholesky) are then the programs tests/test_metaworld_push.py compiles, loaded from the suite's cache."""
-    from envs.metaworld.sawyer import SawyerEnv
+    """obs and rewards of STEPS random-action steps of one push env (the block is in reach of contact), from
+    tests/side_by_side.py's `compiled_env` as tests/test_metaworld_push.py builds it: the LAPACK side and the reset
+    (which holds no Cholesky) are then that module's programs, loaded from the suite's cache."""
     from envs.metaworld.tasks.push import Push
+    from tests.side_by_side import compiled_env
     from tests.test_metaworld_push import N_VARIATIONS
 
-    env = SawyerEnv(Push(), n_variations=N_VARIATIONS, cholesky=cholesky_kind)
-    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    env, reset, step = compiled_env(Push(), N_VARIATIONS, cholesky=cholesky_kind)
     state = reset(jax.random.PRNGKey(0), 0)
     actions = jax.random.uniform(jax.random.PRNGKey(3), (STEPS, env.action_size), minval=-1.0, maxval=1.0)
     obs, rewards = [], []

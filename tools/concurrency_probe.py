@@ -37,11 +37,7 @@ def main() -> None:
     steps = jnp.int32(args.steps)  # traced: a loop of unknown trip count, as the solver's
 
     def in_threads():
-        out = [None, None]
-        threads = [
-            threading.Thread(target=lambda i=i, a=a: out.__setitem__(i, one(a, w, steps).block_until_ready()))
-            for i, a in enumerate((x, y))
-        ]
+        threads = [threading.Thread(target=lambda a=a: one(a, w, steps).block_until_ready()) for a in (x, y)]
         for t in threads:
             t.start()
         for t in threads:
