@@ -54,13 +54,19 @@ COMPILE_CACHE_NAME = ".jax-cache"
 def enable_compile_cache(results_root: Path) -> Path | None:
     """jax's persistent compilation cache in `results_root`/.jax-cache (the run folder's parent), so a
     rerun, a resume or another seed of the same shapes skips XLA compilation. An explicit
-    JAX_COMPILATION_CACHE_DIR wins. Returns the folder used (None if left to the environment)."""
+    JAX_COMPILATION_CACHE_DIR wins. Returns the folder used (None if left to the environment).
+
+    XLA's own caches beside it stay off (unless JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES says otherwise): jax writes
+    the autotune cache's absolute path into every program's cache key, so a cache moved to another folder or
+    machine would miss on every program. A hit needs no autotuning anyway; only a miss loses it."""
     import os
 
-    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return None
     import jax
 
+    if not os.environ.get("JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES"):
+        jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return None
     folder = Path(results_root) / COMPILE_CACHE_NAME
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))

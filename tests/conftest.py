@@ -30,6 +30,8 @@ if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     os.environ["ATE_JAX_SUITE_CACHE_OWNER"] = str(os.getpid())
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")  # tests' programs are small
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    # as ate_jax.cli.enable_compile_cache sets it: one cache key per program, before and after a CLI call
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES", "none")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -161,3 +161,45 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
     assert any(not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(like.params)))
     with pytest.raises(checkpoint.CheckpointError, match="env='pointmass', expected 'navigation'"):
         checkpoint.restore(out / "checkpoints", like, {"env": "navigation"})
+
+
+def test_the_compile_cache_still_hits_once_moved(tmp_path):
+    """A cache copied to another folder (or carried to another machine) loads what it holds: no absolute path
+    of the folder may enter the programs' cache keys."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    probe = (
+        "import sys, jax, jax.numpy as jnp\n"
+        "from pathlib import Path\n"
+        "from jax._src import monitoring\n"
+        "from ate_jax.cli import enable_compile_cache\n"
+        "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0)\n"
+        "events = []\n"
+        "monitoring.register_event_listener(lambda event, **_: events.append(event))\n"
+        "enable_compile_cache(Path(sys.argv[1]))\n"
+        "jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((8, 8))).block_until_ready()\n"
+        "print(events.count('/jax/compilation_cache/cache_hits'), events.count('/jax/compilation_cache/cache_misses'))\n"
+    )
+    environ = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT_CACHE_ENABLE_XLA")}
+    environ.pop("JAX_COMPILATION_CACHE_DIR")  # the suite's would win
+
+    def hits_and_misses(root: Path) -> tuple[int, ...]:
+        done = subprocess.run(
+            [sys.executable, "-c", probe, str(root)],
+            cwd=Path(__file__).resolve().parents[1],
+            env=environ,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        return tuple(int(n) for n in done.stdout.split())
+
+    first = hits_and_misses(tmp_path / "here")
+    assert first[0] == 0 and first[1] > 0
+    shutil.copytree(tmp_path / "here", tmp_path / "there")
+    assert hits_and_misses(tmp_path / "there") == (first[1], 0)
