@@ -121,25 +121,23 @@ def test_shared_physics_batch_equals_one_batch_per_task():
     assert not np.allclose(obs[0, 4:7], obs[2, 4:7])  # the two tasks observe different handle sites
 
 
-def test_split_programs_on_two_physics_batches_give_the_fused_numbers(two_scenes):
-    """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on
-    two push scenes kept in two batches, for two members (a sweep's: the split rollouts step both
-    members' envs as one MJX batch, the fused program vmaps); one training iteration through the
-    trainer equals the fused program's. Only the sweep's form here: each form costs an MJX compile of
-    both programs, and tests/test_programs.py checks both forms on PointMass, where they compile in seconds."""
+def test_split_programs_on_a_physics_batch_give_the_fused_numbers(two_scenes):
+    """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on one
+    batch of two push scenes, for two members (a sweep's: the split rollout steps both members' envs as one
+    MJX batch, the fused program vmaps); one training iteration through the trainer equals the fused
+    program's. One physics batch and only the sweep's form: each batch and each form costs an MJX compile,
+    and tests/test_programs.py checks both forms on two parts of PointMass, where they compile in seconds."""
     from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import _stack
 
-    apart = MultiSceneTasks(two_scenes.scenes, max_episode_steps=SHORT, physics_batches="task")
     config = preset("mt5/ate-ppo").replace(
         batch_size=SHORT * 2 * 1, n_epochs=1, opt_epochs=1, log_every=1, baseline="mlp"
     )
-    trainer = make_trainer(config, apart)
-    assert len(trainer.env.parts) == 2
+    trainer = make_trainer(config, two_scenes)
+    assert len(trainer.env.parts) == 1
     init = jax.jit(trainer.init)
     state = _stack([init(jax.random.PRNGKey(0)), init(jax.random.PRNGKey(1))])
-    split = ChunkRunner(trainer, members=True)
-    assert split.program == "split"
+    split = ChunkRunner(trainer, "split", members=True)
     got, want = split(state, 1), ChunkRunner(trainer, "fused", members=True)(state, 1)
     metrics = want[1]
     assert bool(metrics.all_finite.all()) and bool(got[1].all_finite.all())
