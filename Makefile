@@ -1,6 +1,6 @@
 # ate-jax: two commands do all set-up.
 #   make train [ENV=navigation] [ALGO=ate-ppo] [SEED=0] [PROTOCOL=tuned|paper|gpu] [ARGS="--total-steps 200000 --set pr_lr=3e-4"]
-#   make test        (make test-fast: without the MJX / Meta-World and slow tests, for the inner loop)
+#   make test        (make test-fast: without the MJX / Meta-World, multi-process and slow tests, for the inner loop)
 #   make sweep [ENV=pointmass] [SEEDS=5] [ARGS="--protocol matched"]
 #   make paper [PAPER_ENVS=pointmass,navigation] [PAPER_SEEDS=N]   (add mt5 on a GPU; seeds: each experiment's own)
 #   make transfer [FROM=runs/mt5-gpu]   (its te-ppo/s0 and ate-ppo/s0 -> the four transfer tasks; GPU; the archived
@@ -61,9 +61,10 @@ lint: $(VENV)/.installed
 test: lint
 	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
-# The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes) or slow (pyproject.toml's markers).
+# The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes), processes (training in other
+# processes) or slow (pyproject.toml's markers).
 test-fast: lint
-	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not mjx and not slow"
+	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not mjx and not processes and not slow"
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache

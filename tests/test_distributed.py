@@ -143,6 +143,7 @@ def _gap(pairs) -> float:
     return gap
 
 
+@pytest.mark.processes
 def test_two_process_sweep_matches_one_process(tmp_path):
     """Members spread over two processes (one CPU device each; gloo collectives); process 0 writes."""
     p0, p1, single = _two_processes_and_one("sweep", tmp_path)
@@ -154,6 +155,7 @@ def test_two_process_sweep_matches_one_process(tmp_path):
     assert gap < 1e-5, gap
 
 
+@pytest.mark.processes
 def test_two_process_single_run_matches_one_process(tmp_path):
     """A single run's episodes spread over two processes' devices (params replicated, gradients all-reduced)."""
     p0, p1, _ = _two_processes_and_one("train", tmp_path)

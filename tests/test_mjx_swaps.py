@@ -5,13 +5,11 @@ the unrolled factor and solves give LAPACK's numbers, and on the CPU the step ho
 import functools
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from envs import registry
 from envs.metaworld import cholesky
-from envs.wrappers import compose
 
 pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
 
@@ -19,17 +17,22 @@ STEPS = 20
 
 
 @functools.lru_cache(maxsize=None)
-def _step_primitives(cholesky_kind: str) -> frozenset[str]:
+def _push_rollout_jaxpr(cholesky_kind: str = "auto"):
+    """The jaxpr of push's training rollout (the program ate_jax.programs compiles per physics batch, the env step
+    inside it), traced once per Cholesky kind in this module: about 10 s each."""
+    from ate_jax.config import preset
+    from ate_jax.train import make_trainer
+
     env = registry.make("push", cholesky=cholesky_kind)
-    batch = compose(env, 1)
-    state = jax.eval_shape(batch.reset, jax.random.PRNGKey(0))
-    jaxpr = jax.make_jaxpr(batch.step)(state, jnp.zeros((batch.n_envs, env.action_size)))
-    return frozenset(eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr))
+    trainer = make_trainer(preset("push/ate-ppo").replace(batch_size=env.max_episode_steps, opt_epochs=1), env)
+    state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    (part,) = trainer.env.parts
+    return jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
 
 
 def _primitives(cholesky_kind: str = "auto") -> frozenset[str]:
-    """The primitives of push's traced step with this Cholesky (each traced once per module: about 10 s each)."""
-    return _step_primitives(cholesky.resolved(cholesky_kind))
+    """The primitives of push's rollout with this Cholesky."""
+    return frozenset(eqn.primitive.name for _, eqn in _equations(_push_rollout_jaxpr(cholesky_kind)))
 
 
 CONTROL_FLOW = ("while", "cond", "scan")
@@ -66,17 +69,11 @@ def test_push_rollout_program_loops_only_where_expected():
     """On a GPU each iteration of a data-dependent while and each cond reads a flag back to the host (jax issue
     2491): the training rollout of a scene (the program ate_jax.programs compiles per physics batch) holds the
     episode's scan, the frame skip's, MJX's Newton loop as its one while and the line search's scan, and no cond."""
-    from ate_jax.config import preset
-    from ate_jax.train import make_trainer
     from envs.metaworld.sawyer import FRAME_SKIP
 
     env = registry.make("push")
-    trainer = make_trainer(preset("push/ate-ppo").replace(batch_size=env.max_episode_steps, opt_epochs=1), env)
-    state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
-    (part,) = trainer.env.parts
-    jaxpr = jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
     options = env.model.opt  # the scene plan's Newton and line-search iterations
-    assert _loops(jaxpr) == [
+    assert _loops(_push_rollout_jaxpr()) == [
         ((), "scan", env.max_episode_steps),
         (("scan",), "scan", FRAME_SKIP),
         (("scan", "scan"), "while", None),  # MJX's Newton loop
@@ -132,7 +129,7 @@ def test_unrolled_cho_solve_reads_only_its_triangle():
     )
 
 
-def test_cpu_step_holds_no_lapack_call_by_default():
+def test_cpu_rollout_holds_no_lapack_call_by_default():
     assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "unrolled"
     default = _primitives()
     assert not {"cholesky", "triangular_solve"} & default

@@ -89,6 +89,7 @@ def compiled_here():
     jax.config.update("jax_enable_compilation_cache", enabled)
 
 
+@pytest.mark.processes
 def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path, compiled_here):
     from experiments import train as cli
 
@@ -98,6 +99,7 @@ def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path
     assert (out / "metrics.csv").read_text().count("\n") == (uninterrupted / "metrics.csv").read_text().count("\n")
 
 
+@pytest.mark.processes
 def test_sigkill_at_random_points_then_resume_is_bitwise_identical(uninterrupted, tmp_path):
     out = tmp_path / "killed"
     rng = random.Random(0)
@@ -136,6 +138,7 @@ def test_sigkill_at_random_points_then_resume_is_bitwise_identical(uninterrupted
     assert walls == sorted(walls)  # wall_s adds the killed processes' training time: it never restarts from 0
 
 
+@pytest.mark.processes
 def test_sigint_checkpoints_and_resumes_and_max_minutes_stops(uninterrupted, tmp_path):
     out = tmp_path / "interrupted"
     proc = subprocess.Popen(
@@ -165,6 +168,7 @@ def test_sigint_checkpoints_and_resumes_and_max_minutes_stops(uninterrupted, tmp
     assert bitwise_equal(final_params(out), final_params(uninterrupted))
 
 
+@pytest.mark.processes
 def test_second_sigint_exits_at_once_keeping_a_complete_checkpoint(tmp_path):
     out = tmp_path / "twice"
     args = [a if a != "n_epochs=20" else "n_epochs=400" for a in TINY]

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = r"""
@@ -45,6 +47,7 @@ def max_param_gap_on_4_devices(script: str, tmp_path) -> float:
     return json.loads(done.stdout.strip().splitlines()[-1])["max_param_gap"]
 
 
+@pytest.mark.processes
 def test_sharded_sweep_matches_the_unsharded_one(tmp_path):
     gap = max_param_gap_on_4_devices(SCRIPT, tmp_path)
     assert gap < 1e-5, gap  # measured 6e-8: XLA fuses the per-device programs differently, not bitwise
@@ -86,6 +89,7 @@ print(json.dumps({"max_param_gap": max(float(np.abs(np.asarray(x) - np.asarray(y
 """
 
 
+@pytest.mark.processes
 def test_sharded_single_run_matches_the_unsharded_one(tmp_path):
     """experiments.train spreads the rollout's episodes over 4 devices (params replicated): same numbers."""
     gap = max_param_gap_on_4_devices(SINGLE_RUN_SCRIPT, tmp_path)
