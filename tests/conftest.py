@@ -38,7 +38,7 @@ import pytest  # noqa: E402
 
 # The slowest files (two to six minutes each on the 2-core CPU) handed out first: `make test`'s workers take whole
 # files (--dist loadfile), so a long file started late would leave one worker running alone at the end.
-SLOWEST_FILES = ("test_metaworld_multitask.py", "test_resume.py", "test_mjx_swaps.py", "test_train.py")
+SLOWEST_FILES = ("test_metaworld_multitask.py", "test_resume.py", "test_train.py", "test_metaworld_drawer.py")
 
 
 def pytest_collection_modifyitems(items):

@@ -7,6 +7,7 @@ import functools
 import jax
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from envs import registry
 from envs.metaworld import cholesky
@@ -136,31 +137,33 @@ def test_cpu_rollout_holds_no_lapack_call_by_default():
     assert {"cholesky", "triangular_solve"} <= _primitives("lapack")
 
 
-def _single_env_replay(cholesky_kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """obs and rewards of STEPS random-action steps of one push env (the block is in reach of contact), from
-    tests/side_by_side.py's `compiled_env` as tests/test_metaworld_push.py builds it: the LAPACK side and the reset
-    (which holds no Cholesky) are then that module's programs, loaded from the suite's cache."""
-    from envs.metaworld.tasks.push import Push
-    from tests.side_by_side import compiled_env
-    from tests.test_metaworld_push import N_VARIATIONS
+def _small_model_replay(cholesky_kind: str) -> tuple[frozenset[str], np.ndarray]:
+    """The primitives of one batched mjx.step of tests/test_profile.py's small model (contacts, a constraint solve, a
+    joint chain) traced under `factor_and_solves(cholesky_kind)`, and the qpos of STEPS steps of 3 such datas."""
+    from tests.test_profile import small_model_and_datas
 
-    env, reset, step = compiled_env(Push(), N_VARIATIONS, cholesky=cholesky_kind)
-    state = reset(jax.random.PRNGKey(0), 0)
-    actions = jax.random.uniform(jax.random.PRNGKey(3), (STEPS, env.action_size), minval=-1.0, maxval=1.0)
-    obs, rewards = [], []
-    for action in actions:
-        state = step(state, action)
-        obs.append(np.asarray(state.obs))
-        rewards.append(float(state.reward))
-    return np.stack(obs), np.asarray(rewards)
+    model, data = small_model_and_datas(3)
+    step = jax.vmap(lambda d: mjx.step(model, d))
+    with cholesky.factor_and_solves(cholesky_kind), jax.numpy_rank_promotion("allow"):  # MJX broadcasts implicitly
+        jaxpr = jax.make_jaxpr(step)(data)
+        compiled = jax.jit(step).lower(data).compile()
+    qpos = []
+    for _ in range(STEPS):
+        data = compiled(data)
+        qpos.append(np.asarray(data.qpos))
+    return frozenset(eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr)), np.stack(qpos)
 
 
 def test_unrolled_cholesky_replays_lapack():
-    """The two Cholesky kinds replay alike (the unrolled one under vmap: test_unrolled_cholesky_solves_as_lapack_does)."""
-    want, got = (_single_env_replay(kind) for kind in ("lapack", "unrolled"))
-    for w, g in zip(want, got):
-        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-4)
-    assert float(np.abs(want[0] - want[0][:1]).max()) > 1e-2  # the arm moved
+    """MJX's Newton solver with the unrolled factor and solves steps as with LAPACK's (the factor itself under vmap:
+    test_unrolled_cholesky_solves_as_lapack_does; the scenes' step takes the swap: the test above). A small model
+    keeps the replay's compiles to seconds; the scenes replay against native metaworld in tests/test_metaworld_*.py."""
+    lapack_primitives, want = _small_model_replay("lapack")
+    unrolled_primitives, got = _small_model_replay("unrolled")
+    assert {"cholesky", "triangular_solve"} <= lapack_primitives  # the model takes the Cholesky path swapped here
+    assert not {"cholesky", "triangular_solve"} & unrolled_primitives
+    assert np.abs(np.diff(want, axis=0)).max() > 1e-4  # the bodies move
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
 
 
 def test_bad_cholesky_kind_is_refused():

@@ -25,7 +25,9 @@ XML = """
 """
 
 
-def _model_and_data(n: int):
+def small_model_and_datas(n: int):
+    """The model above in MJX and n datas of it, the boxes placed at slightly different heights (tests/test_mjx_swaps.py
+    replays it too)."""
     model = mjx.put_model(mujoco.MjModel.from_xml_string(XML), impl="jax")
     data = mjx.make_data(model, impl="jax")
     qpos = (
@@ -40,7 +42,7 @@ def jitted():
     module: op by op, MJX would compile every op on its own."""
     from envs.metaworld.sawyer import post_step_positions
 
-    model, data = _model_and_data(3)
+    model, data = small_model_and_datas(3)
     batched = lambda f: jax.jit(jax.vmap(lambda x: f(model, x)))
     return model, data, batched(mjx.step), batched(mjx.forward), batched(post_step_positions)
 
