@@ -46,6 +46,16 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: rank.get(item.path.name, len(SLOWEST_FILES)))  # stable: the rest keep their order
 
 
+@pytest.fixture
+def cli_cache_folder(monkeypatch):
+    """The CLI's own cache folder, in this process and the ones it starts: without the suite's
+    JAX_COMPILATION_CACHE_DIR, which would win over it; the folder jax was given is restored afterwards."""
+    folder = jax.config.jax_compilation_cache_dir
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    yield
+    jax.config.update("jax_compilation_cache_dir", folder)
+
+
 def pytest_unconfigure(config):
     if os.environ.get("ATE_JAX_SUITE_CACHE_OWNER") == str(os.getpid()):
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)

@@ -17,12 +17,12 @@ from envs.metaworld.native import make_native_env
 from envs.metaworld.sawyer import Readout, SawyerEnv
 
 
-def compiled_env(task, n_variations: int, cholesky: str = "lapack") -> tuple[SawyerEnv, Callable, Callable]:
+def compiled_env(task, n_variations: int) -> tuple[SawyerEnv, Callable, Callable]:
     """The MJX env and its jitted reset and step (a module fixture keeps them, so each compiles once).
 
-    By default with MJX's own Cholesky (LAPACK), which compiles in about 0.6x the time of the CPU default's unrolled
-    one; tests/test_mjx_swaps.py checks that the two replay alike, so parity holds for either."""
-    env = SawyerEnv(task, n_variations=n_variations, cholesky=cholesky)
+    With MJX's own Cholesky (LAPACK), which compiles in about 0.6x the time of the CPU default's unrolled one;
+    tests/test_mjx_swaps.py checks that MJX's solver steps alike with either, so parity holds for either."""
+    env = SawyerEnv(task, n_variations=n_variations, cholesky="lapack")
     return env, jax.jit(env.reset), jax.jit(env.step)
 
 

@@ -161,10 +161,9 @@ def test_brax_peer_trains_and_reports_steps_per_second():
     assert row["steps_per_s"] == pytest.approx(400 / row["wall_s"])
 
 
-def test_compile_cache_flag_fills_the_cache_folder(tmp_path):
+def test_compile_cache_flag_fills_the_cache_folder(tmp_path, cli_cache_folder):
     """--compile-cache DIR: the train suite's programs land in DIR/.jax-cache (a fresh process, as from the shell:
     jax decides on its cache at the first compile)."""
-    import os
     import subprocess
     import sys
     from pathlib import Path
@@ -190,14 +189,8 @@ def test_compile_cache_flag_fills_the_cache_folder(tmp_path):
         str(tmp_path / "B.md"),
     ]
     root = Path(__file__).resolve().parents[1]
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}  # the suite's would win
     done = subprocess.run(
-        [sys.executable, "-m", "experiments.bench", *argv],
-        cwd=root,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
+        [sys.executable, "-m", "experiments.bench", *argv], cwd=root, capture_output=True, text=True, timeout=600
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert any((tmp_path / ".jax-cache").iterdir())

@@ -163,7 +163,7 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
         checkpoint.restore(out / "checkpoints", like, {"env": "navigation"})
 
 
-def test_the_compile_cache_still_hits_once_moved(tmp_path):
+def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
     """A cache copied to another folder (or carried to another machine) loads what it holds: no absolute path
     of the folder may enter the programs' cache keys."""
     import os
@@ -184,8 +184,7 @@ def test_the_compile_cache_still_hits_once_moved(tmp_path):
         "jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((8, 8))).block_until_ready()\n"
         "print(events.count('/jax/compilation_cache/cache_hits'), events.count('/jax/compilation_cache/cache_misses'))\n"
     )
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("JAX_PERSISTENT_CACHE_ENABLE_XLA")}
-    environ.pop("JAX_COMPILATION_CACHE_DIR")  # the suite's would win
+    environ = {k: v for k, v in os.environ.items() if k != "JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES"}  # the CLI sets it
 
     def hits_and_misses(root: Path) -> tuple[int, ...]:
         done = subprocess.run(

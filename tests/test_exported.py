@@ -200,16 +200,6 @@ def test_an_entry_that_would_run_code_is_refused_and_traced_again(tmp_path):
     assert "update" in last.hits
 
 
-@pytest.fixture
-def cli_cache_folder(monkeypatch):
-    """The CLI's own cache folder: without the suite's JAX_COMPILATION_CACHE_DIR (tests/conftest.py), which would
-    win over it; the folder jax was given is restored afterwards."""
-    folder = jax.config.jax_compilation_cache_dir
-    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
-    yield
-    jax.config.update("jax_compilation_cache_dir", folder)
-
-
 def test_a_second_training_run_beside_the_first_loads_its_traces(tmp_path, capsys, cli_cache_folder):
     """The train CLI keeps the traces in <out's parent>/.jax-cache/exported and says what it loaded."""
     from experiments import train as cli

@@ -145,13 +145,13 @@ def _small_model_replay(cholesky_kind: str) -> tuple[frozenset[str], np.ndarray]
     model, data = small_model_and_datas(3)
     step = jax.vmap(lambda d: mjx.step(model, d))
     with cholesky.factor_and_solves(cholesky_kind), jax.numpy_rank_promotion("allow"):  # MJX broadcasts implicitly
-        jaxpr = jax.make_jaxpr(step)(data)
-        compiled = jax.jit(step).lower(data).compile()
+        traced = jax.jit(step).trace(data)
+    compiled = traced.lower().compile()
     qpos = []
     for _ in range(STEPS):
         data = compiled(data)
         qpos.append(np.asarray(data.qpos))
-    return frozenset(eqn.primitive.name for _, eqn in _equations(jaxpr.jaxpr)), np.stack(qpos)
+    return frozenset(eqn.primitive.name for _, eqn in _equations(traced.jaxpr.jaxpr)), np.stack(qpos)
 
 
 def test_unrolled_cholesky_replays_lapack():
