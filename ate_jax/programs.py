@@ -111,6 +111,16 @@ def _on_one_device(tree) -> bool:
     return len(devices) == 1
 
 
+def committed(state: TrainState) -> TrainState:
+    """`state` with its arrays committed to their one device, as a restored checkpoint's are. jax compiles
+    uncommitted inputs with other compile options (XLA may place them), and those options are part of every
+    persistent-cache key: a resumed run would compile again what its fresh start compiled. A state spread
+    over devices is left as it is."""
+    leaves = jax.tree.leaves(state)
+    devices = {d for leaf in leaves for d in leaf.sharding.device_set}
+    return jax.device_put(state, devices.pop()) if len(devices) == 1 else state
+
+
 class ChunkRunner:
     """`runner(state, n) -> (state after n iterations, Metrics stacked over them: [n, ...], or
     [members, n, ...] for a sweep)`. `compile(state, n)` compiles ahead (timed apart by the bench);
@@ -162,6 +172,7 @@ class ChunkRunner:
     def compile(self, state: TrainState, n: int) -> None:
         """Compile ahead. Split: the programs compile as `compile_in_order` does, and `self.compile_seconds`
         keeps each one's (a part's label, or `update`) trace and compile seconds."""
+        state = committed(state)
         if self.program == "fused":
             if n not in self._fused:
                 self._fused[n] = self._run.lower(state, n).compile()
@@ -245,6 +256,7 @@ class ChunkRunner:
         """`timed` (split only): wait for each program in turn and keep its seconds in `self.seconds`
         (each part's label, e.g. `push`, and `update`, summed over the n iterations): where an
         iteration's time goes, at the price of the host's running ahead."""
+        state = committed(state)
         if self.program == "fused":
             compiled = self._fused.get(n)
             return compiled(state) if compiled is not None else self._run(state, n)

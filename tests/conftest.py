@@ -11,16 +11,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from envs.xla_flags import set_mjx_cpu_flags  # noqa: E402
-
-set_mjx_cpu_flags()
-# Tests are compile-bound (tiny batches, few steps; an MJX scene takes about a minute to compile on
-# CPU): cheaper LLVM optimisation cut tests/test_metaworld_push.py from 100 s to 65 s. Subprocesses
-# inherit it, so results compared across processes come from the same compiler settings.
-FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE_FLAGS).strip()
-
 # One persistent compilation cache for the whole run, made empty at its start: the xdist workers and every
 # subprocess a test starts inherit it, so a program that several tests compile (the same scene, the same tiny
 # training step) compiles once. A loaded executable is the one XLA compiled, so results are unchanged.
@@ -32,6 +22,16 @@ if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
     # as ate_jax.cli.enable_compile_cache sets it: one cache key per program, before and after a CLI call
     os.environ.setdefault("JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES", "none")
+
+from envs.xla_flags import set_mjx_cpu_flags  # noqa: E402
+
+set_mjx_cpu_flags()
+# Tests are compile-bound (tiny batches, few steps; an MJX scene takes about a minute to compile on
+# CPU): cheaper LLVM optimisation cut tests/test_metaworld_push.py from 100 s to 65 s. Subprocesses
+# inherit it, so results compared across processes come from the same compiler settings.
+FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE_FLAGS).strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

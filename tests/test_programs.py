@@ -218,3 +218,29 @@ def test_compile_in_order_lowers_one_at_a_time_in_list_order():
     np.testing.assert_allclose(programs[1](jnp.full(3, 3.0)), 9.0)
     assert float(programs[2](jnp.ones(3))) == 3.0
     assert sorted(seconds) == ["double", "square", "sum"] and all(t["compile_s"] > 0 for t in seconds.values())
+
+
+def test_a_restored_state_loads_the_program_its_fresh_state_compiled(tmp_path):
+    """A restored checkpoint's arrays are committed to their device and a fresh state's are not, which jax
+    turns into other compile options and so another persistent-cache key: a resumed run would compile every
+    program again. The runner places both alike, so the resumed runner loads what the fresh one compiled."""
+    from jax._src import monitoring
+
+    from ate_jax import checkpoint
+
+    trainer = _trainer()
+    fresh = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    checkpoint.save(tmp_path, 1, fresh, {"env": "pointmass"}, [{"iteration": 1.0}])
+    restored, _ = checkpoint.restore(tmp_path, fresh, {"env": "pointmass"})
+    ChunkRunner(trainer, "fused").compile(fresh, 1)
+    events = []
+    listener = lambda event, **_: events.append(event)  # noqa: E731
+    monitoring.register_event_listener(listener)
+    try:
+        ChunkRunner(trainer, "fused").compile(restored, 1)
+    finally:
+        monitoring.unregister_event_listener(listener)
+    assert (events.count("/jax/compilation_cache/cache_hits"), events.count("/jax/compilation_cache/cache_misses")) == (
+        1,
+        0,
+    )
