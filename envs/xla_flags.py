@@ -27,7 +27,7 @@ def cpu_flags_to_add(flags: str) -> list[str]:
 
 def set_mjx_cpu_flags() -> None:
     """MJX on CPU with jax >= 0.7.2 runs ~200x slower unless XLA's CPU fusion
-    emitters are off (../shared/MJX-NOTES.md; google-deepmind/mujoco#2957), and
+    emitters are off (docs/metaworld.md; the MuJoCo issue google-deepmind/mujoco#2957), and
     its batched programs do not finish compiling unless LLVM's loop vectorizer is
     off (NO_LOOP_VECTORIZER_FLAG). XLA reads XLA_FLAGS when the backend starts,
     so call this before the first jax computation. Set only where jax will run on

@@ -46,7 +46,9 @@ def main() -> int:
     folder = Path(sys.argv[1] if len(sys.argv) > 1 else ".whl")
     wheels = sorted(folder.glob("metaworld-*.whl"))
     if not wheels:
-        print(f"no metaworld wheel in {folder}: run ../shared/tools/gpu-wheels.sh first", file=sys.stderr)
+        print(
+            f"no metaworld wheel in {folder}: download the wheels there first (pip download metaworld)", file=sys.stderr
+        )
         return 1
     for wheel in wheels:
         slim(wheel)
