@@ -344,8 +344,9 @@ def _table_name(env: str) -> str | None:
 
 # GPU variants (`<env>/<algo>/gpu`): the paper row collecting k paper iterations per rollout
 # (rollouts_per_iteration=k) and n_epochs / k iterations, so the total env steps and every update's
-# sample stay the paper's. MT5: 20 x 50 envs = 1000 envs per rollout, 1000 -> 50 iterations.
-GPU_ROLLOUTS_PER_ITERATION: dict[str, int] = {"pointmass": 8, "navigation": 8, "mt5": 20}
+# sample stay the paper's. MT5: 50 x 50 envs = 2500 envs per rollout, 1000 -> 20 iterations (an MT5 step is
+# latency-bound, so wider rollouts cost little more per step; docs/algorithms.md, "GPU presets").
+GPU_ROLLOUTS_PER_ITERATION: dict[str, int] = {"pointmass": 8, "navigation": 8, "mt5": 50}
 GPU_SUFFIX = "gpu"
 
 

@@ -160,7 +160,7 @@ def comparison(evals: dict[str, list[dict]], tasks: list[str]) -> dict:
                 out.setdefault(backend, {})[mode] = cells
     if "native" in out and "mjx" in out:
         gaps = {}
-        for mode in set(out["native"]) & set(out["mjx"]):
+        for mode in [m for m in MODES if m in out["native"] and m in out["mjx"]]:  # a set would order by hash
             gaps[mode] = {
                 name: {
                     algo: out["mjx"][mode][name][algo]["mean"] - out["native"][mode][name][algo]["mean"]

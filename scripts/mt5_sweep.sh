@@ -7,7 +7,7 @@
 #   --out DIR              the sweep folder (default runs/mt5-gpu); its tables land there when training ends
 #   --seeds N              seeds per algorithm of a new sweep (default 3; a resumed sweep keeps its own)
 #   --minutes M            stop cleanly at the first 2-iteration chunk boundary after M minutes (exit 3); run the
-#                          same command again to go on. Without it the sweep trains to the end (50 iterations).
+#                          same command again to go on. Without it the sweep trains to the end (20 iterations).
 #   --env-option KEY=VALUE an env option of a new sweep (repeatable), e.g. physics_batches=scene
 #   -- SWEEP FLAGS         further flags of a new sweep (python -m experiments.sweep --help)
 # The compile cache lands beside the folder (<parent>/.jax-cache), so a later call on the same card type loads the

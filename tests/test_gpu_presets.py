@@ -203,7 +203,7 @@ def test_combine_slice_metrics_averages_figures_requires_flags_everywhere_and_ke
 
 def test_every_gpu_preset_keeps_the_paper_total_env_steps_and_update_batch():
     n_tasks = {"pointmass": 4, "navigation": 3, "mt5": 5}
-    expected_k = {"pointmass": 8, "navigation": 8, "mt5": 20}
+    expected_k = {"pointmass": 8, "navigation": 8, "mt5": 50}
     gpu_names = [n for n in cfg.preset_names() if n.endswith("/gpu")]
     assert sorted(gpu_names) == sorted(f"{e}/{a}/gpu" for e in n_tasks for a in cfg.ALGOS)
     for name in gpu_names + ["push-wall/ate-ppo/gpu", "faucet-open/te-ppo/gpu"]:
@@ -218,7 +218,7 @@ def test_every_gpu_preset_keeps_the_paper_total_env_steps_and_update_batch():
         derived = cfg.validate(cfg.resolve(gpu), n_tasks[table], 500 if table == "mt5" else 100)
         assert derived.episodes_per_task == 10 and derived.rollout_episodes_per_task == 10 * k
     mt5 = cfg.validate(preset("mt5/ate-ppo/gpu"), 5, 500)
-    assert (preset("mt5/ate-ppo/gpu").n_epochs, mt5.n_tasks * mt5.rollout_episodes_per_task) == (50, 1000)
+    assert (preset("mt5/ate-ppo/gpu").n_epochs, mt5.n_tasks * mt5.rollout_episodes_per_task) == (20, 2500)
     assert (preset("pointmass/te-ppo/gpu").n_epochs, preset("navigation/ate-ppo/gpu").n_epochs) == (75, 50)
 
 
@@ -252,7 +252,7 @@ def test_configs_from_before_the_field_restore(tmp_path):
     assert cfg.to_dict(config) == old  # a config at the default serialises as before
     assert cfg.from_dict(old) == config and cfg.from_dict(old).rollouts_per_iteration == 1
     gpu = preset("mt5/ate-ppo/gpu")
-    assert cfg.to_dict(gpu)["rollouts_per_iteration"] == 20 and cfg.from_dict(cfg.to_dict(gpu)) == gpu
+    assert cfg.to_dict(gpu)["rollouts_per_iteration"] == 50 and cfg.from_dict(cfg.to_dict(gpu)) == gpu
     # a checkpoint whose meta holds the old config restores against the current one (runner.checkpoint_meta's check)
     trainer = make_trainer(cfg.from_dict(old), make("pointmass"))
     state = trainer.init(jax.random.PRNGKey(0))
@@ -280,8 +280,8 @@ def test_sweep_gpu_protocol_uses_the_gpu_presets():
             assert sweep.base_config(env, algo, "paper") == preset(f"{env}/{algo}")
     assert sweep.base_config("navigation", "te-ppo", "matched") == preset("navigation/ate-ppo").replace(algo="te-ppo")
     groups = sweep.plan("mt5", ["te-ppo", "ate-ppo"], [0, 1], {}, "gpu")
-    assert [g.config.rollouts_per_iteration for g in groups] == [20, 20] and all(
-        g.config.n_epochs == 50 for g in groups
+    assert [g.config.rollouts_per_iteration for g in groups] == [50, 50] and all(
+        g.config.n_epochs == 20 for g in groups
     )
     with pytest.raises(cfg.ConfigError, match="expected one of paper, matched, gpu"):
         sweep.base_config("mt5", "te-ppo", "fast")
