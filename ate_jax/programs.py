@@ -115,10 +115,11 @@ def committed(state: TrainState) -> TrainState:
     """`state` with its arrays committed to their one device, as a restored checkpoint's are. jax compiles
     uncommitted inputs with other compile options (XLA may place them), and those options are part of every
     persistent-cache key: a resumed run would compile again what its fresh start compiled. A state spread
-    over devices is left as it is."""
-    leaves = jax.tree.leaves(state)
-    devices = {d for leaf in leaves for d in leaf.sharding.device_set}
-    return jax.device_put(state, devices.pop()) if len(devices) == 1 else state
+    over devices is left as it is; host (numpy) leaves go to the state's device."""
+    devices = {d for leaf in jax.tree.leaves(state) if hasattr(leaf, "sharding") for d in leaf.sharding.device_set}
+    if len(devices) > 1:
+        return state
+    return jax.device_put(state, devices.pop() if devices else jax.devices()[0])
 
 
 class ChunkRunner:
