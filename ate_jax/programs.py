@@ -106,9 +106,13 @@ def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[
         return [f.result() for f in futures], seconds
 
 
+def _devices(tree) -> set:
+    """The devices the tree's arrays are on (host leaves, e.g. numpy, have none)."""
+    return {d for leaf in jax.tree.leaves(tree) if hasattr(leaf, "sharding") for d in leaf.sharding.device_set}
+
+
 def _on_one_device(tree) -> bool:
-    devices = {d for leaf in jax.tree.leaves(tree) for d in leaf.sharding.device_set}
-    return len(devices) == 1
+    return len(_devices(tree)) == 1
 
 
 def committed(state: TrainState) -> TrainState:
@@ -116,7 +120,7 @@ def committed(state: TrainState) -> TrainState:
     uncommitted inputs with other compile options (XLA may place them), and those options are part of every
     persistent-cache key: a resumed run would compile again what its fresh start compiled. A state spread
     over devices is left as it is; host (numpy) leaves go to the state's device."""
-    devices = {d for leaf in jax.tree.leaves(state) if hasattr(leaf, "sharding") for d in leaf.sharding.device_set}
+    devices = _devices(state)
     if len(devices) > 1:
         return state
     return jax.device_put(state, devices.pop() if devices else jax.devices()[0])
@@ -173,13 +177,13 @@ class ChunkRunner:
     def compile(self, state: TrainState, n: int) -> None:
         """Compile ahead. Split: the programs compile as `compile_in_order` does, and `self.compile_seconds`
         keeps each one's (a part's label, or `update`) trace and compile seconds."""
-        state = committed(state)
         if self.program == "fused":
             if n not in self._fused:
-                self._fused[n] = self._run.lower(state, n).compile()
+                self._fused[n] = self._run.lower(committed(state), n).compile()
             return
         if self._split is not None:
             return
+        state = committed(state)
         if not _on_one_device(
             state
         ):  # members spread over devices: jit places the rollouts' outputs; compiles serially
