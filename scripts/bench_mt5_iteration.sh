@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Where an MT5 GPU-preset iteration's time goes: the ATE-PPO GPU preset with SEEDS members (default 6, as the MT5
 # sweep's fused TE-PPO + ATE-PPO program holds with 3 seeds each) as split programs (ate_jax.programs): their
-# parallel compile, one warm-up iteration, then one timed iteration with each physics batch's rollout and the update
-# waited for. Any experiments.bench flag given after the options replaces a default.
+# parallel compile, one warm-up iteration, then per repeat three timed iterations: each physics batch's rollout and
+# the update waited for, the batches launched in turn, and at once (as training does). Any experiments.bench flag
+# given after the options replaces a default (e.g. --train-repeats 2).
 #   usage: scripts/bench_mt5_iteration.sh [--out DIR] [--wheels DIR] [--seeds N] [BENCH FLAGS]
 #   --out DIR   where bench-mt5.md, .json and .log go (default runs/bench-mt5-iteration)
 set -u
