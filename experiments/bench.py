@@ -377,6 +377,7 @@ def train_throughput(
     t0 = time.perf_counter()
     state, _ = jax.block_until_ready(chunk(state, "at once"))
     warmup_s = time.perf_counter() - t0
+    print(json.dumps({"preset": target.preset, "launch": "warm-up", "wall_s": warmup_s}), flush=True)
     before = np.asarray(state.env_steps)
     launch_s: dict[str, list[float]] = {launch: [] for launch in launches}
     program_s: dict[str, float] = {}
@@ -385,6 +386,7 @@ def train_throughput(
             t0 = time.perf_counter()
             state, metrics = jax.block_until_ready(chunk(state, launch))
             launch_s[launch].append(time.perf_counter() - t0)
+            print(json.dumps({"preset": target.preset, "launch": launch, "wall_s": launch_s[launch][-1]}), flush=True)
             if launch == "timed" and split:
                 for name, sec in runner.seconds.items():
                     program_s[name] = program_s.get(name, 0.0) + sec / (iterations * repeats)
