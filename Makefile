@@ -62,9 +62,11 @@ test: lint
 	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
 # The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes), processes (training in other
-# processes) or slow (pyproject.toml's markers).
+# processes) or slow (pyproject.toml's markers). Its compilation cache stays in TEST_CACHE between runs
+# (tests/conftest.py), so a run after a change compiles again only the programs the change touched.
+TEST_CACHE ?= .jax-cache/tests
 test-fast: lint
-	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not mjx and not processes and not slow"
+	ATE_JAX_TEST_CACHE=$(TEST_CACHE) JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile -m "not mjx and not processes and not slow"
 
 clean:
-	rm -rf $(VENV) *.egg-info .pytest_cache
+	rm -rf $(VENV) *.egg-info .pytest_cache $(TEST_CACHE)

@@ -11,13 +11,20 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-# One persistent compilation cache for the whole run, made empty at its start: the xdist workers and every
-# subprocess a test starts inherit it, so a program that several tests compile (the same scene, the same tiny
-# training step) compiles once. A loaded executable is the one XLA compiled, so results are unchanged.
-# Set here, before jax is imported: jax reads the variable at import. The process that made it removes it.
+# One persistent compilation cache for the whole run: the xdist workers and every subprocess a test starts inherit
+# it, so a program that several tests compile (the same scene, the same tiny training step) compiles once. By default
+# it is made empty at the run's start and removed by the process that made it; ATE_JAX_TEST_CACHE=DIR keeps it in DIR
+# between runs instead (`make test-fast` does: the inner loop compiles again only the programs a change touched).
+# A loaded executable is the one XLA compiled for the same program, flags and jax version, so results are unchanged.
+# Set here, before jax is imported: jax reads the variables at import.
 if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="ate-jax-suite-cache-")
-    os.environ["ATE_JAX_SUITE_CACHE_OWNER"] = str(os.getpid())
+    kept = os.environ.get("ATE_JAX_TEST_CACHE")
+    if kept:
+        os.makedirs(kept, exist_ok=True)
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.abspath(kept)
+    else:
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="ate-jax-suite-cache-")
+        os.environ["ATE_JAX_SUITE_CACHE_OWNER"] = str(os.getpid())
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")  # tests' programs are small
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
     # as ate_jax.cli.enable_compile_cache sets it: one cache key per program, before and after a CLI call
