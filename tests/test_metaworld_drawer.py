@@ -143,9 +143,11 @@ def test_contact_cap_keeps_the_deepest_slots_and_their_rows_only():
 
     def touching(model):  # the shut drawer moved 2 cm into the wall: its bottom panel penetrates it
         model.body_pos[model.body("drawer").id, 1] += 0.02
+        native = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, native)  # MuJoCo's kinematics: MJX's collision alone compiles in a fifth the time
         m = mjx.put_model(model, impl="jax")
         with jax.numpy_rank_promotion("allow"):
-            d = jax.jit(lambda d: mjx.collision(m, mjx.kinematics(m, d)))(mjx.make_data(m, impl="jax"))
+            d = jax.jit(lambda d: mjx.collision(m, d))(mjx.put_data(model, native, impl="jax"))
         c = d._impl.contact
         return np.sort(np.asarray(c.dist)[np.asarray(c.dist) < np.asarray(c.includemargin)])
 

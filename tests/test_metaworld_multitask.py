@@ -28,7 +28,8 @@ def two_scenes():
     )
 
 
-def test_batch_is_task_major_and_steps_every_scene(two_scenes):
+def test_batch_is_task_major(two_scenes):
+    """Its scenes step in the training iteration below (every task's episodes run to the limit there)."""
     batch = compose(two_scenes, 2)
     assert batch.n_envs == 4 and batch.max_episode_steps == SHORT
     np.testing.assert_array_equal(batch.task_ids, [0, 0, 1, 1])
@@ -36,13 +37,6 @@ def test_batch_is_task_major_and_steps_every_scene(two_scenes):
     assert state.obs.shape == (4, 39)
     goals = np.asarray(state.obs[:, 36:39])
     np.testing.assert_allclose(goals[0], goals[1])  # scene 0 has one variation
-    step = jax.jit(batch.step)
-    action = jnp.zeros((4, 4)).at[:, 0].set(1.0)
-    for _ in range(3):
-        state = step(state, action)
-    assert state.reward.shape == (4,) and bool(jnp.all(jnp.isfinite(state.obs)))
-    hand_x = np.asarray(state.obs[:, 0])
-    assert np.all(hand_x > 0.01)  # every scene moved its hand along +x
 
 
 def test_physics_batches_group_consecutive_tasks_of_one_plan_or_scene():
@@ -90,35 +84,6 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
     # each task's own reward terms only: drawer-open's caging term, drawer-close's in_place
     assert "caging/drawer-open" in terms and "in_place/drawer-close" in terms
     assert "caging/drawer-close" not in terms and "in_place/drawer-open" not in terms
-
-
-def test_shared_physics_batch_equals_one_batch_per_task():
-    """window-open and window-close on one physics batch (SharedModelScenes) give what their own batches give."""
-    scenes = (
-        make_task("window-open", n_variations=2, **FAST),
-        make_task("window-close", n_variations=3, variation_seed=1, **FAST),
-    )
-    shared = compose(MultiSceneTasks(scenes, max_episode_steps=3), 2)
-    apart = compose(MultiSceneTasks(scenes, max_episode_steps=3, physics_batches="task"), 2)
-    assert len(shared.scenes) == 1 and len(apart.scenes) == 2
-
-    def run(batch):
-        def go(key):
-            def body(state, a):  # scanned, so the step compiles once
-                state = batch.step(state, a)
-                return state, (state.obs, state.reward, state.success, state.truncated)
-
-            state = batch.reset(key)
-            actions = jax.random.uniform(jax.random.PRNGKey(1), (4, batch.n_envs, 4), minval=-1, maxval=1)
-            return state.obs, jax.lax.scan(body, state, actions)[1]  # 4 steps: the limit (3) resets every env once
-
-        return jax.tree.leaves(jax.jit(go)(jax.random.PRNGKey(3)))
-
-    got, want = run(shared), run(apart)
-    for g, w in zip(got, want):
-        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=0, atol=1e-6)
-    obs = np.asarray(got[0])  # reset obs
-    assert not np.allclose(obs[0, 4:7], obs[2, 4:7])  # the two tasks observe different handle sites
 
 
 def test_split_programs_on_a_physics_batch_give_the_fused_numbers(two_scenes):

@@ -23,9 +23,15 @@ NATIVE_FIRST_SUCCESS = {"window-open-v3": 86, "window-close-v3": 79}
 SLACK = 5
 
 
-@pytest.fixture(scope="module", params=[WindowOpen, WindowClose], ids=["open", "close"])
-def mjx_window(request):
-    return compiled_env(request.param(), N_VARIATIONS)
+@pytest.fixture(scope="module")
+def window_envs():
+    """Both tasks' envs, each jitted step compiled once for the module (the shared-batch test below reuses them)."""
+    return {"open": compiled_env(WindowOpen(), N_VARIATIONS), "close": compiled_env(WindowClose(), N_VARIATIONS)}
+
+
+@pytest.fixture(params=["open", "close"])
+def mjx_window(request, window_envs):
+    return window_envs[request.param]
 
 
 def test_reset_and_random_replay_match_native(mjx_window):
@@ -105,3 +111,34 @@ def test_each_gripper_part_collides_only_with_the_handle_capsules_it_touches_nat
     assert partners.pop("geom40") == {"geom55"} and partners.pop("geom38") == {"geom56"}
     assert len(partners) == 4 and all(p == {"geom53", "geom54"} for p in partners.values())  # the four finger geoms
     assert scene.census(m).mjx_constraint_rows == 64  # 100 with all 28 contact slots (scene step 8 keeps 16)
+
+
+def test_one_physics_batch_of_both_tasks_steps_each_task_as_its_own_env(window_envs):
+    """window-open and window-close on one model (sawyer.SharedModelScenes, MT5's physics batch of the two): every
+    task id resets and steps as its task's own env does on the same variation. Unbatched, so the members' programs
+    are the ones this module compiled; the batch's wrappers are the ones every env shares (tests/test_envs.py)."""
+    from envs.metaworld.multitask import MultiSceneTasks, shared_batch
+    from envs.wrappers import compose
+
+    members = {name: env for name, (env, _, _) in window_envs.items()}
+    scenes = (members["open"], members["close"])
+    assert len(compose(MultiSceneTasks(scenes), 1).scenes) == 1  # MT5's default batching shares the model
+    assert len(compose(MultiSceneTasks(scenes, physics_batches="task"), 1).scenes) == 2
+    shared = shared_batch(scenes)
+    reset, step = jax.jit(shared.reset), jax.jit(shared.step)
+    actions = np.random.default_rng(0).uniform(-1, 1, (5, 4)).astype(np.float32)
+    first_obs = []
+    for task_id in range(shared.n_variations):  # member k's variation v is task id k * N_VARIATIONS + v
+        name, variation = ("open", "close")[task_id // N_VARIATIONS], task_id % N_VARIATIONS
+        _, own_reset, own_step = window_envs[name]
+        got, want = reset(jax.random.PRNGKey(0), task_id), own_reset(jax.random.PRNGKey(0), variation)
+        first_obs.append(np.asarray(got.obs))
+        for t in range(len(actions) + 1):
+            if t:
+                got, want = step(got, jnp.asarray(actions[t - 1])), own_step(want, jnp.asarray(actions[t - 1]))
+            for field in ("obs", "reward", "success"):
+                np.testing.assert_allclose(
+                    np.asarray(getattr(got, field)), np.asarray(getattr(want, field)), rtol=0, atol=1e-6
+                )
+            np.testing.assert_allclose(np.asarray(got.sim.data.qpos), np.asarray(want.sim.data.qpos), atol=1e-6)
+    assert not np.allclose(first_obs[0][4:7], first_obs[N_VARIATIONS][4:7])  # the two tasks observe their own handles

@@ -18,9 +18,9 @@ STEPS = 20
 
 
 @functools.lru_cache(maxsize=None)
-def _push_rollout_jaxpr(cholesky_kind: str = "auto"):
+def _push_rollout_jaxpr(cholesky_kind: str):
     """The jaxpr of push's training rollout (the program ate_jax.programs compiles per physics batch, the env step
-    inside it), traced once per Cholesky kind in this module: about 10 s each."""
+    inside it), traced once per Cholesky kind in this module (the kind passed positionally, one lru_cache key)."""
     from ate_jax.config import preset
     from ate_jax.train import make_trainer
 
@@ -74,7 +74,7 @@ def test_push_rollout_program_loops_only_where_expected():
 
     env = registry.make("push")
     options = env.model.opt  # the scene plan's Newton and line-search iterations
-    assert _loops(_push_rollout_jaxpr()) == [
+    assert _loops(_push_rollout_jaxpr("auto")) == [
         ((), "scan", env.max_episode_steps),
         (("scan",), "scan", FRAME_SKIP),
         (("scan", "scan"), "while", None),  # MJX's Newton loop

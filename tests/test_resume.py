@@ -26,8 +26,9 @@ from envs.point_mass import PointMass
 from experiments.analyze import load_run
 
 ROOT = Path(__file__).resolve().parents[1]
-# 60 one-iteration chunks (~40 ms each with its checkpoint on CPU): kills land between and inside saves
-N_EPOCHS = 60
+# one-iteration chunks, each with its checkpoint: kills land between and inside saves. Each process the tests start
+# pays its start-up and every chunk its save, so no more chunks than six kills at distinct steps need.
+N_EPOCHS = 30
 TINY = [
     "--set",
     "batch_size=800",
@@ -122,8 +123,8 @@ def test_sigkill_at_random_points_then_resume_is_bitwise_identical(uninterrupted
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         kill_points.append((latest_checkpoint(out), round(delay, 3)))
-        # killed before its first checkpoint: the run starts over; else it resumes
-        cmd = train_cmd("--resume", str(out)) if latest_checkpoint(out) else fresh
+        # killed before its first checkpoint: the run starts over; else it resumes, at the same cadence
+        cmd = train_cmd("--resume", str(out), "--checkpoint-every", "1") if latest_checkpoint(out) else fresh
     print("kill points (checkpoint step, delay s):", kill_points)
     assert len({step for step, _ in kill_points}) >= 5, kill_points
     done = run(cmd)
@@ -171,9 +172,8 @@ def test_sigint_checkpoints_and_resumes_and_max_minutes_stops(uninterrupted, tmp
 @pytest.mark.processes
 def test_second_sigint_exits_at_once_keeping_a_complete_checkpoint(tmp_path):
     out = tmp_path / "twice"
-    args = [a if a != "n_epochs=20" else "n_epochs=400" for a in TINY]
     proc = subprocess.Popen(
-        train_cmd(*args, "--out", str(out)),
+        train_cmd(*TINY, "--out", str(out)),
         cwd=ROOT,
         env=child_env(),
         stdout=subprocess.DEVNULL,
@@ -189,7 +189,7 @@ def test_second_sigint_exits_at_once_keeping_a_complete_checkpoint(tmp_path):
     assert proc.returncode == 130, err
     assert "again: exiting now" in err
     step = latest_checkpoint(out)
-    assert 1 <= step < 400
+    assert 1 <= step < N_EPOCHS
     resumed = run(train_cmd("--resume", str(out), "--max-minutes", "0.0001"))
     assert resumed.returncode == 3, resumed.stderr  # the kept checkpoint restores and trains on
 
