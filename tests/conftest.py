@@ -43,9 +43,16 @@ if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-# The slowest files (two to six minutes each on the 2-core CPU) handed out first: `make test`'s workers take whole
-# files (--dist loadfile), so a long file started late would leave one worker running alone at the end.
-SLOWEST_FILES = ("test_metaworld_multitask.py", "test_resume.py", "test_train.py", "test_metaworld_drawer.py")
+# The slowest files handed out first: `make test`'s workers take whole files (--dist loadfile), so a long file
+# started late would leave one worker running alone at the end.
+SLOWEST_FILES = (
+    "test_resume.py",
+    "test_metaworld_multitask.py",
+    "test_metaworld_window.py",
+    "test_train.py",
+    "test_metaworld_drawer.py",
+    "test_sweep.py",
+)
 
 
 def pytest_collection_modifyitems(items):
