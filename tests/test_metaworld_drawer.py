@@ -144,7 +144,7 @@ def test_contact_cap_keeps_the_deepest_slots_and_their_rows_only():
     def touching(model):  # the shut drawer moved 2 cm into the wall: its bottom panel penetrates it
         model.body_pos[model.body("drawer").id, 1] += 0.02
         native = mujoco.MjData(model)
-        mujoco.mj_kinematics(model, native)  # MuJoCo's kinematics: MJX's collision alone compiles in a fifth the time
+        mujoco.mj_kinematics(model, native)  # MuJoCo's kinematics, so that only MJX's collision compiles
         m = mjx.put_model(model, impl="jax")
         with jax.numpy_rank_promotion("allow"):
             d = jax.jit(lambda d: mjx.collision(m, d))(mjx.put_data(model, native, impl="jax"))

@@ -14,8 +14,8 @@ from envs.wrappers import compose
 pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
 
 SHORT = 20  # steps per episode: enough to exercise everything, cheap on CPU
-# MJX's own Cholesky (LAPACK) compiles in about 0.6x the time of the CPU default's unrolled one; these tests compare
-# two batchings of the same physics, and tests/test_mjx_swaps.py checks the two Cholesky kinds replay alike
+# MJX's own Cholesky (LAPACK) compiles in about 0.6x the time of the CPU default's unrolled one; the split-programs test
+# compares two programs of the same physics, and tests/test_mjx_swaps.py checks the two Cholesky kinds replay alike
 FAST = dict(cholesky="lapack")
 
 

@@ -120,8 +120,7 @@ def test_one_physics_batch_of_both_tasks_steps_each_task_as_its_own_env(window_e
     from envs.metaworld.multitask import MultiSceneTasks, shared_batch
     from envs.wrappers import compose
 
-    members = {name: env for name, (env, _, _) in window_envs.items()}
-    scenes = (members["open"], members["close"])
+    scenes = (window_envs["open"][0], window_envs["close"][0])
     assert len(compose(MultiSceneTasks(scenes), 1).scenes) == 1  # MT5's default batching shares the model
     assert len(compose(MultiSceneTasks(scenes, physics_batches="task"), 1).scenes) == 2
     shared = shared_batch(scenes)
