@@ -75,8 +75,8 @@ def enable_compile_cache(results_root: Path) -> Path | None:
 
 def enable_program_caches(results_root: Path):
     """`enable_compile_cache`, and the exported programs (`ate_jax.exported`) in its folder's `exported/`,
-    so a resume of split programs (`ate_jax.programs`: MT5's) skips tracing too; a fused program is traced in
-    every process. Returns the ProgramExports, or None where jax can't serialize them
+    so a rerun or a resume skips tracing too (`ate_jax.programs.ChunkRunner`: the split programs, and the fused
+    one on one device). Returns the ProgramExports, or None where jax can't serialize them
     (no `flatbuffers`). Only for trainers whose env is `envs.registry.build_env(config)`."""
     import jax
 

@@ -19,6 +19,7 @@ classes). An entry that cannot be read is traced again and rewritten.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
 import importlib.metadata
@@ -48,6 +49,8 @@ _SOURCE_PACKAGES = ("ate_jax", "envs")
 # how long `ProgramExports.export_apart` waits for its workers: an MT5 part traces in 10-14 s on the H100 host and in
 # 42-46 s with four at once on two CPU cores (docs/benchmarks.md)
 APART_TIMEOUT_S = 300.0
+# every program this process lowered from an entry an earlier process wrote, by name (`ProgramExports.lower`)
+LOADED: collections.Counter = collections.Counter()
 
 
 def available() -> bool:
@@ -214,6 +217,7 @@ class ProgramExports:
             self._apart_unread.discard(path)
         else:
             self.hits.append(name)
+            LOADED[name] += 1
         exported, out_tree = entry
         return FlatLowered(jax.jit(exported.call).lower(*leaves), out_tree)
 

@@ -15,8 +15,9 @@ per part per iteration, which is nothing against an MT5 iteration.
 `auto` (the default): split where the batch has several parts and the env axis is not sharded over
 devices (`Trainer.env_sharding`), else fused.
 
-With `exports` (`ate_jax.exported.ProgramExports`), the split programs are lowered from modules
-exported by an earlier process with the same key, so a resume skips tracing them.
+With `exports` (`ate_jax.exported.ProgramExports`), the programs are lowered from modules exported by
+an earlier process with the same key, so a resume or a rerun skips tracing them: the split ones, and the
+fused one where the state is on one device and the env axis is not sharded.
 """
 
 from __future__ import annotations
@@ -184,7 +185,7 @@ class ChunkRunner:
         keeps each one's (a part's label, or `update`) trace and compile seconds."""
         if self.program == "fused":
             if n not in self._fused:
-                self._fused[n] = self._run.lower(committed(state), n).compile()
+                self._fused[n] = self._lower_fused(committed(state), n).compile()
             return
         if self._split is not None:
             return
@@ -233,6 +234,16 @@ class ChunkRunner:
             f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded}{apart})"
         )
 
+    def _exports_serve_fused(self, state: TrainState) -> bool:
+        """Whether the fused program goes through the exported traces: with exports, on one device and an
+        unsharded env axis (elsewhere jit places the state, which a compiled program would refuse)."""
+        return self._exports is not None and self._trainer.env_sharding is None and _on_one_device(state)
+
+    def _lower_fused(self, state: TrainState, n: int):
+        if not self._exports_serve_fused(state):
+            return self._run.lower(state, n)
+        return self._lower(f"fused-{n}", jax.jit(lambda s: self._run(s, n)), state)
+
     def _export_name(self, name: str) -> str:
         return f"{name}{'-members' if self._members else ''}"
 
@@ -268,6 +279,8 @@ class ChunkRunner:
         iteration's time goes, at the price of the host's running ahead."""
         state = committed(state)
         if self.program == "fused":
+            if n not in self._fused and self._exports_serve_fused(state):
+                self.compile(state, n)
             compiled = self._fused.get(n)
             return compiled(state) if compiled is not None else self._run(state, n)
         self.compile(state, n)

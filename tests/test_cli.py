@@ -12,6 +12,7 @@ from ate_jax import config as cfg
 from ate_jax import train as train_mod
 from envs.registry import build_env
 from experiments import train as cli
+from tests.counting import iteration_programs
 
 TINY = [
     "--set",
@@ -56,12 +57,12 @@ BAD_INPUTS = [
 
 @pytest.mark.parametrize("argv, message", BAD_INPUTS)
 def test_bad_input_is_one_line_before_tracing(argv, message, tmp_path, capsys):
-    traces = train_mod.TRACE_COUNT["iteration"]
+    traces = iteration_programs()
     assert cli.main(argv + ["--out", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and message in err, err
     assert "\n" not in err
-    assert train_mod.TRACE_COUNT["iteration"] == traces
+    assert iteration_programs() == traces
     assert not (tmp_path / "run").exists()
 
 

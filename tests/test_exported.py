@@ -1,4 +1,4 @@
-"""Exported split programs (ate_jax.exported): the traced programs' numbers, loaded by a later runner
+"""Exported programs (ate_jax.exported): the traced programs' numbers, loaded by a later runner
 without tracing, keyed by what decides the trace, and traced again over an unreadable entry."""
 
 import json
@@ -215,3 +215,20 @@ def test_a_second_training_run_beside_the_first_loads_its_traces(tmp_path, capsy
     assert len(list((tmp_path / ".jax-cache" / "exported").glob("*.exported"))) == 2  # the one part and the update
     summaries = [json.loads((tmp_path / run / "summary.json").read_text()) for run in ("a", "b")]
     assert summaries[0]["eval_return_mean"] == summaries[1]["eval_return_mean"]
+
+
+def test_a_second_fused_run_loads_its_program_and_ends_with_the_same_parameters(tmp_path, cli_cache_folder):
+    """A fused program (PointMass's) is kept too: a second run beside the first traces no training iteration,
+    lowers the exported one and ends bitwise where the first did."""
+    from experiments import train as cli
+    from experiments.analyze import load_run
+    from tests.test_cli import TINY
+
+    argv = ["--env", "pointmass", "--programs", "fused", *TINY]
+    assert cli.main([*argv, "--out", str(tmp_path / "a")]) == 0
+    traces, loaded = train_mod.TRACE_COUNT["iteration"], exported.LOADED.copy()
+    assert cli.main([*argv, "--out", str(tmp_path / "b")]) == 0
+    assert train_mod.TRACE_COUNT["iteration"] == traces
+    new = exported.LOADED - loaded
+    assert new and all(name.startswith("fused-") for name in new), new
+    _equal(load_run(tmp_path / "b")[1], load_run(tmp_path / "a")[1])

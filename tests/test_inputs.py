@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from ate_jax import train as train_mod
 from experiments import analyze, bench, sweep
 from experiments import train as train_cli
+from tests.counting import iteration_programs
 
 TINY = [
     "--set",
@@ -188,13 +188,13 @@ def call(entry, argv) -> int:
 def test_malformed_input_gives_one_line_and_exit_2(entry, make_argv, message, run_dir, tmp_path, capsys):
     argv = make_argv(run_dir, tmp_path)
     capsys.readouterr()
-    traces = train_mod.TRACE_COUNT["iteration"]
+    traces = iteration_programs()
     assert call(entry, argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err, err
     assert message.format(t=tmp_path) in err, err
     assert "Traceback" not in err
-    assert train_mod.TRACE_COUNT["iteration"] == traces  # refused before anything was traced
+    assert iteration_programs() == traces  # refused before anything was traced
 
 
 def test_debug_shows_the_traceback(run_dir, tmp_path, capsys):

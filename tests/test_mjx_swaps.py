@@ -18,22 +18,21 @@ STEPS = 20
 
 
 @functools.lru_cache(maxsize=None)
-def _push_rollout_jaxpr(cholesky_kind: str):
+def _push_rollout_jaxpr():
     """The jaxpr of push's training rollout (the program ate_jax.programs compiles per physics batch, the env step
-    inside it), traced once per Cholesky kind in this module (the kind passed positionally, one lru_cache key)."""
+    inside it) with the default Cholesky, traced once in this module."""
     from ate_jax.config import preset
     from ate_jax.train import make_trainer
 
-    env = registry.make("push", cholesky=cholesky_kind)
+    env = registry.make("push")
     trainer = make_trainer(preset("push/ate-ppo").replace(batch_size=env.max_episode_steps, opt_epochs=1), env)
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
     (part,) = trainer.env.parts
     return jax.make_jaxpr(lambda s: trainer.collect(s, part=part))(state).jaxpr
 
 
-def _primitives(cholesky_kind: str = "auto") -> frozenset[str]:
-    """The primitives of push's rollout with this Cholesky."""
-    return frozenset(eqn.primitive.name for _, eqn in _equations(_push_rollout_jaxpr(cholesky_kind)))
+def _primitives(jaxpr) -> frozenset[str]:
+    return frozenset(eqn.primitive.name for _, eqn in _equations(jaxpr))
 
 
 CONTROL_FLOW = ("while", "cond", "scan")
@@ -74,7 +73,7 @@ def test_push_rollout_program_loops_only_where_expected():
 
     env = registry.make("push")
     options = env.model.opt  # the scene plan's Newton and line-search iterations
-    assert _loops(_push_rollout_jaxpr("auto")) == [
+    assert _loops(_push_rollout_jaxpr()) == [
         ((), "scan", env.max_episode_steps),
         (("scan",), "scan", FRAME_SKIP),
         (("scan", "scan"), "while", None),  # MJX's Newton loop
@@ -130,11 +129,19 @@ def test_unrolled_cho_solve_reads_only_its_triangle():
     )
 
 
+def _push_step_primitives(cholesky_kind: str) -> frozenset[str]:
+    """The primitives of one push env step (unbatched: a third of the rollout's tracing) with this Cholesky."""
+    env = registry.make("push", cholesky=cholesky_kind)
+    state = jax.eval_shape(env.reset, jax.random.PRNGKey(0), 0)
+    return _primitives(jax.make_jaxpr(env.step)(state, jax.ShapeDtypeStruct((env.action_size,), np.float32)).jaxpr)
+
+
 def test_cpu_rollout_holds_no_lapack_call_by_default():
     assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "unrolled"
-    default = _primitives()
+    default = _primitives(_push_rollout_jaxpr())
     assert not {"cholesky", "triangular_solve"} & default
-    assert {"cholesky", "triangular_solve"} <= _primitives("lapack")
+    # the step reaches MJX's dense Cholesky: with LAPACK's it calls it
+    assert {"cholesky", "triangular_solve"} <= _push_step_primitives("lapack")
 
 
 def _small_model_replay(cholesky_kind: str) -> tuple[frozenset[str], np.ndarray]:
@@ -151,7 +158,7 @@ def _small_model_replay(cholesky_kind: str) -> tuple[frozenset[str], np.ndarray]
     for _ in range(STEPS):
         data = compiled(data)
         qpos.append(np.asarray(data.qpos))
-    return frozenset(eqn.primitive.name for _, eqn in _equations(traced.jaxpr.jaxpr)), np.stack(qpos)
+    return _primitives(traced.jaxpr.jaxpr), np.stack(qpos)
 
 
 def test_unrolled_cholesky_replays_lapack():

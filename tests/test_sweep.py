@@ -9,12 +9,12 @@ import pytest
 
 from ate_jax import analysis, checkpoint, sweep
 from ate_jax import config as cfg
-from ate_jax import train as train_mod
 from ate_jax.train import make_trainer
 from envs import make
 from envs.registry import build_env
 from experiments import sweep as sweep_cli
 from experiments import train as train_cli
+from tests.counting import iteration_programs
 
 TINY = [
     "batch_size=800",
@@ -41,7 +41,7 @@ def _params(run_dir, config):
 @pytest.fixture(scope="module")
 def small_sweep(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "pm"
-    before = train_mod.TRACE_COUNT["iteration"]
+    before = iteration_programs()
     argv = [
         "--env",
         "pointmass",
@@ -52,7 +52,7 @@ def small_sweep(tmp_path_factory):
         *_sets(["env_variant=reference", "pr_lr=1e-3,3e-3"]),
     ]
     assert sweep_cli.main(argv) == 0
-    return out, train_mod.TRACE_COUNT["iteration"] - before
+    return out, iteration_programs() - before
 
 
 def test_list_over_a_traced_field_is_one_compile_per_algorithm(small_sweep):
@@ -232,9 +232,9 @@ def test_fused_algorithms_are_one_compile_and_equal_the_separate_groups(tmp_path
     ]
     traces = {}
     for name, extra in (("separate", []), ("fused", ["--fuse-algos"])):
-        before = train_mod.TRACE_COUNT["iteration"]
+        before = iteration_programs()
         assert sweep_cli.main(base + extra + ["--out", str(tmp_path / name)]) == 0
-        traces[name] = train_mod.TRACE_COUNT["iteration"] - before
+        traces[name] = iteration_programs() - before
     assert traces == {"separate": 2, "fused": 1}  # te-ppo's 2 members ride ate-ppo's program
     fused, separate = tmp_path / "fused", tmp_path / "separate"
     for algo in ("te-ppo", "ate-ppo"):

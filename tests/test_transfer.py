@@ -7,6 +7,7 @@ import numpy as np
 from ate_jax import config as cfg
 from ate_jax.networks import make_networks
 from ate_jax.transfer import transfer_params
+from tests.counting import iteration_programs
 
 ENCODER_INPUT = "['params']['Dense_0']['kernel']"  # the encoder's first layer: one row per task
 
@@ -65,7 +66,6 @@ def test_transfer_cli_fine_tunes_every_seed_of_every_source_in_one_program(tmp_p
     seeds train as one vmapped call, each member from its own source's weights."""
     import json
 
-    from ate_jax.train import TRACE_COUNT
     from experiments import train as train_cli
     from experiments import transfer
     from experiments.analyze import load_run
@@ -76,11 +76,11 @@ def test_transfer_cli_fine_tunes_every_seed_of_every_source_in_one_program(tmp_p
         args = ["--algo", "ate-ppo", "--seed", str(seed), "--out", str(source), "--set", "n_epochs=2"]
         assert train_cli.main([*args, "--set", "latent_length=3", *tiny]) == 0
     out = tmp_path / "transfer"
-    traces = TRACE_COUNT["iteration"]
+    traces = iteration_programs()
     froms = [flag for source in sources for flag in ("--from", str(source))]
     args = [*froms, "--task", "pointmass", "--epochs", "2", "--seeds", "2", "--out", str(out), *tiny]
     assert transfer.main(args) == 0
-    assert TRACE_COUNT["iteration"] == traces + 1  # both sources' seeds in one compile
+    assert iteration_programs() == traces + 1  # both sources' seeds in one compile
 
     source_params = [load_run(source, "--from")[1] for source in sources]
     for k, folder in enumerate(("pointmass-from-ate-ppo-s0", "pointmass-from-ate-ppo-s1")):
