@@ -9,6 +9,7 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 
 
 def learning_curve(rows: list[dict[str, float]], task_names, path: Path, title: str) -> None:
@@ -115,23 +116,19 @@ def perturbation_grid(
     """Input perturbation: rows = latents, columns = tasks; lines = alpha (obs dims 0, 1 as x, y)."""
     d, a = obs.shape[:2]
     k = len(task_names)
-    fig, axes = plt.subplots(d, k, figsize=(3 * k, 3 * d), squeeze=False)
-    cmap = plt.get_cmap("coolwarm")
+    # one scale for every panel (the arena's x, y), tick labels on the outer panels only
+    fig, axes = plt.subplots(d, k, figsize=(3 * k, 3 * d), squeeze=False, sharex=True, sharey=True)
+    colors = plt.get_cmap("coolwarm")(np.arange(a) / max(a - 1, 1))
     for i in range(d):
         for j in range(k):
             ax = axes[i][j]
+            episodes = np.flatnonzero(task_id == j)
             for ai in range(a):
-                for e in np.flatnonzero(task_id == j):
-                    n = int(valid[i, ai, e].sum())
-                    ax.plot(
-                        obs[i, ai, e, :n, 0],
-                        obs[i, ai, e, :n, 1],
-                        lw=0.8,
-                        color=cmap(ai / max(a - 1, 1)),
-                        label=f"{alphas[ai]:+g}" if e == np.flatnonzero(task_id == j)[0] else None,
-                    )
+                paths = [obs[i, ai, e, : int(valid[i, ai, e].sum()), :2] for e in episodes]
+                ax.add_collection(LineCollection(paths, lw=0.8, colors=[colors[ai]], label=f"{alphas[ai]:+g}"))
             ax.set(title=f"z{i + 1}, {task_names[j]}", aspect="equal")
             ax.tick_params(labelsize=6)
+    axes[0][0].autoscale_view()
     axes[0][-1].legend(title="alpha", fontsize=6)
     fig.suptitle(title)
     fig.tight_layout()

@@ -156,7 +156,7 @@ class ChunkRunner:
             {} if adversary_on is None else {"adversary_on": np.asarray(adversary_on)},
         )
         self.compile_seconds: dict[str, dict[str, float]] = {}  # split: filled by compile
-        self.loaded: list[str] = []  # split with exports: the programs compile lowered from exported traces
+        self.loaded: list[str] = []  # with exports: the programs the last compile lowered from exported traces
         # split with exports: the parts traced in worker processes (`trace_processes(parts, trace_workers)` of
         # them at once), each one's seconds there, and the wall seconds of that
         self._trace_workers = trace_workers
@@ -185,7 +185,9 @@ class ChunkRunner:
         keeps each one's (a part's label, or `update`) trace and compile seconds."""
         if self.program == "fused":
             if n not in self._fused:
+                loaded_before = len(self._exports.hits) if self._exports is not None else 0
                 self._fused[n] = self._lower_fused(committed(state), n).compile()
+                self.loaded = self._exports.hits[loaded_before:] if self._exports is not None else []
             return
         if self._split is not None:
             return

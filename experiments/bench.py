@@ -359,7 +359,7 @@ def train_throughput(
         "init_s": init_s,
         "compile_s": compile_s,
         "compile_s_per_program": per_program,
-        # split programs lowered from an exported module of an earlier run (--compile-cache), not traced
+        # programs lowered from an exported module of an earlier run (--compile-cache), not traced
         "programs_loaded": runner.loaded,
         # split with --compile-cache: the parts traced in worker processes, each one's seconds there, and their wall seconds
         "programs_traced_apart": runner.traced_apart,
