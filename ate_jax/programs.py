@@ -131,8 +131,9 @@ def committed(state: TrainState) -> TrainState:
 class ChunkRunner:
     """`runner(state, n) -> (state after n iterations, Metrics stacked over them: [n, ...], or
     [members, n, ...] for a sweep)`. `compile(state, n)` compiles ahead (timed apart by the bench);
-    otherwise the first call compiles. The fused program is called through jit unless compiled ahead, so
-    a state whose sharding moved between chunks is placed again rather than refused."""
+    otherwise the first call compiles. The fused program is called through jit unless compiled ahead (or
+    lowered from an exported trace, on one device), so a state spread over devices whose sharding moved between
+    chunks is placed again rather than refused."""
 
     def __init__(
         self,
