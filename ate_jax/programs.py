@@ -186,9 +186,7 @@ class ChunkRunner:
         keeps each one's (a part's label, or `update`) trace and compile seconds."""
         if self.program == "fused":
             if n not in self._fused:
-                loaded_before = len(self._exports.hits) if self._exports is not None else 0
-                self._fused[n] = self._lower_fused(committed(state), n).compile()
-                self.loaded = self._exports.hits[loaded_before:] if self._exports is not None else []
+                self._fused[n] = self._noting_loads(lambda: self._lower_fused(committed(state), n).compile())
             return
         if self._split is not None:
             return
@@ -210,9 +208,7 @@ class ChunkRunner:
         lowerings.append(
             ("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done]))
         )
-        loaded_before = len(self._exports.hits) if self._exports is not None else 0
-        compiled, self.compile_seconds = compile_in_order(lowerings)
-        self.loaded = self._exports.hits[loaded_before:] if self._exports is not None else []
+        compiled, self.compile_seconds = self._noting_loads(lambda: compile_in_order(lowerings))
         self._split = (compiled[:-1], compiled[-1])
 
     def compile_ahead(self, state: TrainState) -> str | None:
@@ -236,6 +232,14 @@ class ChunkRunner:
         return (
             f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded}{apart})"
         )
+
+    def _noting_loads(self, build: Callable):
+        """build(), with `self.loaded` set to the programs it lowered from exported traces."""
+        hits = self._exports.hits if self._exports is not None else []
+        before = len(hits)
+        built = build()
+        self.loaded = hits[before:]
+        return built
 
     def _exports_serve_fused(self, state: TrainState) -> bool:
         """Whether the fused program goes through the exported traces: with exports, on one device and an
