@@ -6,9 +6,8 @@ XLA compiles their physics one after the other inside that one program (about 50
 
 `split`: each part's rollout (`Trainer.collect`) is a program of its own and the update on the
 concatenated rollout (`Trainer.iteration(batch=...)`) another. They are lowered one after another and
-compiled in parallel threads (XLA compiles without the GIL; `compile_in_order`); each iteration launches the parts'
-rollouts from host threads of their own, at once (`parts_at_once`), then the update, the host looping over the
-chunk's iterations. Every part draws its noise as a slice of the whole batch's and resets from the whole batch's
+compiled in parallel threads (XLA compiles without the GIL; `compile_in_order`) and run in turn, the host looping over
+the chunk's iterations. Every part draws its noise as a slice of the whole batch's and resets from the whole batch's
 key, so the numbers are the fused program's (tests/test_programs.py). The price is one host round trip
 per part per iteration, which is nothing against an MT5 iteration.
 
@@ -143,12 +142,8 @@ class ChunkRunner:
         adversary_on: jax.Array | None = None,
         exports: ProgramExports | None = None,
         trace_workers: int | None = None,
-        parts_at_once: bool = True,
     ):
         self.program = resolve_programs(trainer, programs)
-        # split: launch the parts' rollouts from a thread each (False: in turn from this one; the bench's A/B)
-        self.parts_at_once = parts_at_once
-        self._pool: concurrent.futures.ThreadPoolExecutor | None = None
         self._trainer, self._members = trainer, members
         # what the exported programs' keys hold besides their inputs (ate_jax.exported)
         self._exports = exports
@@ -296,22 +291,13 @@ class ChunkRunner:
         clock = _Clock(self.seconds, timed)
         per_iteration = []
         for _ in range(n):
-            batches = self._collect_parts(collect, state, clock)
+            # in turn: launched from a host thread each, MT5's parts still run one after another on the device's
+            # stream, and the iteration took as long (docs/benchmarks.md)
+            batches = [clock(label, c, state) for label, c in zip(self.part_labels, collect)]
             state, metrics = clock("update", update, state, batches)
             per_iteration.append(metrics)
         axis = 1 if self._members else 0
         return state, jax.tree.map(lambda *xs: jnp.stack(xs, axis=axis), *per_iteration)
-
-    def _collect_parts(self, collect: list[Callable], state: TrainState, clock: "_Clock") -> list:
-        """Every part's rollout from `state`. MJX's solver loops are while loops whose predicate the host
-        reads in every iteration, so a part's rollout keeps its launching thread waiting on the device
-        through most of its run, and parts launched in turn from one thread leave the device idle in each
-        wait. From a thread each, one part's kernels run while another's thread waits. Timed: in turn."""
-        if clock.on or not self.parts_at_once or len(collect) == 1:
-            return [clock(label, c, state) for label, c in zip(self.part_labels, collect)]
-        if self._pool is None:
-            self._pool = concurrent.futures.ThreadPoolExecutor(len(collect), thread_name_prefix="collect")
-        return list(self._pool.map(lambda c: c(state), collect))
 
 
 class _Clock:

@@ -19,8 +19,8 @@ folders are written), and each preset named in `--train-presets` (any name
 `ate_jax.config.preset` accepts) with as many seeds. One chunk of
 `--train-iterations` iterations is compiled (compile time reported apart), called
 once to warm up and then timed (`--train-repeats` calls, median; default one; 0: compile only;
-where the rollout has several physics batches, each repeat is three calls: each program waited for, the
-batches launched in turn, and at once as training launches them, whose median is reported):
+split programs: each repeat is two calls, each program waited for, then run as training runs it, whose
+median is reported):
 env-steps/s = members x batch_size x iterations / seconds, every update
 included (batch_size x rollouts_per_iteration for presets that collect several
 batches per rollout). `--set` overrides config fields
@@ -318,8 +318,9 @@ def train_throughput(
 ) -> dict:
     """End-to-end env-steps/s of one group: its members' K-iteration chunk compiled, called once to
     warm up, then timed `repeats` times, each call continuing from the last (members x batch_size x K /
-    the median call's seconds; every call's in `wall_s_all`). Split programs over several parts: each repeat
-    is three calls (`launches`), the median of the "at once" ones reported. Mirrors `sweep.run_group`'s setup."""
+    the median call's seconds; every call's in `wall_s_all`). Split programs: each repeat is two calls, one with
+    each program waited for (where an iteration's time goes) and one run as training runs it, whose seconds are
+    reported. Mirrors `sweep.run_group`'s setup."""
     from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import init_members, place_members
 
@@ -341,12 +342,10 @@ def train_throughput(
         ),
         flush=True,
     )  # kept if a limit cuts the row
-    # split programs: one call of the chunk with each program waited for (ChunkRunner timed: where an iteration's
-    # time goes), then one with the parts launched in turn from this thread and one with them at once (the
-    # default), alternating, so the two launches compare side by side
+    # split programs: a call of the chunk with each program waited for (ChunkRunner timed: where an iteration's
+    # time goes), then one run as training runs it, whose seconds are the row's
     split = runner.program == "split"
-    a_b = split and len(trainer.env.parts) > 1
-    launches = ("timed", "in turn", "at once") if a_b else ("timed",) if split else ("fused",)
+    calls = ("timed", "run") if split else ("run",)
     row = {
         "preset": target.preset,
         "env": trainer.config.env,
@@ -370,33 +369,32 @@ def train_throughput(
     if repeats == 0:  # compile only (the compile cache's effect, where an MT5 iteration takes minutes)
         return row
 
-    def chunk(s, launch: str):
-        runner.parts_at_once = launch == "at once"
-        return runner(s, iterations, timed=launch == "timed")
+    def chunk(s, call: str):
+        return runner(s, iterations, timed=call == "timed")
 
     t0 = time.perf_counter()
-    state, _ = jax.block_until_ready(chunk(state, "at once"))
+    state, _ = jax.block_until_ready(chunk(state, "run"))
     warmup_s = time.perf_counter() - t0
-    print(json.dumps({"preset": target.preset, "launch": "warm-up", "wall_s": warmup_s}), flush=True)
+    print(json.dumps({"preset": target.preset, "call": "warm-up", "wall_s": warmup_s}), flush=True)
     before = np.asarray(state.env_steps)
-    launch_s: dict[str, list[float]] = {launch: [] for launch in launches}
+    call_s: dict[str, list[float]] = {call: [] for call in calls}
     program_s: dict[str, float] = {}
     for _ in range(repeats):
-        for launch in launches:
+        for call in calls:
             t0 = time.perf_counter()
-            state, metrics = jax.block_until_ready(chunk(state, launch))
-            launch_s[launch].append(time.perf_counter() - t0)
-            print(json.dumps({"preset": target.preset, "launch": launch, "wall_s": launch_s[launch][-1]}), flush=True)
-            if launch == "timed" and split:
+            state, metrics = jax.block_until_ready(chunk(state, call))
+            call_s[call].append(time.perf_counter() - t0)
+            print(json.dumps({"preset": target.preset, "call": call, "wall_s": call_s[call][-1]}), flush=True)
+            if call == "timed" and split:
                 for name, sec in runner.seconds.items():
                     program_s[name] = program_s.get(name, 0.0) + sec / (iterations * repeats)
-    times = launch_s[launches[-1]]
+    times = call_s["run"]
     wall_s = float(np.median(times))
     # env steps per iteration per member (rollouts_per_iteration batches for the GPU presets),
     # checked against the trainer's own count
     batch = trainer.config.env_steps_per_iteration
     counted = np.asarray(state.env_steps) - before
-    expected = batch * iterations * repeats * len(launches)
+    expected = batch * iterations * repeats * len(calls)
     if not np.all(counted == expected):
         raise RuntimeError(
             f"{target.preset}: the timed chunks simulated {counted.tolist()} env steps per member, expected {expected}"
@@ -413,9 +411,7 @@ def train_throughput(
         "all_finite": bool(np.all(np.asarray(metrics.all_finite))),
         "devices": len(jax.tree.leaves(state)[0].sharding.device_set),  # where place_members put the members
         "program_s_per_iteration": program_s,  # split: seconds of each part's rollout and of the update
-        # split with several parts: every call's seconds by how the parts were launched (wall_s: "at once")
-        "launch_wall_s": launch_s if a_b else {},
-        "at_once_over_in_turn": float(np.median(launch_s["at once"]) / np.median(launch_s["in turn"])) if a_b else None,
+        "timed_wall_s": call_s.get("timed", []),  # split: the calls with each program waited for
     }
 
 
@@ -639,14 +635,6 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
             parts = ", ".join(f"{name} {sec:.3g}" for name, sec in r["program_s_per_iteration"].items())
             lines.append(
                 f"{r['preset']}, seconds per iteration by program (the timed calls, each program waited for): {parts}."
-            )
-        if r.get("launch_wall_s"):
-            calls = "; ".join(
-                f"{launch} {', '.join(f'{sec:.3g}' for sec in secs)} s" for launch, secs in r["launch_wall_s"].items()
-            )
-            lines.append(
-                f"{r['preset']}, the chunk's calls by how the parts' rollouts were launched (alternating): {calls}; "
-                f"at once / in turn = {r['at_once_over_in_turn']:.3f} (wall s per iteration: at once)."
             )
     if any(r["preset"].startswith("brax-ppo") for r in rows):
         lines.append(

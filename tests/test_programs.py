@@ -7,7 +7,6 @@ the split on real scenes."""
 import dataclasses
 from dataclasses import dataclass
 
-import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -105,10 +104,6 @@ def test_split_chunks_give_the_fused_chunks_numbers():
     assert got_metrics.train_return.shape == want_metrics.train_return.shape == (2, 4)
     _close_metrics(got_metrics, want_metrics)
     _close(got_state, want_state)
-    assert split.parts_at_once and split._pool is not None  # the parts were launched from threads of their own
-    split.parts_at_once = False  # the same programs launched in turn from this thread: the same bits
-    in_turn_state, in_turn_metrics = split(state, 2)
-    chex.assert_trees_all_equal((in_turn_state, in_turn_metrics), (got_state, got_metrics))
     again_state, _ = split(got_state, 1)  # compiled once: the next chunk reuses the programs
     assert int(again_state.iteration) == 3
 
