@@ -4,12 +4,14 @@
 #   r0 cold, every program traced in this process in turn (--trace-processes 0), its own cache DIR/cache-r0;
 #   r1 cold, the parts traced in worker processes at once (the default on hosts of 8+ cores), filling DIR/cache;
 #   r2 from r1's cache: compiled programs and exported traces loaded.
+# On a GPU with the XLA flags the MT5 sweep trains with (mt5_gpu_flags in common.sh).
 #   usage: scripts/bench_mt5_compile.sh [--out DIR] [--wheels DIR] [--algo ALGO] [--seeds N]
 #   --out DIR   where bench-mt5-r{0,1,2}.md (+ .json, .log) and the two caches go (default runs/bench-mt5-compile);
 #               its cache folders must not exist yet, so that r0 and r1 start cold
 set -u
 NAME=bench-mt5-compile
 source "$(dirname "$0")/common.sh"
+mt5_gpu_flags
 algo=ate-ppo
 seeds=3
 set -- ${ARGS[@]+"${ARGS[@]}"}

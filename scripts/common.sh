@@ -3,6 +3,10 @@
 #   --wheels DIR   install the wheels in DIR first (as WHEELS=DIR; see scripts/setup.sh)
 #   -h, --help     the calling script's header
 # Every other argument is left, in order, in the array ARGS. Runs from the repository root.
+# mt5_gpu_flags: the MT5 scripts call it to add XLA's command buffers for loops and conditionals, scheduled
+# concurrently, on a machine with an NVIDIA GPU (MJX's solver loops then run on the device without the host reading
+# each loop's predicate; docs/benchmarks.md has the MT5 iteration with and without). XLA_FLAGS that already choose
+# command buffers are kept.
 out=
 ARGS=()
 while [ $# -gt 0 ]; do
@@ -21,3 +25,9 @@ case ${WHEELS:-} in ""|/*) ;; *) WHEELS=$PWD/$WHEELS ;; esac
 cd "$(dirname "${BASH_SOURCE[0]}")/.." || exit 1
 out=${out:-$PWD/runs/$NAME}
 source scripts/setup.sh || exit 1
+MT5_GPU_XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL --xla_gpu_command_buffer_scheduling_mode=CONCURRENT"
+mt5_gpu_flags() {
+  command -v nvidia-smi > /dev/null 2>&1 || return 0
+  case " ${XLA_FLAGS:-} " in *" --xla_gpu_enable_command_buffer"*) return 0 ;; esac
+  export XLA_FLAGS="${XLA_FLAGS:+$XLA_FLAGS }$MT5_GPU_XLA_FLAGS"
+}

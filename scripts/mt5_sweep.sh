@@ -10,11 +10,13 @@
 #                          same command again to go on. Without it the sweep trains to the end (20 iterations).
 #   --env-option KEY=VALUE an env option of a new sweep (repeatable), e.g. physics_batches=scene
 #   -- SWEEP FLAGS         further flags of a new sweep (python -m experiments.sweep --help)
+# On a machine with an NVIDIA GPU it trains with XLA's command buffers for loops (mt5_gpu_flags in common.sh).
 # The compile cache lands beside the folder (<parent>/.jax-cache), so a later call on the same card type loads the
 # compiled programs and their exported traces instead of tracing and compiling them again.
 set -u
 NAME=mt5-gpu
 source "$(dirname "$0")/common.sh"
+mt5_gpu_flags
 seeds=3
 minutes=
 options=()

@@ -75,9 +75,11 @@ def run_script(tmp_path: Path, name: str, *args: str, **env: str) -> tuple[int, 
     shim = bin_dir / "python3"
     shim.write_text(
         f"#!{sys.executable}\nimport json, os, sys\nwith open(os.environ['CALLS'], 'a') as f:\n    f.write(json.dumps(sys.argv[1:]) + '\\n')\n"
+        "with open(os.environ['CALLS'] + '.xla', 'a') as f:\n    f.write(json.dumps(os.environ.get('XLA_FLAGS')) + '\\n')\n"
     )
     shim.chmod(0o755)
     calls.unlink(missing_ok=True)
+    Path(f"{calls}.xla").unlink(missing_ok=True)
     base = {k: v for k, v in os.environ.items() if k not in ("WHEELS", "WHEELS_TARGET", "JOBS")}
     done = subprocess.run(
         ["bash", str(SCRIPTS / name), *args],
@@ -89,6 +91,11 @@ def run_script(tmp_path: Path, name: str, *args: str, **env: str) -> tuple[int, 
     )
     recorded = [json.loads(line) for line in calls.read_text().splitlines()] if calls.exists() else []
     return done.returncode, done.stdout + done.stderr, recorded
+
+
+def xla_flags_seen(tmp_path: Path) -> list[str | None]:
+    """XLA_FLAGS as each python3 call of the last `run_script` saw it."""
+    return [json.loads(line) for line in (tmp_path / "calls.jsonl.xla").read_text().splitlines()]
 
 
 def last(argv: list[str], flag: str) -> str:
@@ -420,6 +427,32 @@ def test_the_mt5_iteration_call_is_accepted(capsys, tmp_path):
     )
     (call,) = calls
     assert code == 0 and call[call.index("--seeds") + 1] == "4" and call[call.index("--programs") + 1] == "fused", call
+
+
+def test_the_mt5_scripts_add_command_buffers_on_a_gpu_only(tmp_path):
+    """mt5_gpu_flags (common.sh): XLA's command buffers for loops where nvidia-smi is found, XLA_FLAGS left as they are
+    on a CPU, and a choice of command buffers already in XLA_FLAGS kept."""
+    out = str(tmp_path / "out")
+    code, log, _ = run_script(tmp_path, "bench_mt5_iteration.sh", "--out", out, XLA_FLAGS="--xla_dump_to=/tmp/d")
+    assert code == 0 and xla_flags_seen(tmp_path) == ["--xla_dump_to=/tmp/d"], log
+    gpu = tmp_path / "bin" / "nvidia-smi"
+    gpu.write_text("#!/bin/sh\necho 'GPU 0: stand-in'\n")
+    gpu.chmod(0o755)
+    for script in ("bench_mt5_iteration.sh", "mt5_sweep.sh", "bench_mt5_compile.sh"):
+        code, log, _ = run_script(tmp_path, script, "--out", str(tmp_path / script), XLA_FLAGS="--xla_dump_to=/tmp/d")
+        seen = xla_flags_seen(tmp_path)
+        assert (
+            code == 0
+            and seen
+            and all(
+                flags.startswith("--xla_dump_to=/tmp/d --xla_gpu_enable_command_buffer=")
+                and ",WHILE,CONDITIONAL " in flags
+                for flags in seen
+            )
+        ), (script, seen, log)
+    own = "--xla_gpu_enable_command_buffer=FUSION"
+    code, log, _ = run_script(tmp_path, "mt5_sweep.sh", "--out", str(tmp_path / "own"), XLA_FLAGS=own)
+    assert code == 0 and xla_flags_seen(tmp_path) == [own], log
 
 
 def test_trace_parts_lowers_each_part(capsys, monkeypatch):
