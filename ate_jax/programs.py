@@ -291,8 +291,8 @@ class ChunkRunner:
         clock = _Clock(self.seconds, timed)
         per_iteration = []
         for _ in range(n):
-            # in turn: launched from a host thread each, MT5's parts still run one after another on the device's
-            # stream, and the iteration took as long (docs/benchmarks.md)
+            # in turn: launched from a host thread each, MT5's parts did not overlap enough to shorten an
+            # iteration (docs/benchmarks.md)
             batches = [clock(label, c, state) for label, c in zip(self.part_labels, collect)]
             state, metrics = clock("update", update, state, batches)
             per_iteration.append(metrics)
