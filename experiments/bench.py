@@ -385,7 +385,7 @@ def train_throughput(
             state, metrics = jax.block_until_ready(chunk(state, call))
             call_s[call].append(time.perf_counter() - t0)
             print(json.dumps({"preset": target.preset, "call": call, "wall_s": call_s[call][-1]}), flush=True)
-            if call == "timed" and split:
+            if call == "timed":  # split programs only
                 for name, sec in runner.seconds.items():
                     program_s[name] = program_s.get(name, 0.0) + sec / (iterations * repeats)
     times = call_s["run"]

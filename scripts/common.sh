@@ -4,8 +4,8 @@
 #   -h, --help     the calling script's header
 # Every other argument is left, in order, in the array ARGS. Runs from the repository root.
 # mt5_gpu_flags: the MT5 scripts call it to add XLA's command buffers for loops and conditionals, scheduled
-# concurrently, on a machine with an NVIDIA GPU (MJX's solver loops then run on the device without the host reading
-# each loop's predicate; docs/benchmarks.md has the MT5 iteration with and without). XLA_FLAGS that already choose
+# concurrently, on a machine with an NVIDIA GPU (the device then runs captured loops without the host reading each
+# iteration's predicate; docs/benchmarks.md has the MT5 iteration with and without). XLA_FLAGS that already choose
 # command buffers are kept.
 out=
 ARGS=()
