@@ -1,7 +1,8 @@
 """window-open-v3 / window-close-v3 in MJX against native metaworld: reset, random-action replay, the scripted expert.
 
-MJX compiles slowly on CPU (about a minute for this scene): one env per task,
-compiled once per module.
+Both tasks run on one model as MT5 batches them (sawyer.SharedModelScenes), which is what they are checked on; the
+window-open env of its own steps as the shared batch's window-open does. MJX compiles slowly on CPU (about half a
+minute for this scene's step): two envs, each compiled once for the module.
 """
 
 import jax
@@ -9,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from envs.metaworld.multitask import shared_batch
 from envs.metaworld.tasks.window import SLIDE_JOINT, WindowClose, WindowOpen
 from tests.side_by_side import compiled_env, expert, native_env, random_replay
 
@@ -17,6 +19,7 @@ pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-he
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
 N_VARIATIONS = 2
+MEMBER = {"open": 0, "close": 1}  # the tasks' order in the shared batch: member k's variation v is task id k * N + v
 # Natively, metaworld's expert first succeeds at these steps on variation 0 (mujoco 4.0.1); MJX matches them
 # exactly on variations 0-4 of both tasks. The slack allows for float32 drift.
 NATIVE_FIRST_SUCCESS = {"window-open-v3": 86, "window-close-v3": 79}
@@ -25,18 +28,24 @@ SLACK = 5
 
 @pytest.fixture(scope="module")
 def window_envs():
-    """Both tasks' envs, each jitted step compiled once for the module (the shared-batch test below reuses them)."""
-    return {"open": compiled_env(WindowOpen(), N_VARIATIONS), "close": compiled_env(WindowClose(), N_VARIATIONS)}
+    """window-open's env of its own and the shared batch of both tasks, each jitted once for the module."""
+    own = compiled_env(WindowOpen(), N_VARIATIONS)
+    shared = shared_batch((own[0], compiled_env(WindowClose(), N_VARIATIONS)[0]))
+    return {"own": own, "shared": (shared, jax.jit(shared.reset), jax.jit(shared.step))}
 
 
 @pytest.fixture(params=["open", "close"])
 def mjx_window(request, window_envs):
-    return window_envs[request.param]
+    """(the task's member env, reset(key, variation), step) on the shared batch."""
+    shared, reset, step = window_envs["shared"]
+    k = MEMBER[request.param]
+    return shared.members[k], lambda key, variation: reset(key, k * N_VARIATIONS + variation), step
 
 
 def test_reset_and_random_replay_match_native(mjx_window):
-    env, reset, _ = mjx_window
-    name = env.task.metaworld_name
+    member, reset, _ = mjx_window
+    k = MEMBER[member.task.name.removeprefix("window-")]
+    name = member.task.metaworld_name
     native, obs = native_env(name, 1)
     state = reset(jax.random.PRNGKey(0), 1)
     assert state.obs.shape == (39,)
@@ -45,15 +54,15 @@ def test_reset_and_random_replay_match_native(mjx_window):
     # metaworld shows it at slide 0 although the pane is at 0.2.
     np.testing.assert_allclose(np.asarray(state.obs), obs, atol=1e-4)
     # The hand reset leaves the slide at 0, which objects() relies on for that stale reset frame.
-    qpos0, _ = env._reset_qpos_qvel
-    assert qpos0[env.ids.joint_qpos(SLIDE_JOINT)] == 0.0
+    qpos0, _ = member._reset_qpos_qvel
+    assert qpos0[member.ids.joint_qpos(SLIDE_JOINT)] == 0.0
     u = native.unwrapped
-    np.testing.assert_allclose(np.asarray(state.sim.task_state.handle_init), u.window_handle_pos_init, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(state.sim.task_state[k].handle_init), u.window_handle_pos_init, atol=1e-6)
     np.testing.assert_allclose(np.asarray(state.sim.target_pos), u._target_pos, atol=1e-6)
     np.testing.assert_allclose(
-        np.asarray(state.sim.body_pos[env.ids.body("window")]), u.model.body("window").pos, atol=1e-6
+        np.asarray(state.sim.body_pos[member.ids.body("window")]), u.model.body("window").pos, atol=1e-6
     )
-    assert float(state.sim.data.qpos[env.ids.joint_qpos(SLIDE_JOINT)]) == pytest.approx(
+    assert float(state.sim.data.qpos[member.ids.joint_qpos(SLIDE_JOINT)]) == pytest.approx(
         u.data.joint(SLIDE_JOINT).qpos[0]
     )
     for state, _, info in random_replay(mjx_window, name, obs_atol=2e-3, reward_atol=1e-2):
@@ -61,8 +70,8 @@ def test_reset_and_random_replay_match_native(mjx_window):
 
 
 def test_scripted_expert_succeeds_in_mjx(mjx_window):
-    env, reset, step = mjx_window
-    name = env.task.metaworld_name
+    member, reset, step = mjx_window
+    name = member.task.metaworld_name
     policy = expert(name)
     state = reset(jax.random.PRNGKey(0), 0)
     first = None
@@ -113,25 +122,25 @@ def test_each_gripper_part_collides_only_with_the_handle_capsules_it_touches_nat
     assert scene.census(m).mjx_constraint_rows == 64  # 100 with all 28 contact slots (scene step 8 keeps 16)
 
 
-def test_one_physics_batch_of_both_tasks_steps_each_task_as_its_own_env(window_envs):
-    """window-open and window-close on one model (sawyer.SharedModelScenes, MT5's physics batch of the two): every
-    task id resets and steps as its task's own env does on the same variation. Unbatched, so the members' programs
-    are the ones this module compiled; the batch's wrappers are the ones every env shares (tests/test_envs.py)."""
-    from envs.metaworld.multitask import MultiSceneTasks, shared_batch
+def test_the_batch_shares_one_model_and_steps_window_open_as_its_own_env(window_envs):
+    """MT5's default batching puts the two tasks on one model; its window-open ids reset and step as window-open's
+    env of its own does on the same variation (window-close's own env is that env with the other task: not compiled
+    here, its task is checked against native above)."""
+    from envs.metaworld.multitask import MultiSceneTasks
     from envs.wrappers import compose
 
-    scenes = (window_envs["open"][0], window_envs["close"][0])
-    assert len(compose(MultiSceneTasks(scenes), 1).scenes) == 1  # MT5's default batching shares the model
-    assert len(compose(MultiSceneTasks(scenes, physics_batches="task"), 1).scenes) == 2
-    shared = shared_batch(scenes)
-    reset, step = jax.jit(shared.reset), jax.jit(shared.step)
+    own, own_reset, own_step = window_envs["own"]
+    shared, reset, step = window_envs["shared"]
+    assert len(compose(MultiSceneTasks(shared.members), 1).scenes) == 1
+    assert len(compose(MultiSceneTasks(shared.members, physics_batches="task"), 1).scenes) == 2
     actions = np.random.default_rng(0).uniform(-1, 1, (5, 4)).astype(np.float32)
     first_obs = []
-    for task_id in range(shared.n_variations):  # member k's variation v is task id k * N_VARIATIONS + v
-        name, variation = ("open", "close")[task_id // N_VARIATIONS], task_id % N_VARIATIONS
-        _, own_reset, own_step = window_envs[name]
-        got, want = reset(jax.random.PRNGKey(0), task_id), own_reset(jax.random.PRNGKey(0), variation)
+    for task_id in range(shared.n_variations):
+        got = reset(jax.random.PRNGKey(0), task_id)
         first_obs.append(np.asarray(got.obs))
+        if task_id >= N_VARIATIONS:
+            continue
+        want = own_reset(jax.random.PRNGKey(0), task_id)
         for t in range(len(actions) + 1):
             if t:
                 got, want = step(got, jnp.asarray(actions[t - 1])), own_step(want, jnp.asarray(actions[t - 1]))
