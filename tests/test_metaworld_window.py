@@ -5,6 +5,8 @@ window-open env of its own steps as the shared batch's window-open does. MJX com
 minute for this scene's step): two envs, each compiled once for the module.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,7 +32,7 @@ SLACK = 5
 def window_envs():
     """window-open's env of its own and the shared batch of both tasks, each jitted once for the module."""
     own = compiled_env(WindowOpen(), N_VARIATIONS)
-    shared = shared_batch((own[0], compiled_env(WindowClose(), N_VARIATIONS)[0]))
+    shared = shared_batch((own[0], dataclasses.replace(own[0], task=WindowClose())))
     return {"own": own, "shared": (shared, jax.jit(shared.reset), jax.jit(shared.step))}
 
 
@@ -86,8 +88,6 @@ def test_scripted_expert_succeeds_in_mjx(mjx_window):
 
 def test_the_gripper_base_hull_is_capped_and_only_where_the_plan_asks():
     """scene.make_mjx_ready step 6: window's plan caps the colliding mesh's hull at 64 vertices (of 883)."""
-    import dataclasses
-
     import mujoco
 
     from envs.metaworld import scene
