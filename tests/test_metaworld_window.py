@@ -21,7 +21,6 @@ pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-he
 # tests/conftest.py sets XLA's CPU flag that MJX needs (MJX-NOTES.md).
 
 N_VARIATIONS = 2
-MEMBER = {"open": 0, "close": 1}  # the tasks' order in the shared batch: member k's variation v is task id k * N + v
 # Natively, metaworld's expert first succeeds at these steps on variation 0 (mujoco 4.0.1); MJX matches them
 # exactly on variations 0-4 of both tasks. The slack allows for float32 drift.
 NATIVE_FIRST_SUCCESS = {"window-open-v3": 86, "window-close-v3": 79}
@@ -36,17 +35,22 @@ def window_envs():
     return {"own": own, "shared": (shared, jax.jit(shared.reset), jax.jit(shared.step))}
 
 
-@pytest.fixture(params=["open", "close"])
-def mjx_window(request, window_envs):
+@pytest.fixture(params=[0, 1], ids=["open", "close"])
+def member_index(request):
+    """The task's place in the shared batch: member k's variation v is task id k * N_VARIATIONS + v."""
+    return request.param
+
+
+@pytest.fixture
+def mjx_window(member_index, window_envs):
     """(the task's member env, reset(key, variation), step) on the shared batch."""
     shared, reset, step = window_envs["shared"]
-    k = MEMBER[request.param]
-    return shared.members[k], lambda key, variation: reset(key, k * N_VARIATIONS + variation), step
+    first = member_index * N_VARIATIONS
+    return shared.members[member_index], lambda key, variation: reset(key, first + variation), step
 
 
-def test_reset_and_random_replay_match_native(mjx_window):
+def test_reset_and_random_replay_match_native(mjx_window, member_index):
     member, reset, _ = mjx_window
-    k = MEMBER[member.task.name.removeprefix("window-")]
     name = member.task.metaworld_name
     native, obs = native_env(name, 1)
     state = reset(jax.random.PRNGKey(0), 1)
@@ -59,7 +63,9 @@ def test_reset_and_random_replay_match_native(mjx_window):
     qpos0, _ = member._reset_qpos_qvel
     assert qpos0[member.ids.joint_qpos(SLIDE_JOINT)] == 0.0
     u = native.unwrapped
-    np.testing.assert_allclose(np.asarray(state.sim.task_state[k].handle_init), u.window_handle_pos_init, atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(state.sim.task_state[member_index].handle_init), u.window_handle_pos_init, atol=1e-6
+    )
     np.testing.assert_allclose(np.asarray(state.sim.target_pos), u._target_pos, atol=1e-6)
     np.testing.assert_allclose(
         np.asarray(state.sim.body_pos[member.ids.body("window")]), u.model.body("window").pos, atol=1e-6
