@@ -61,7 +61,7 @@ lint: $(VENV)/.installed
 test: lint
 	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
-# The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes), processes (training in other
+# The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes), processes (they start other
 # processes) or slow (pyproject.toml's markers). Its compilation cache stays in TEST_CACHE between runs
 # (tests/conftest.py), so a run after a change compiles again only the programs the change touched.
 TEST_CACHE ?= .jax-cache/tests

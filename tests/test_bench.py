@@ -97,6 +97,7 @@ def test_envs_suite_keeps_its_table_and_json(tmp_path):
     assert lines[7].startswith("| pointmass | 8 | ")
 
 
+@pytest.mark.processes
 def test_an_xla_variant_runs_in_its_own_process_with_its_flags(tmp_path):
     out = tmp_path / "V.md"
     argv = ["--envs", "pointmass,pointmass#dump", "--xla-variant", f"dump=--xla_dump_to={tmp_path / 'hlo'}"]
@@ -161,6 +162,7 @@ def test_brax_peer_trains_and_reports_steps_per_second():
     assert row["steps_per_s"] == pytest.approx(400 / row["wall_s"])
 
 
+@pytest.mark.processes
 def test_compile_cache_flag_fills_the_cache_folder(tmp_path, cli_cache_folder):
     """--compile-cache DIR: the train suite's programs land in DIR/.jax-cache (a fresh process, as from the shell:
     jax decides on its cache at the first compile)."""

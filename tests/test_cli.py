@@ -164,6 +164,7 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
         checkpoint.restore(out / "checkpoints", like, {"env": "navigation"})
 
 
+@pytest.mark.processes
 def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
     """A cache copied to another folder (or carried to another machine) loads what it holds: no absolute path
     of the folder may enter the programs' cache keys."""

@@ -49,6 +49,7 @@ def test_a_second_runner_loads_the_programs_without_tracing_and_gives_the_same_n
     assert int(runner(want[0], 1)[0].iteration) == 3  # and the loaded programs go on from their own output
 
 
+@pytest.mark.processes
 def test_parts_traced_in_worker_processes_are_lowered_here_with_the_same_numbers(tmp_path):
     trainer = _trainer()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
@@ -73,6 +74,7 @@ def _no_program():
     raise RuntimeError("no program here")
 
 
+@pytest.mark.processes
 def test_a_program_its_worker_cannot_trace_is_left_to_lower(tmp_path):
     exports = exported.ProgramExports(tmp_path)
     job = exported.ApartJob("broken", _no_program, (jnp.zeros(3),), {})
@@ -87,6 +89,7 @@ def _slow_program():
     time.sleep(60)
 
 
+@pytest.mark.processes
 def test_a_worker_without_a_result_in_time_is_given_up_and_killed(tmp_path):
     exports = exported.ProgramExports(tmp_path)
     job = exported.ApartJob("slow", _slow_program, (jnp.zeros(3),), {})

@@ -466,6 +466,7 @@ def test_trace_parts_lowers_each_part(capsys, monkeypatch):
     assert row["total_s"] == pytest.approx(sum(row["lower_s"].values())) and row["total_s"] > 0
 
 
+@pytest.mark.processes
 def test_apart_check_finds_the_worker_traced_results_equal(tmp_path):
     """tools/apart_check.py on PointMass, one worker: both sides run, the worker side's part is traced apart,
     the results are compared leaf by leaf, and the worker's memory is sampled."""
