@@ -75,29 +75,27 @@ def bitwise_equal(a, b) -> bool:
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory) -> Path:
-    """The reference run, trained in this process (no process start-up to pay: the unreadable-checkpoint tests
-    below use it in `make test-fast` too)."""
-    from experiments import train as cli
-
     out = tmp_path_factory.mktemp("reference") / "run"
-    assert cli.main([*TINY, "--seed", "3", "--out", str(out)]) == 0
+    done = run(train_cmd(*TINY, "--seed", "3", "--out", str(out)))
+    assert done.returncode == 0, done.stderr
     return out
 
 
+@pytest.fixture
+def compiled_here():
+    """This process compiles afresh: the suite's cache would hand it the executable a subprocess compiled."""
+    enabled = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    yield
+    jax.config.update("jax_enable_compilation_cache", enabled)
+
+
 @pytest.mark.processes
-def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path):
-    out = tmp_path / "again"  # another process, compiling afresh: without the suite's cache, which would hand it
-    # the executables the reference's process compiled
-    fresh = {k: v for k, v in child_env().items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    done = subprocess.run(
-        train_cmd(*TINY, "--seed", "3", "--no-compile-cache", "--out", str(out)),
-        cwd=ROOT,
-        env=fresh,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr
+def test_same_seed_in_two_processes_is_bitwise_identical(uninterrupted, tmp_path, compiled_here):
+    from experiments import train as cli
+
+    out = tmp_path / "again"  # this process (the reference ran in a subprocess), compiled afresh
+    assert cli.main([*TINY, "--seed", "3", "--out", str(out)]) == 0
     assert bitwise_equal(final_params(out), final_params(uninterrupted))
     assert (out / "metrics.csv").read_text().count("\n") == (uninterrupted / "metrics.csv").read_text().count("\n")
 
