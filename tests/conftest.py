@@ -43,15 +43,35 @@ if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-# The slowest files handed out first: `make test`'s workers take whole files (--dist loadfile), so a long file
-# started late would leave one worker running alone at the end.
+# The slowest files handed out first, longest first (their test time in a full run on 2 CPU cores): `make test`'s
+# workers take whole files (--dist loadfile), so a long file started late would leave one worker running alone at
+# the end. The Makefile passes --no-loadscope-reorder: xdist would otherwise hand out the files with the most tests
+# first, whatever this order says.
 SLOWEST_FILES = (
     "test_resume.py",
     "test_metaworld_multitask.py",
-    "test_metaworld_window.py",
+    "test_exported.py",
     "test_train.py",
-    "test_metaworld_drawer.py",
     "test_sweep.py",
+    "test_metaworld_drawer.py",
+    "test_metaworld_window.py",
+    "test_gpu_presets.py",
+    "test_distributed.py",
+    "test_sharding.py",
+    "test_programs.py",
+    "test_mjx_swaps.py",
+    "test_metaworld_push_wall.py",
+    "test_bridge.py",
+    "test_metaworld_coffee_button.py",
+    "test_metaworld_faucet.py",
+    "test_metaworld_push.py",
+    "test_metaworld_push_back.py",
+    "test_transfer.py",
+    "test_bench.py",
+    "test_tools.py",
+    "test_ablation_wiring.py",
+    "test_cli.py",
+    "test_metaworld_rewards.py",
 )
 
 
