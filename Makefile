@@ -24,6 +24,7 @@ PRESET_FLAG_gpu := --gpu
 # (CI has 2); --dist loadfile keeps a file's tests, and its module fixtures, on one worker, and
 # --no-loadscope-reorder hands the files out in tests/conftest.py's order, the slowest first.
 TEST_WORKERS ?= 2
+PYTEST = JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 .PHONY: train lint test test-fast sweep paper transfer install clean
 
@@ -60,14 +61,14 @@ lint: $(VENV)/.installed
 	$(PY) -m ruff check .
 
 test: lint
-	JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
+	$(PYTEST)
 
 # The inner loop: `test` without the tests marked mjx (MJX / Meta-World scenes), processes (they start other
 # processes) or slow (pyproject.toml's markers). Its compilation cache stays in TEST_CACHE between runs
 # (tests/conftest.py), so a run after a change compiles again only the programs the change touched.
 TEST_CACHE ?= .jax-cache/tests
 test-fast: lint
-	ATE_JAX_TEST_CACHE=$(TEST_CACHE) JAX_PLATFORMS=cpu $(PY) -m pytest tests --durations=15 -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not mjx and not processes and not slow"
+	ATE_JAX_TEST_CACHE=$(TEST_CACHE) $(PYTEST) -m "not mjx and not processes and not slow"
 
 clean:
 	rm -rf $(VENV) *.egg-info .pytest_cache $(TEST_CACHE)
