@@ -33,10 +33,15 @@ if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
 from envs.xla_flags import set_mjx_cpu_flags  # noqa: E402
 
 set_mjx_cpu_flags()
-# Tests are compile-bound (tiny batches, few steps; an MJX scene takes about a minute to compile on
-# CPU): cheaper LLVM optimisation cut tests/test_metaworld_push.py from 100 s to 65 s. Subprocesses
-# inherit it, so results compared across processes come from the same compiler settings.
-FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+# Tests are compile-bound (tiny batches, few steps; an MJX scene takes about a minute to compile on CPU): cheaper
+# LLVM optimisation, and no hoisting of loop invariants out of while loops (an HLO pass that walks MJX's nested
+# loops again and again, for programs that run a few steps here), shorten each compile (docs/benchmarks.md, 2-core
+# CPU: "The tests' compile flags"). Subprocesses inherit them, so results compared across processes come from the
+# same compiler settings.
+FAST_COMPILE_FLAGS = (
+    "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+    " --xla_disable_hlo_passes=while-loop-invariant-code-motion"
+)
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE_FLAGS).strip()
 
