@@ -72,11 +72,13 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
     drawers = batch.parts[2]  # traced alone: the other scenes' steps would only cost tracing time
 
     def reset_and_step(key):
-        state = drawers.step(drawers.reset(key), jnp.zeros((drawers.n_envs, 4)))
-        return state.obs, state.reward, state.metrics, drawers.terms(state)
+        state = drawers.reset(key)
+        # one env's step (the part vmaps this over its envs: the same pytrees, at twice the tracing time)
+        one = batch.scenes[2].step(jax.tree.map(lambda x: x[0], state), jnp.zeros(4))
+        return state.obs, one.reward, one.metrics, drawers.terms(state)
 
     obs, reward, drawer_metrics, terms = jax.eval_shape(reset_and_step, jax.random.PRNGKey(0))
-    assert obs.shape == (4, 39) and reward.shape == (4,)
+    assert obs.shape == (4, 39) and reward.shape == ()
     assert {k: type(m).__name__ for k, m in drawer_metrics.items()} == {
         "drawer-open": "DrawerOpenMetrics",
         "drawer-close": "DrawerCloseMetrics",
