@@ -73,7 +73,7 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
 
     def reset_and_step(key):
         state = drawers.reset(key)
-        # one env's step (the part vmaps this over its envs: the same pytrees, at twice the tracing time)
+        # one env's step: the part vmaps it over its envs, with the same pytrees and a longer trace
         one = batch.scenes[2].step(jax.tree.map(lambda x: x[0], state), jnp.zeros(4))
         return state.obs, one.reward, one.metrics, drawers.terms(state)
 
