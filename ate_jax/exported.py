@@ -81,13 +81,15 @@ def _version(package: str) -> str:
 
 
 def environment() -> dict[str, Any]:
-    """What besides the config and the source decides a trace: versions, device, jax settings."""
+    """What besides the config and the source decides a trace: versions, device, jax settings, XLA_FLAGS (the
+    Meta-World envs' `cholesky=auto` traces by them: envs.metaworld.cholesky)."""
     device = jax.devices()[0]
     return {
         "format": FORMAT,
         "versions": {p: _version(p) for p in _PACKAGES},
         "device": [device.platform, device.device_kind],
         "settings": {name: str(getattr(jax.config, name, None)) for name in _JAX_SETTINGS},
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
 
 

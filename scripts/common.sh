@@ -5,8 +5,9 @@
 # Every other argument is left, in order, in the array ARGS. Runs from the repository root.
 # mt5_gpu_flags: the MT5 scripts call it to add XLA's command buffers for loops and conditionals, scheduled
 # concurrently, on a machine with an NVIDIA GPU (the device then runs captured loops without the host reading each
-# iteration's predicate; docs/benchmarks.md has the MT5 iteration with and without). XLA_FLAGS that already choose
-# command buffers are kept.
+# iteration's predicate; docs/benchmarks.md has the MT5 iteration with and without). With loops captured, the
+# Meta-World envs' cholesky=auto unrolls MJX's Cholesky, whose cuSOLVER call no command buffer can hold
+# (envs/metaworld/cholesky.py). XLA_FLAGS that already choose command buffers are kept.
 out=
 ARGS=()
 while [ $# -gt 0 ]; do

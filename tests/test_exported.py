@@ -2,6 +2,7 @@
 without tracing, keyed by what decides the trace, and traced again over an unreadable entry."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -127,7 +128,7 @@ def test_sweep_members_with_adversary_flags_load_their_own_programs(tmp_path):
     assert dropped[0].tolist() == [False, True] and dropped[1].tolist() == [True, False]  # each its own flags
 
 
-def test_the_key_follows_config_constants_and_input_shapes(tmp_path):
+def test_the_key_follows_config_constants_and_input_shapes(tmp_path, monkeypatch):
     exports = exported.ProgramExports(tmp_path)
     config = to_dict(_trainer().config)
     args = (jnp.zeros((3, 2)), {"a": jnp.zeros(4, jnp.int32)})
@@ -145,6 +146,8 @@ def test_the_key_follows_config_constants_and_input_shapes(tmp_path):
     assert len({key, *others}) == 1 + len(others)
     exports.source = "edited"
     assert exports.key("update", config, {}, args) != key
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", "") + " --xla_gpu_enable_command_buffer=+WHILE")
+    assert exported.ProgramExports(tmp_path).key("update", config, {}, args) != key  # cholesky=auto traces by XLA_FLAGS
 
 
 def test_an_unreadable_entry_is_traced_again_and_replaced(tmp_path):

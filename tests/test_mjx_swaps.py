@@ -173,6 +173,23 @@ def test_unrolled_cholesky_replays_lapack():
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
 
 
+def test_auto_takes_the_unrolled_cholesky_on_a_gpu_only_where_command_buffers_capture_loops(monkeypatch):
+    """cuSOLVER's factor keeps MJX's solver loop out of a command buffer; unrolled, the step is captured."""
+    cb = "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUSTOM_CALL,WHILE,CONDITIONAL"
+    assert cholesky.command_buffers_capture_loops(f"--xla_gpu_autotune_level=4 {cb}")
+    assert cholesky.command_buffers_capture_loops("--xla_gpu_enable_command_buffer=+while")
+    assert not cholesky.command_buffers_capture_loops("--xla_gpu_enable_command_buffer=FUSION,CUBLAS")
+    assert not cholesky.command_buffers_capture_loops(f"{cb} --xla_gpu_enable_command_buffer=")  # the last one wins
+    assert not cholesky.command_buffers_capture_loops("--xla_gpu_enable_command_buffer_scheduling_mode=WHILE")
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setenv("XLA_FLAGS", cb)
+    assert cholesky.resolved("auto") == "unrolled" and cholesky.resolved("lapack") == "lapack"
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_autotune_level=4")
+    assert cholesky.resolved("auto") == "lapack" and cholesky.resolved("unrolled") == "unrolled"
+    monkeypatch.delenv("XLA_FLAGS")
+    assert cholesky.resolved("auto") == "lapack"
+
+
 def test_bad_cholesky_kind_is_refused():
     with pytest.raises(ValueError, match="cholesky='qr'"):
         registry.make("push", cholesky="qr")

@@ -10,9 +10,16 @@ jitted scan of push-wall steps hangs: gdb shows both pool threads in `lapack_spo
 `ParallelBatchMap` -> `BlockingCounter::Wait`; 200 push-wall envs run, 500 hang; a public report says
 jaxlib 0.11 runs those kernels inline, not checked here). `unrolled` writes the factor and the two
 triangular solves entry by entry in jnp: no custom call, no blocking wait, and under vmap each entry is
-one elementwise op over the batch. `lapack` leaves MJX as it is. `auto` (the default) picks `unrolled`
-where the step is traced for the CPU and `lapack` elsewhere, where cuSOLVER has no such wait;
-`experiments.bench` measures both on any backend (`--envs push,push@cholesky=unrolled`).
+one elementwise op over the batch. `lapack` leaves MJX as it is.
+
+On a GPU, cuSOLVER's factor is a custom call that XLA cannot record into a command buffer, so a while loop
+holding it (MJX's Newton solver, and the frame-skip loop around it) stays outside one even where XLA's flags
+capture loops (`--xla_gpu_enable_command_buffer=...,WHILE`): the host then launches each iteration's kernels
+and reads its predicate back. Unrolled, the whole env step is captured, and it steps faster than with cuSOLVER;
+without captured loops it is slower (docs/benchmarks.md, H200: "The unrolled Cholesky and command buffers").
+So `auto` (the default) picks `unrolled` where the step is traced for the CPU or where `XLA_FLAGS` capture while
+loops, and `lapack` elsewhere; `experiments.bench` measures both on any backend
+(`--envs push,push@cholesky=unrolled`).
 
 MJX has no switch for this: `factor_and_solves` swaps the `jax` name seen by MJX's
 `smooth` and `solver` modules for a view whose `scipy.linalg.cho_factor` / `cho_solve` are these,
@@ -22,6 +29,7 @@ for the duration of a trace (`envs.metaworld.mjx_swap`).
 from __future__ import annotations
 
 import contextlib
+import os
 
 import jax
 import jax.numpy as jnp
@@ -37,12 +45,26 @@ def check_cholesky(kind: str) -> None:
         raise ValueError(f"cholesky={kind!r}: expected one of {', '.join(CHOLESKY_KINDS)}")
 
 
+def command_buffers_capture_loops(xla_flags: str) -> bool:
+    """Whether these XLA flags record while loops into GPU command buffers (the last
+    `--xla_gpu_enable_command_buffer` wins; its list may name WHILE or add it as +WHILE)."""
+    commands: list[str] = []
+    for flag in xla_flags.split():
+        name, _, value = flag.partition("=")
+        if name == "--xla_gpu_enable_command_buffer":
+            commands = [c.strip().lstrip("+").upper() for c in value.split(",")]
+    return "WHILE" in commands
+
+
 def resolved(kind: str) -> str:
-    """`auto` -> `unrolled` when jax traces for the CPU, else `lapack`; the others as they are."""
+    """`auto` -> `unrolled` when jax traces for the CPU or XLA_FLAGS capture while loops in command buffers,
+    else `lapack`; the others as they are."""
     check_cholesky(kind)
     if kind != "auto":
         return kind
-    return "unrolled" if jax.default_backend() == "cpu" else "lapack"
+    if jax.default_backend() == "cpu" or command_buffers_capture_loops(os.environ.get("XLA_FLAGS", "")):
+        return "unrolled"
+    return "lapack"
 
 
 def _entries(a: jax.Array) -> list[list[jax.Array]]:
