@@ -21,9 +21,10 @@ FAST = dict(cholesky="lapack")
 
 @pytest.fixture(scope="module")
 def two_scenes():
-    # two push scenes with different variation tables stand in for two tasks
+    # two drawer-open scenes with different variation tables stand in for two tasks (drawer-open: a scene that
+    # compiles sooner than push)
     return MultiSceneTasks(
-        (make_task("push", **FAST), make_task("push", n_variations=3, variation_seed=1, **FAST)),
+        (make_task("drawer-open", **FAST), make_task("drawer-open", n_variations=3, variation_seed=1, **FAST)),
         max_episode_steps=SHORT,
     )
 
@@ -90,7 +91,7 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
 
 def test_split_programs_on_a_physics_batch_give_the_fused_numbers(two_scenes):
     """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on one
-    batch of two push scenes, for two members (a sweep's: the split rollout steps both members' envs as one
+    batch of two drawer-open scenes, for two members (a sweep's: the split rollout steps both members' envs as one
     MJX batch, the fused program vmaps); one training iteration through the trainer equals the fused
     program's. One physics batch and only the sweep's form: each batch and each form costs an MJX compile,
     and tests/test_programs.py checks both forms on two parts of PointMass, where they compile in seconds."""
@@ -112,7 +113,8 @@ def test_split_programs_on_a_physics_batch_give_the_fused_numbers(two_scenes):
     np.testing.assert_array_equal(np.asarray(metrics.episode_length), SHORT)
     np.testing.assert_array_equal(np.asarray(want[0].env_steps), SHORT * 2)
     np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(metrics.train_return), rtol=1e-5, atol=1e-5)
-    assert "in_place/push" in metrics.env and set(got[1].env) == set(metrics.env)  # the reward terms, logged as env/
+    # the reward terms, logged as env/
+    assert "caging/drawer-open" in metrics.env and set(got[1].env) == set(metrics.env)
     for name, value in metrics.env.items():
         np.testing.assert_allclose(np.asarray(got[1].env[name]), np.asarray(value), rtol=1e-5, atol=1e-5)
     for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
