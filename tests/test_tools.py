@@ -339,24 +339,25 @@ def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_pat
     assert len(list(out.glob("*-ppo/s*"))) == 6 and steps == {50}  # trained to the end
 
 
-def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(tmp_path, capsys):
-    """runs-archive/mt5-k50.tgz is the sweep of the current MT5 GPU preset (every member's config is the preset's,
-    but for the sweep script's log_every), and `experiments.compare --sweep` of it gives results/mt5-k50's
+@pytest.mark.parametrize("name", ["mt5-k50", "mt5-k50-cb"])
+def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name, tmp_path, capsys):
+    """runs-archive/<name>.tgz is a sweep of the current MT5 GPU preset (every member's config is the preset's,
+    but for the sweep script's log_every), and `experiments.compare --sweep` of it gives results/<name>'s
     comparison.json and comparison.md."""
     import tarfile
 
     from ate_jax import config as cfg
     from experiments import compare
 
-    with tarfile.open(ROOT / "runs-archive" / "mt5-k50.tgz") as tar:
+    with tarfile.open(ROOT / "runs-archive" / f"{name}.tgz") as tar:
         tar.extractall(tmp_path, filter="data")
-    out = tmp_path / "runs" / "mt5-k50"
+    out = tmp_path / "runs" / name
     for run in out.glob("*-ppo/s*"):
         saved = cfg.from_dict(json.loads((run / "config.json").read_text())["config"])
         assert saved.replace(log_every=cfg.Config().log_every) == cfg.preset(f"mt5/{run.parent.name}/gpu")
     assert compare.main(["--sweep", str(out), "--paper-success", "te-ppo=0.20,ate-ppo=0.41"]) == 0
     capsys.readouterr()
-    committed = ROOT / "results" / "mt5-k50"
+    committed = ROOT / "results" / name
     assert json.loads((out / "comparison.json").read_text()) == json.loads((committed / "comparison.json").read_text())
     assert (out / "comparison.md").read_text() == (committed / "comparison.md").read_text()
 
