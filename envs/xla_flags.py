@@ -19,6 +19,16 @@ def _flag_name(flag: str) -> str:
     return flag.split("=", 1)[0]
 
 
+def command_buffers_capture_loops(flags: str) -> bool:
+    """Whether XLA_FLAGS=flags record while loops into GPU command buffers (the last
+    `--xla_gpu_enable_command_buffer` wins; its list may name WHILE or add it as +WHILE)."""
+    commands: list[str] = []
+    for flag in flags.split():
+        if _flag_name(flag) == "--xla_gpu_enable_command_buffer":
+            commands = [c.strip().lstrip("+").upper() for c in flag.partition("=")[2].split(",")]
+    return "WHILE" in commands
+
+
 def cpu_flags_to_add(flags: str) -> list[str]:
     """The flags of set_mjx_cpu_flags that XLA_FLAGS=flags does not already choose a value for."""
     chosen = {_flag_name(flag) for flag in flags.split()}

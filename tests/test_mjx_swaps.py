@@ -11,6 +11,7 @@ from mujoco import mjx
 
 from envs import registry
 from envs.metaworld import cholesky
+from envs.xla_flags import command_buffers_capture_loops
 
 pytestmark = pytest.mark.mjx  # needs Meta-World / MuJoCo MJX scenes, compile-heavy on CPU: `make test-fast` skips it
 
@@ -176,11 +177,11 @@ def test_unrolled_cholesky_replays_lapack():
 def test_auto_takes_the_unrolled_cholesky_on_a_gpu_only_where_command_buffers_capture_loops(monkeypatch):
     """cuSOLVER's factor keeps MJX's solver loop out of a command buffer; unrolled, the step is captured."""
     cb = "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUSTOM_CALL,WHILE,CONDITIONAL"
-    assert cholesky.command_buffers_capture_loops(f"--xla_gpu_autotune_level=4 {cb}")
-    assert cholesky.command_buffers_capture_loops("--xla_gpu_enable_command_buffer=+while")
-    assert not cholesky.command_buffers_capture_loops("--xla_gpu_enable_command_buffer=FUSION,CUBLAS")
-    assert not cholesky.command_buffers_capture_loops(f"{cb} --xla_gpu_enable_command_buffer=")  # the last one wins
-    assert not cholesky.command_buffers_capture_loops("--xla_gpu_enable_command_buffer_scheduling_mode=WHILE")
+    assert command_buffers_capture_loops(f"--xla_gpu_autotune_level=4 {cb}")
+    assert command_buffers_capture_loops("--xla_gpu_enable_command_buffer=+while")
+    assert not command_buffers_capture_loops("--xla_gpu_enable_command_buffer=FUSION,CUBLAS")
+    assert not command_buffers_capture_loops(f"{cb} --xla_gpu_enable_command_buffer=")  # the last one wins
+    assert not command_buffers_capture_loops("--xla_gpu_enable_command_buffer_scheduling_mode=WHILE")
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     monkeypatch.setenv("XLA_FLAGS", cb)
     assert cholesky.resolved("auto") == "unrolled" and cholesky.resolved("lapack") == "lapack"

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.metaworld.mjx_swap import swapped_jax
+from envs.xla_flags import command_buffers_capture_loops
 
 CHOLESKY_KINDS = ("auto", "lapack", "unrolled")  # the env option's choices
 _MJX_MODULES = ("smooth", "solver")  # the MJX modules that call cho_factor / cho_solve in a dense step
@@ -43,17 +44,6 @@ _MJX_MODULES = ("smooth", "solver")  # the MJX modules that call cho_factor / ch
 def check_cholesky(kind: str) -> None:
     if kind not in CHOLESKY_KINDS:
         raise ValueError(f"cholesky={kind!r}: expected one of {', '.join(CHOLESKY_KINDS)}")
-
-
-def command_buffers_capture_loops(xla_flags: str) -> bool:
-    """Whether these XLA flags record while loops into GPU command buffers (the last
-    `--xla_gpu_enable_command_buffer` wins; its list may name WHILE or add it as +WHILE)."""
-    commands: list[str] = []
-    for flag in xla_flags.split():
-        name, _, value = flag.partition("=")
-        if name == "--xla_gpu_enable_command_buffer":
-            commands = [c.strip().lstrip("+").upper() for c in value.split(",")]
-    return "WHILE" in commands
 
 
 def resolved(kind: str) -> str:
