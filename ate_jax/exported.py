@@ -81,8 +81,8 @@ def _version(package: str) -> str:
 
 
 def environment() -> dict[str, Any]:
-    """What besides the config and the source decides a trace: versions, device, jax settings, XLA_FLAGS (the
-    Meta-World envs' `cholesky=auto` traces by them: envs.metaworld.cholesky)."""
+    """What besides the config and the source decides a trace: versions, device, jax settings, XLA_FLAGS (an env
+    may choose what it traces by them, as the Meta-World scenes' `cholesky=auto` does)."""
     device = jax.devices()[0]
     return {
         "format": FORMAT,
