@@ -103,6 +103,8 @@ def initialize_from_args(args: argparse.Namespace) -> bool:
         return False
     import jax
 
+    if jax.distributed.is_initialized():  # an earlier entry point of this process started it (one job, one start)
+        return jax.process_count() > 1
     if os.environ.get("JAX_PLATFORMS", "") == "cpu":  # CPU processes talk through gloo (jax 0.10's default too)
         try:
             jax.config.update("jax_cpu_collectives_implementation", "gloo")

@@ -78,18 +78,15 @@ import json, sys
 import jax, numpy as np
 from experiments import sweep, train
 from ate_jax.sweep import place_members
-module, out, port, pid = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4]
+out, port, pid = sys.argv[1], sys.argv[2], sys.argv[3]
 common = ["--no-compile-cache", "--set", "batch_size=800", "--set", "n_epochs=2", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
-if module == "sweep":
-    args = ["--env", "pointmass", "--algos", "ate-ppo", "--seeds", "2", "--no-analysis"] + common
-else:
-    args = ["--env", "pointmass", "--algo", "ate-ppo", "--seed", "1"] + common
 if pid != "-":  # one of two processes
-    args += ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", pid]
+    common += ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", pid]
 else:
-    args += ["--no-shard"]
-main = sweep.main if module == "sweep" else train.main
-assert main(args + ["--out", out]) == 0
+    common += ["--no-shard"]
+# both entry points in one process: each process start and jax.distributed's set-up is paid once
+assert sweep.main(["--env", "pointmass", "--algos", "ate-ppo", "--seeds", "2", "--no-analysis", *common, "--out", out + "/sweep"]) == 0
+assert train.main(["--env", "pointmass", "--algo", "ate-ppo", "--seed", "1", *common, "--out", out + "/train"]) == 0
 spread = place_members(np.zeros((2, 3)), 2)
 print(json.dumps({"processes": jax.process_count(), "devices": jax.device_count(), "spread_over_hosts": not getattr(spread, "is_fully_addressable", True)}))
 """
@@ -101,13 +98,17 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _two_processes_and_one(module: str, tmp_path: Path) -> list[dict]:
+@pytest.fixture(scope="module")
+def two_processes_and_one(tmp_path_factory) -> tuple[Path, list[dict]]:
+    """Two processes of one jax.distributed job and a one-process reference, all three at once (the reference needs
+    no coordinator), each training the sweep and then the single run; their run folders and what each printed."""
+    root = tmp_path_factory.mktemp("distributed")
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     port = str(_free_port())
-    runs = [("multi", "0"), ("multi", "1"), ("single", "-")]  # all three at once: the reference needs no coordinator
+    runs = [("multi", "0"), ("multi", "1"), ("single", "-")]
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", WORKER, module, str(tmp_path / name), port, pid],
+            [sys.executable, "-c", WORKER, str(root / name), port, pid],
             cwd=ROOT,
             env=env,
             stdout=subprocess.PIPE,
@@ -119,14 +120,14 @@ def _two_processes_and_one(module: str, tmp_path: Path) -> list[dict]:
     results = []
     try:
         for p in procs:
-            stdout, stderr = p.communicate(timeout=300)
+            stdout, stderr = p.communicate(timeout=600)
             assert p.returncode == 0, stderr[-3000:]
             results.append(json.loads(stdout.strip().splitlines()[-1]))
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
-    return results
+    return root, results
 
 
 def _gap(pairs) -> float:
@@ -144,23 +145,23 @@ def _gap(pairs) -> float:
 
 
 @pytest.mark.processes
-def test_two_process_sweep_matches_one_process(tmp_path):
+def test_two_process_sweep_matches_one_process(two_processes_and_one):
     """Members spread over two processes (one CPU device each; gloo collectives); process 0 writes."""
-    p0, p1, single = _two_processes_and_one("sweep", tmp_path)
+    root, (p0, p1, single) = two_processes_and_one
     assert p0 == p1 == {"processes": 2, "devices": 2, "spread_over_hosts": True}, (p0, p1)
     assert single == {"processes": 1, "devices": 1, "spread_over_hosts": False}
-    assert (tmp_path / "multi" / "table.md").is_file()
-    gap = _gap([(tmp_path / "multi" / "ate-ppo" / s, tmp_path / "single" / "ate-ppo" / s) for s in ("s0", "s1")])
+    assert (root / "multi" / "sweep" / "table.md").is_file()
+    runs = lambda where: root / where / "sweep" / "ate-ppo"  # noqa: E731
+    gap = _gap([(runs("multi") / s, runs("single") / s) for s in ("s0", "s1")])
     print(f"sweep, 2 processes vs 1: max |parameter difference| {gap:.3g}")
     assert gap < 1e-5, gap
 
 
 @pytest.mark.processes
-def test_two_process_single_run_matches_one_process(tmp_path):
+def test_two_process_single_run_matches_one_process(two_processes_and_one):
     """A single run's episodes spread over two processes' devices (params replicated, gradients all-reduced)."""
-    p0, p1, _ = _two_processes_and_one("train", tmp_path)
-    assert p0["processes"] == p1["processes"] == 2
-    assert sorted(os.listdir(tmp_path / "multi")) == [
+    root, _ = two_processes_and_one
+    assert sorted(os.listdir(root / "multi" / "train")) == [
         "checkpoints",
         "config.json",
         "learning_curve.png",
@@ -168,6 +169,6 @@ def test_two_process_single_run_matches_one_process(tmp_path):
         "summary.json",
         "tb",
     ]
-    gap = _gap([(tmp_path / "multi", tmp_path / "single")])
+    gap = _gap([(root / "multi" / "train", root / "single" / "train")])
     print(f"single run, 2 processes vs 1: max |parameter difference| {gap:.3g}")
     assert gap < 1e-5, gap

@@ -91,10 +91,11 @@ def test_the_drawers_share_a_batch_under_the_union_of_their_plans():
 
 def test_split_programs_on_a_physics_batch_give_the_fused_numbers(two_scenes):
     """MT5's default: each physics batch's rollout a program of its own (ate_jax.programs), here on one
-    batch of two drawer-open scenes, for two members (a sweep's: the split rollout steps both members' envs as one
-    MJX batch, the fused program vmaps); one training iteration through the trainer equals the fused
-    program's. One physics batch and only the sweep's form: each batch and each form costs an MJX compile,
-    and tests/test_programs.py checks both forms on two parts of PointMass, where they compile in seconds."""
+    batch of two drawer-open scenes, for two sweep members (the split rollout steps both members' envs as one
+    MJX batch); one training iteration of each member equals the fused program's on that member alone, as a single
+    run. One physics batch, and the fused program unvmapped (it compiles in less time than over members): each
+    costs an MJX compile, and tests/test_programs.py checks both forms, with and without members, on two parts of
+    PointMass, where they compile in seconds."""
     from ate_jax.programs import ChunkRunner
     from ate_jax.sweep import _stack
 
@@ -104,24 +105,25 @@ def test_split_programs_on_a_physics_batch_give_the_fused_numbers(two_scenes):
     trainer = make_trainer(config, two_scenes)
     assert len(trainer.env.parts) == 1
     init = jax.jit(trainer.init)
-    state = _stack([init(jax.random.PRNGKey(0)), init(jax.random.PRNGKey(1))])
-    split = ChunkRunner(trainer, "split", members=True)
-    got, want = split(state, 1), ChunkRunner(trainer, "fused", members=True)(state, 1)
-    metrics = want[1]
-    assert bool(metrics.all_finite.all()) and bool(got[1].all_finite.all())
-    assert metrics.train_return.shape == got[1].train_return.shape == (2, 1, 2)  # members, iterations, tasks
-    np.testing.assert_array_equal(np.asarray(metrics.episode_length), SHORT)
-    np.testing.assert_array_equal(np.asarray(want[0].env_steps), SHORT * 2)
-    np.testing.assert_allclose(np.asarray(got[1].train_return), np.asarray(metrics.train_return), rtol=1e-5, atol=1e-5)
-    # the reward terms, logged as env/
-    assert "caging/drawer-open" in metrics.env and set(got[1].env) == set(metrics.env)
-    for name, value in metrics.env.items():
-        np.testing.assert_allclose(np.asarray(got[1].env[name]), np.asarray(value), rtol=1e-5, atol=1e-5)
-    for g, w in zip(jax.tree.leaves(got[0].params), jax.tree.leaves(want[0].params)):
-        np.testing.assert_allclose(np.asarray(g), np.asarray(w), rtol=1e-3, atol=1e-4)
-    assert not np.allclose(
-        np.asarray(got[1].train_return[0]), np.asarray(got[1].train_return[1])
-    )  # two seeds, two rollouts
+    singles = [init(jax.random.PRNGKey(0)), init(jax.random.PRNGKey(1))]
+    got_state, got = ChunkRunner(trainer, "split", members=True)(_stack(singles), 1)
+    fused = ChunkRunner(trainer, "fused")
+    assert bool(got.all_finite.all()) and got.train_return.shape == (2, 1, 2)  # members, iterations, tasks
+    assert "caging/drawer-open" in got.env  # the reward terms, logged as env/
+    for member, single in enumerate(singles):
+        want_state, want = fused(single, 1)
+        assert bool(want.all_finite.all()) and want.train_return.shape == (1, 2)
+        np.testing.assert_array_equal(np.asarray(want.episode_length), SHORT)
+        np.testing.assert_array_equal(np.asarray(want_state.env_steps), SHORT * 2)
+        np.testing.assert_allclose(
+            np.asarray(got.train_return[member]), np.asarray(want.train_return), rtol=1e-5, atol=1e-5
+        )
+        assert set(got.env) == set(want.env)
+        for name, value in want.env.items():
+            np.testing.assert_allclose(np.asarray(got.env[name][member]), np.asarray(value), rtol=1e-5, atol=1e-5)
+        for g, w in zip(jax.tree.leaves(got_state.params), jax.tree.leaves(want_state.params)):
+            np.testing.assert_allclose(np.asarray(g)[member], np.asarray(w), rtol=1e-3, atol=1e-4)
+    assert not np.allclose(np.asarray(got.train_return[0]), np.asarray(got.train_return[1]))  # two seeds, two rollouts
 
 
 def test_variation_tables_built_in_parallel_threads_are_metaworlds():

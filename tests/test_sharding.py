@@ -32,25 +32,32 @@ for s in ("s0", "s1", "s2", "s3"):
     a = jax.tree.leaves(load_run(__import__("pathlib").Path(out, "sharded", "ate-ppo", s))[1])
     b = jax.tree.leaves(load_run(__import__("pathlib").Path(out, "single", "ate-ppo", s))[1])
     gap = max([gap] + [float(np.abs(np.asarray(x) - np.asarray(y)).max()) for x, y in zip(a, b)])
-print(json.dumps({"max_param_gap": gap}))
+print("max_param_gap", json.dumps({"sweep": gap}))
 """
 
 
-def max_param_gap_on_4_devices(script: str, tmp_path) -> float:
-    """Runs `script` on 4 forced CPU devices; the max parameter gap it prints last."""
+@pytest.fixture(scope="module")
+def max_param_gaps_on_4_devices(tmp_path_factory) -> dict:
+    """Both scripts in one process on 4 forced CPU devices (one process start); the max parameter gap each prints."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+    out = tmp_path_factory.mktemp("sharding")
+    script = SCRIPT + "\n" + SINGLE_RUN_SCRIPT.replace("out = Path(sys.argv[1])", "out = Path(sys.argv[1]) / 'train'")
     done = subprocess.run(
-        [sys.executable, "-c", script, str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
+        [sys.executable, "-c", script, str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.strip().splitlines()[-1])["max_param_gap"]
+    gaps = {}
+    for line in done.stdout.splitlines():
+        if line.startswith("max_param_gap "):
+            gaps.update(json.loads(line.removeprefix("max_param_gap ")))
+    return gaps
 
 
 @pytest.mark.processes
-def test_sharded_sweep_matches_the_unsharded_one(tmp_path):
-    gap = max_param_gap_on_4_devices(SCRIPT, tmp_path)
-    assert gap < 1e-5, gap  # measured 6e-8: XLA fuses the per-device programs differently, not bitwise
+def test_sharded_sweep_matches_the_unsharded_one(max_param_gaps_on_4_devices):
+    gap = max_param_gaps_on_4_devices["sweep"]
+    assert gap < 1e-5, gap  # XLA fuses the per-device programs differently: close, not bitwise
 
 
 SINGLE_RUN_SCRIPT = r"""
@@ -85,13 +92,13 @@ args = ["--env", "pointmass", "--algo", "ate-ppo", "--no-compile-cache",
 assert train.main(args + ["--out", str(out / "sharded")]) == 0
 assert train.main(args + ["--out", str(out / "single"), "--no-shard"]) == 0
 a, b = jax.tree.leaves(load_run(out / "sharded")[1]), jax.tree.leaves(load_run(out / "single")[1])
-print(json.dumps({"max_param_gap": max(float(np.abs(np.asarray(x) - np.asarray(y)).max()) for x, y in zip(a, b))}))
+print("max_param_gap", json.dumps({"single_run": max(float(np.abs(np.asarray(x) - np.asarray(y)).max()) for x, y in zip(a, b))}))
 """
 
 
 @pytest.mark.processes
-def test_sharded_single_run_matches_the_unsharded_one(tmp_path):
+def test_sharded_single_run_matches_the_unsharded_one(max_param_gaps_on_4_devices):
     """experiments.train spreads the rollout's episodes over 4 devices (params replicated): same numbers."""
-    gap = max_param_gap_on_4_devices(SINGLE_RUN_SCRIPT, tmp_path)
+    gap = max_param_gaps_on_4_devices["single_run"]
     print(f"max |sharded - unsharded| parameter difference: {gap:.3g}")
     assert gap < 1e-5, gap
