@@ -36,9 +36,9 @@ set_mjx_cpu_flags()
 # Tests are compile-bound (tiny batches, few steps; an MJX scene takes about a minute to compile on CPU): cheaper
 # LLVM optimisation, no hoisting of loop invariants out of while loops (an HLO pass that walks MJX's nested
 # loops again and again, for programs that run a few steps here), and LLVM's code generation in one piece rather
-# than split for threads (the workers keep every core busy already, and each split repeats work) shorten each
-# compile (docs/benchmarks.md, 2-core CPU: "The tests' compile flags"). Subprocesses inherit them, so results
-# compared across processes come from the same compiler settings.
+# than split for threads (the workers keep every core busy already: the split only adds work) make the suite's
+# compiles cheaper (docs/benchmarks.md, 2-core CPU: "The tests' compile flags"). Subprocesses inherit them, so
+# results compared across processes come from the same compiler settings.
 FAST_COMPILE_FLAGS = (
     "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
     " --xla_disable_hlo_passes=while-loop-invariant-code-motion --xla_cpu_parallel_codegen_split_count=1"
