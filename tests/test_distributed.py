@@ -151,8 +151,9 @@ def test_two_process_sweep_matches_one_process(two_processes_and_one):
     assert p0 == p1 == {"processes": 2, "devices": 2, "spread_over_hosts": True}, (p0, p1)
     assert single == {"processes": 1, "devices": 1, "spread_over_hosts": False}
     assert (root / "multi" / "sweep" / "table.md").is_file()
-    runs = lambda where: root / where / "sweep" / "ate-ppo"  # noqa: E731
-    gap = _gap([(runs("multi") / s, runs("single") / s) for s in ("s0", "s1")])
+    gap = _gap(
+        [(root / "multi" / "sweep" / "ate-ppo" / s, root / "single" / "sweep" / "ate-ppo" / s) for s in ("s0", "s1")]
+    )
     print(f"sweep, 2 processes vs 1: max |parameter difference| {gap:.3g}")
     assert gap < 1e-5, gap
 

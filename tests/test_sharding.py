@@ -42,7 +42,7 @@ def max_param_gaps_on_4_devices(tmp_path_factory) -> dict:
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
     out = tmp_path_factory.mktemp("sharding")
-    script = SCRIPT + "\n" + SINGLE_RUN_SCRIPT.replace("out = Path(sys.argv[1])", "out = Path(sys.argv[1]) / 'train'")
+    script = SCRIPT + "\n" + SINGLE_RUN_SCRIPT
     done = subprocess.run(
         [sys.executable, "-c", script, str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900
     )
@@ -86,7 +86,7 @@ assert spread == {k: 4 for k, _ in leaves}, spread  # every Batch leaf split ove
 new_state, _ = jax.jit(sharded.run, static_argnums=1)(state, 1)
 assert all(x.sharding.is_fully_replicated for x in jax.tree.leaves(new_state.params))  # params replicated
 
-out = Path(sys.argv[1])
+out = Path(sys.argv[1]) / "train"  # beside the sweep's folders
 args = ["--env", "pointmass", "--algo", "ate-ppo", "--no-compile-cache",
         "--set", "batch_size=800", "--set", "n_epochs=2", "--set", "log_every=1", "--set", "opt_epochs=1", "--set", "eval_episodes=1"]
 assert train.main(args + ["--out", str(out / "sharded")]) == 0
