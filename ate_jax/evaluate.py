@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from ate_jax.networks import Networks, Params
-from ate_jax.programs import compile_in_order
+from ate_jax.programs import compiling_in_order, launch_as_compiled
 from ate_jax.rollout import Batch, concatenate, rollout
 from envs.base import BatchPart, Env
 from envs.wrappers import compose
@@ -73,8 +73,9 @@ def make_evaluate(networks: Networks, env: Env, episodes_per_task: int, members:
 def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, members: bool = False):
     """`make_evaluate` compiled: `evaluate(params, key, deterministic)`, over a leading members
     axis of params and keys where `members` (as `jax.vmap` of it, the env traced once). Where the batch has several parts (MT5's physics batches),
-    each part's rollout is a program of its own, the parts compile as `ate_jax.programs.compile_in_order`
-    does on the first call with new argument shapes, and run in turn (as split chunks); the result is the one program's."""
+    each part's rollout is a program of its own, the parts compile as `ate_jax.programs.compiling_in_order`
+    does on the first call with new argument shapes, each launched once it has compiled (`launch_as_compiled`),
+    and run in turn (as split chunks); the result is the one program's."""
     parts = compose(env, episodes_per_task).parts
     if len(parts) == 1:
         return jax.jit(make_evaluate(networks, env, episodes_per_task, members))
@@ -89,10 +90,11 @@ def evaluate_program(networks: Networks, env: Env, episodes_per_task: int, membe
             jax.tree.structure(args),
         )
         if signature not in compiled:
-            compiled[signature], _ = compile_in_order(
+            compiled[signature], _ = compiling_in_order(
                 [(str(i), lambda done, r=r: r.lower(*args)) for i, r in enumerate(rollouts)]
             )
-        batch = concatenate([program(*args) for program in compiled[signature]], axis=int(members))
+        batches = launch_as_compiled(compiled[signature], lambda i, program: program(*args))
+        batch = concatenate(batches, axis=int(members))
         return summary(batch, env.tasks.n_tasks), batch
 
     return evaluate

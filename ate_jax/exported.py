@@ -2,7 +2,7 @@
 
 jax's persistent compilation cache skips XLA's compile, but every process still traces and lowers
 each program first: for MT5 about 50 s on the H100 host (five MJX scenes, traced one after another
-because lowering holds the GIL; `ate_jax.programs.compile_in_order`). Here the first process exports
+because lowering holds the GIL; `ate_jax.programs.compiling_in_order`). Here the first process exports
 each program's lowered module (StableHLO, serialized) under a key; a later one with the same key
 deserializes it and lowers only a call of it, about a second, and the compilation cache then serves
 the compile.

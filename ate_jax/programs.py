@@ -6,7 +6,7 @@ XLA compiles their physics one after the other inside that one program (about 50
 
 `split`: each part's rollout (`Trainer.collect`) is a program of its own and the update on the
 concatenated rollout (`Trainer.iteration(batch=...)`) another. They are lowered one after another and
-compiled in parallel threads (XLA compiles without the GIL; `compile_in_order`) and run in turn, the host looping over
+compiled in parallel threads (XLA compiles without the GIL; `compiling_in_order`) and run in turn, the host looping over
 the chunk's iterations. Every part draws its noise as a slice of the whole batch's and resets from the whole batch's
 key, so the numbers are the fused program's (tests/test_programs.py). The price is one host round trip
 per part per iteration, which is nothing against an MT5 iteration.
@@ -80,17 +80,20 @@ def trace_processes(n_programs: int, setting: int | None = None) -> int:
     return n_programs if jax.default_backend() != "cpu" and (os.cpu_count() or 1) >= 8 else 0
 
 
-def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[str, dict[str, float]]]:
-    """Programs lowered one at a time, in list order, each compiled in a thread of its own as soon as it
-    is lowered: `lowerings` = [(name, lower(lowered so far) -> jax.stages.Lowered)]. Returns the compiled
-    programs in order and each one's trace and compile seconds, by name.
+def compiling_in_order(
+    lowerings: list[tuple[str, Callable]],
+) -> tuple[list[concurrent.futures.Future], dict[str, dict[str, float]]]:
+    """Programs lowered one at a time, in list order, each compiled in a thread of its own as soon as it is
+    lowered: `lowerings` = [(name, lower(lowered so far) -> jax.stages.Lowered)]. Returns once the last is
+    lowered: the compiles' futures in order (`launch_as_compiled` runs them), and each one's trace and compile
+    seconds by name (a compile's once it is done).
 
     Why in order: lowering holds the GIL, so threads gain little by lowering at once, and jax numbers a
     module's helper functions by what the process has lowered before (jax issue 38828): modules lowered
     concurrently come out different from run to run and miss the persistent compilation cache. Lowered
     in a fixed order, a rerun or resume builds the same modules. XLA compiles without the GIL, so the
     compiles overlap each other and the next lowering."""
-    lowered, seconds = [], {}
+    lowered, seconds, futures = [], {}, []
 
     def compile_one(name: str, program, trace_s: float):
         t0 = time.perf_counter()
@@ -98,13 +101,32 @@ def compile_in_order(lowerings: list[tuple[str, Callable]]) -> tuple[list, dict[
         seconds[name] = {"trace_s": trace_s, "compile_s": time.perf_counter() - t0}
         return out
 
-    with concurrent.futures.ThreadPoolExecutor(max(1, len(lowerings))) as pool:
-        futures = []
+    pool = concurrent.futures.ThreadPoolExecutor(max(1, len(lowerings)))
+    try:
         for name, lower in lowerings:
             t0 = time.perf_counter()
             lowered.append(lower(lowered))
             futures.append(pool.submit(compile_one, name, lowered[-1], time.perf_counter() - t0))
-        return [f.result() for f in futures], seconds
+    finally:
+        pool.shutdown(wait=False)  # its threads end with their compiles
+    return futures, seconds
+
+
+def launch_as_compiled(futures: list[concurrent.futures.Future], launch: Callable[[int, Callable], object]) -> list:
+    """[launch(i, the program futures[i] compiles) for each i], each called as soon as its program has
+    compiled: the device runs the programs compiled first while the host still compiles the others. Programs
+    already compiled launch in list order, so a call whose compiles are all done launches as a plain loop."""
+    out: list = [None] * len(futures)
+    pending = list(range(len(futures)))
+    while pending:
+        ready = [i for i in pending if futures[i].done()]
+        if not ready:
+            concurrent.futures.wait([futures[i] for i in pending], return_when=concurrent.futures.FIRST_COMPLETED)
+            continue
+        for i in ready:
+            out[i] = launch(i, futures[i].result())
+        pending = [i for i in pending if i not in ready]
+    return out
 
 
 def _devices(tree) -> set:
@@ -174,17 +196,30 @@ class ChunkRunner:
                 )
             )
             self._split: tuple[list[Callable], Callable] | None = None
+            # start_compile's compiles under way (the parts', then the update's), when they began, whom to tell
+            self._compiling: list[concurrent.futures.Future] | None = None
+            self._compile_t0, self._report = 0.0, None
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
 
     def compile(self, state: TrainState, n: int) -> None:
-        """Compile ahead. Split: the programs compile as `compile_in_order` does, and `self.compile_seconds`
+        """Compile ahead. Split: the programs compile as `compiling_in_order` compiles them, and `self.compile_seconds`
         keeps each one's (a part's label, or `update`) trace and compile seconds."""
         if self.program == "fused":
             if n not in self._fused:
                 self._fused[n] = self._noting_loads(lambda: self._lower_fused(committed(state), n).compile())
             return
-        if self._split is not None:
+        self.start_compile(state)
+        self._finish_compile()
+
+    def start_compile(self, state: TrainState, report: Callable[[str], None] | None = None) -> None:
+        """Split: traces and lowers the programs here, starts their compiles in threads and returns. The
+        first call then launches each part's rollout as soon as its program has compiled
+        (`launch_as_compiled`), so the device steps the parts compiled first while the host still compiles
+        the others, and `report` gets the line `compile_ahead` returns once the last program has compiled.
+        Fused: nothing (its first call compiles: a state placed anew between chunks must go through jit)."""
+        if self.program == "fused" or self._split is not None or self._compiling is not None:
             return
+        self._compile_t0, self._report = time.perf_counter(), report
         state = committed(state)
         if not _on_one_device(
             state
@@ -203,20 +238,15 @@ class ChunkRunner:
         lowerings.append(
             ("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done]))
         )
-        compiled, self.compile_seconds = self._noting_loads(lambda: compile_in_order(lowerings))
-        self._split = (compiled[:-1], compiled[-1])
+        self._compiling, self.compile_seconds = self._noting_loads(lambda: compiling_in_order(lowerings))
 
-    def compile_ahead(self, state: TrainState) -> str | None:
-        """Split: compiles the programs now and returns the line that says how long that took (the
-        first chunk of a long run would otherwise sit silent through it). Fused: None (its first call
-        compiles: a state placed anew between chunks must go through jit)."""
-        if self.program != "split" or self._split is not None:
+    def _finish_compile(self) -> str | None:
+        """Waits for the compiles `start_compile` began and returns (and reports) the line that says how
+        long they took; None where none were under way."""
+        if self._compiling is None:
             return None
-        t0 = time.perf_counter()
-        self.compile(state, 1)
-        seconds = time.perf_counter() - t0
-        if not self.compile_seconds:  # members over several devices: compiled on first call
-            return None
+        compiled = [f.result() for f in self._compiling]
+        self._compiling, self._split = None, (compiled[:-1], compiled[-1])
         trace_s = sum(t["trace_s"] for t in self.compile_seconds.values())
         loaded = f", {len(self.loaded)} loaded from exported traces" if self._exports is not None else ""
         apart = (
@@ -224,9 +254,23 @@ class ChunkRunner:
             if self.traced_apart
             else ""
         )
-        return (
-            f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s (tracing {trace_s:.1f} s{loaded}{apart})"
+        each = ", ".join(f"{name} {t['compile_s']:.0f} s" for name, t in self.compile_seconds.items())
+        line = (
+            f"compiled {len(self.compile_seconds)} programs in {time.perf_counter() - self._compile_t0:.1f} s"
+            f" (tracing {trace_s:.1f} s{loaded}{apart}; compiling {each})"
         )
+        if self._report is not None:
+            self._report(line)
+        return line
+
+    def compile_ahead(self, state: TrainState) -> str | None:
+        """Split: compiles the programs now and returns the line that says how long that took (the
+        first chunk of a long run would otherwise sit silent through it); None where the members are spread
+        over devices (compiled on the first call). Fused: None (its first call compiles)."""
+        if self.program != "split" or self._split is not None:
+            return None
+        self.start_compile(state)
+        return self._finish_compile()
 
     def _noting_loads(self, build: Callable):
         """build(), with `self.loaded` set to the programs it lowered from exported traces."""
@@ -285,16 +329,21 @@ class ChunkRunner:
                 self.compile(state, n)
             compiled = self._fused.get(n)
             return compiled(state) if compiled is not None else self._run(state, n)
-        self.compile(state, n)
-        collect, update = self._split
+        self.start_compile(state)
         self.seconds = {**{label: 0.0 for label in self.part_labels}, "update": 0.0}
         clock = _Clock(self.seconds, timed)
         per_iteration = []
         for _ in range(n):
             # in turn: launched from a host thread each, MT5's parts did not overlap enough to shorten an
             # iteration (docs/benchmarks.md)
-            batches = [clock(label, c, state) for label, c in zip(self.part_labels, collect)]
-            state, metrics = clock("update", update, state, batches)
+            if self._compiling is not None:  # the first iteration: each part as soon as it has compiled
+                batches = launch_as_compiled(
+                    self._compiling[:-1], lambda i, program, s=state: clock(self.part_labels[i], program, s)
+                )
+                self._finish_compile()
+            else:
+                batches = [clock(label, c, state) for label, c in zip(self.part_labels, self._split[0])]
+            state, metrics = clock("update", self._split[1], state, batches)
             per_iteration.append(metrics)
         axis = 1 if self._members else 0
         return state, jax.tree.map(lambda *xs: jnp.stack(xs, axis=axis), *per_iteration)

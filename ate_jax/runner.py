@@ -216,9 +216,8 @@ def run_training(
         checkpoint.save(out / "checkpoints", done, state, meta, rows[:done])  # process 0 writes
 
     t_start = time.perf_counter()
-    note = run.compile_ahead(state) if len(rows) < c.n_epochs else None
-    if note:
-        print(note, flush=True)
+    if len(rows) < c.n_epochs:  # the compile line comes once the last program has compiled
+        run.start_compile(state, report=lambda line: print(line, flush=True))
     try:
         end = train_in_chunks(
             run, state, len(rows), c.n_epochs, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop

@@ -359,9 +359,8 @@ def run_groups(
             if failures[i] is None:  # a member that went non-finite keeps its last good checkpoint
                 checkpoint.save(d / "checkpoints", done, _member(state, i), metas[i], rows[i][:done])
 
-    note = run.compile_ahead(state) if start < end_epoch else None
-    if note:
-        print(prefix + note, flush=True)
+    if start < end_epoch:  # the compile line comes once the last program has compiled
+        run.start_compile(state, report=lambda line: print(prefix + line, flush=True))
     try:
         end = train_in_chunks(
             run, state, start, end_epoch, c.log_every, checkpoint_every or 10 * c.log_every, on_chunk, save, stop

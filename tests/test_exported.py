@@ -42,7 +42,7 @@ def test_a_second_runner_loads_the_programs_without_tracing_and_gives_the_same_n
     second = exported.ProgramExports(tmp_path)
     runner = ChunkRunner(trainer, "split", exports=second)
     note = runner.compile_ahead(state)
-    assert note.startswith("compiled 3 programs in ") and note.endswith(", 3 loaded from exported traces)"), note
+    assert note.startswith("compiled 3 programs in ") and ", 3 loaded from exported traces; compiling " in note, note
     assert runner.compile_ahead(state) is None  # compiled once
     _equal(runner(state, 2), want)
     assert second.hits == [*_collect_names(runner), "update"]
@@ -216,8 +216,8 @@ def test_a_second_training_run_beside_the_first_loads_its_traces(tmp_path, capsy
     first = capsys.readouterr().out
     assert cli.main([*argv, "--out", str(tmp_path / "b")]) == 0
     second = capsys.readouterr().out
-    assert "compiled 2 programs in " in first and ", 0 loaded from exported traces)" in first, first
-    assert ", 2 loaded from exported traces)" in second, second
+    assert "compiled 2 programs in " in first and ", 0 loaded from exported traces; compiling " in first, first
+    assert ", 2 loaded from exported traces; compiling " in second, second
     assert len(list((tmp_path / ".jax-cache" / "exported").glob("*.exported"))) == 2  # the one part and the update
     summaries = [json.loads((tmp_path / run / "summary.json").read_text()) for run in ("a", "b")]
     assert summaries[0]["eval_return_mean"] == summaries[1]["eval_return_mean"]

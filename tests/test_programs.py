@@ -172,6 +172,52 @@ def test_timed_split_chunk_reports_each_program_and_changes_nothing():
     _close(timed, plain, atol=0, rtol=0)  # the same compiled programs, only waited for
 
 
+def test_a_chunk_called_while_its_programs_compile_gives_the_compiled_ahead_numbers():
+    """The training loop starts the compiles and calls the chunk at once: its first iteration launches
+    each part once compiled, and the compile line comes when the last program has compiled."""
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    ahead = ChunkRunner(trainer, "split")
+    ahead.compile(state, 2)
+    lines = []
+    started = ChunkRunner(trainer, "split")
+    started.start_compile(state, report=lines.append)
+    started.start_compile(state, report=lines.append)  # once under way, not started again
+    assert lines == []
+    got = started(state, 2)
+    assert len(lines) == 1 and lines[0].startswith("compiled 3 programs in "), lines
+    _close(got, ahead(state, 2), atol=0, rtol=0)
+    started(got[0], 1)
+    assert len(lines) == 1  # compiled once
+
+
+def test_launch_as_compiled_launches_each_program_once_it_has_compiled():
+    import concurrent.futures
+    import threading
+    import time
+
+    from ate_jax.programs import launch_as_compiled
+
+    futures = [concurrent.futures.Future() for _ in range(3)]
+    launched = []
+
+    def finish_in_order(order):  # each compile ends once the programs done before it have launched
+        for k, i in enumerate(order):
+            while len(launched) <= k:
+                time.sleep(0.001)
+            futures[i].set_result(i + 1)
+
+    futures[2].set_result(3)
+    thread = threading.Thread(target=finish_in_order, args=([0, 1],))
+    thread.start()
+    out = launch_as_compiled(futures, lambda i, program: launched.append(i) or 10 * program)
+    thread.join()
+    assert launched == [2, 0, 1] and out == [10, 20, 30]  # launched as compiled, returned in list order
+    launched.clear()
+    assert launch_as_compiled(futures, lambda i, program: launched.append(i) or program) == [1, 2, 3]
+    assert launched == [0, 1, 2]  # all compiled: in list order
+
+
 def test_reset_state_depends_on_the_key_so_a_members_vmap_batches_every_leaf():
     """rollout._depending_on: the same numbers, and under vmap even a constant leaf comes out batched
     (so the step scan's carry is batched at entry and its body is batched once, not twice)."""
@@ -196,10 +242,10 @@ def test_reset_state_depends_on_the_key_so_a_members_vmap_batches_every_leaf():
             jax.vmap(lambda k: _depending_on(tree, k)[name], out_axes=None)(keys)
 
 
-def test_compile_in_order_lowers_one_at_a_time_in_list_order():
+def test_compiling_in_order_lowers_one_at_a_time_in_list_order():
     import threading
 
-    from ate_jax.programs import compile_in_order
+    from ate_jax.programs import compiling_in_order
 
     seen = []
 
@@ -210,9 +256,10 @@ def test_compile_in_order_lowers_one_at_a_time_in_list_order():
 
         return name, lower
 
-    programs, seconds = compile_in_order(
+    futures, seconds = compiling_in_order(
         [lowering("double", lambda x: 2 * x), lowering("square", lambda x: x * x), lowering("sum", jnp.sum)]
     )
+    programs = [f.result() for f in futures]
     assert [(n, k) for n, k, _ in seen] == [("double", 0), ("square", 1), ("sum", 2)]
     assert {t for _, _, t in seen} == {threading.get_ident()}  # lowered in the calling thread, never two at once
     np.testing.assert_allclose(programs[1](jnp.full(3, 3.0)), 9.0)
