@@ -86,7 +86,7 @@ def compiling_in_order(
     """Programs lowered one at a time, in list order, each compiled in a thread of its own as soon as it is
     lowered: `lowerings` = [(name, lower(lowered so far) -> jax.stages.Lowered)]. Returns once the last is
     lowered: the compiles' futures in order (`launch_as_compiled` runs them), and each one's trace and compile
-    seconds by name (a compile's once it is done).
+    seconds by name, and when its compile ended (`end_s`, from this call; a compile's once it is done).
 
     Why in order: lowering holds the GIL, so threads gain little by lowering at once, and jax numbers a
     module's helper functions by what the process has lowered before (jax issue 38828): modules lowered
@@ -94,11 +94,13 @@ def compiling_in_order(
     in a fixed order, a rerun or resume builds the same modules. XLA compiles without the GIL, so the
     compiles overlap each other and the next lowering."""
     lowered, seconds, futures = [], {}, []
+    start = time.perf_counter()
 
     def compile_one(name: str, program, trace_s: float):
         t0 = time.perf_counter()
         out = program.compile()
-        seconds[name] = {"trace_s": trace_s, "compile_s": time.perf_counter() - t0}
+        end = time.perf_counter()
+        seconds[name] = {"trace_s": trace_s, "compile_s": end - t0, "end_s": end - start}
         return out
 
     pool = concurrent.futures.ThreadPoolExecutor(max(1, len(lowerings)))
@@ -198,7 +200,7 @@ class ChunkRunner:
             self._split: tuple[list[Callable], Callable] | None = None
             # start_compile's compiles under way (the parts', then the update's), when they began, whom to tell
             self._compiling: list[concurrent.futures.Future] | None = None
-            self._compile_t0, self._report = 0.0, None
+            self._compile_t0, self._lowering_t0, self._report = 0.0, 0.0, None
             self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
 
     def compile(self, state: TrainState, n: int) -> None:
@@ -238,6 +240,7 @@ class ChunkRunner:
         lowerings.append(
             ("update", lambda done: lower("update", self._update, state, [lowered.out_info for lowered in done]))
         )
+        self._lowering_t0 = time.perf_counter()
         self._compiling, self.compile_seconds = self._noting_loads(lambda: compiling_in_order(lowerings))
 
     def _finish_compile(self) -> str | None:
@@ -247,6 +250,10 @@ class ChunkRunner:
             return None
         compiled = [f.result() for f in self._compiling]
         self._compiling, self._split = None, (compiled[:-1], compiled[-1])
+        # until the last compile ended: a launch in the first iteration may wait on the device (a value read
+        # back to the host), which is no compile time
+        ended = max(t["end_s"] for t in self.compile_seconds.values())
+        seconds = self._lowering_t0 - self._compile_t0 + ended
         trace_s = sum(t["trace_s"] for t in self.compile_seconds.values())
         loaded = f", {len(self.loaded)} loaded from exported traces" if self._exports is not None else ""
         apart = (
@@ -256,7 +263,7 @@ class ChunkRunner:
         )
         each = ", ".join(f"{name} {t['compile_s']:.0f} s" for name, t in self.compile_seconds.items())
         line = (
-            f"compiled {len(self.compile_seconds)} programs in {time.perf_counter() - self._compile_t0:.1f} s"
+            f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s"
             f" (tracing {trace_s:.1f} s{loaded}{apart}; compiling {each})"
         )
         if self._report is not None:

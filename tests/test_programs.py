@@ -186,6 +186,8 @@ def test_a_chunk_called_while_its_programs_compile_gives_the_compiled_ahead_numb
     assert lines == []
     got = started(state, 2)
     assert len(lines) == 1 and lines[0].startswith("compiled 3 programs in "), lines
+    ended = max(t["end_s"] for t in started.compile_seconds.values())
+    assert ended >= max(t["compile_s"] for t in started.compile_seconds.values())
     _close(got, ahead(state, 2), atol=0, rtol=0)
     started(got[0], 1)
     assert len(lines) == 1  # compiled once
