@@ -24,11 +24,12 @@ _setup() {
   command -v nvidia-smi > /dev/null 2>&1 && nvidia-smi -L
   if [ -n "${WHEELS:-}" ]; then
     if ! ls "$WHEELS"/*.whl > /dev/null 2>&1; then echo "error: no .whl files in $WHEELS" >&2; return 1; fi
+    # --no-deps: the folder holds what the machine lacks, and pip would refuse a wheel whose declared
+    # dependency it lacks although nothing here imports it (mujoco 4's mujoco-studio viewer)
     if [ -n "${WHEELS_TARGET:-}" ]; then
-      # a target folder is installed into as if empty: every dependency must be among the wheels
       python3 -m pip install -q --no-index --no-deps --upgrade --target "$WHEELS_TARGET" "$WHEELS"/*.whl || return 1
     else
-      python3 -m pip install -q --no-index --find-links "$WHEELS" "$WHEELS"/*.whl || return 1
+      python3 -m pip install -q --no-index --no-deps "$WHEELS"/*.whl || return 1
     fi
   fi
   local path=$_root

@@ -168,6 +168,8 @@ def test_setup_without_wheels_puts_the_repository_on_the_path(tmp_path):
     code, out, calls = run_script(tmp_path, "setup.sh", "--wheels", str(tmp_path))  # a folder without wheels
     assert code == 1 and "no .whl files" in out and calls == []
     (tmp_path / "x-1-py3-none-any.whl").write_text("")
+    code, out, calls = run_script(tmp_path, "setup.sh", "--wheels", str(tmp_path))  # into the active environment
+    assert code == 0 and calls[0][:4] == ["-m", "pip", "install", "-q"] and "--no-deps" in calls[0], calls
     (tmp_path / "site").mkdir()
     code, out, calls = run_script(tmp_path, "setup.sh", "--wheels", str(tmp_path), "--target", str(tmp_path / "site"))
     assert (
