@@ -30,7 +30,7 @@ def test_scripted_expert_succeeds_in_mjx_where_it_does_natively(task):
 @pytest.mark.parametrize(
     "options, message",
     [
-        ("cholesky=qr", "cholesky='qr': expected one of auto, lapack, unrolled, columns"),
+        ("cholesky=qr", "cholesky='qr': expected one of auto, lapack, unrolled"),
         ("n_variations=3", "set by --variations"),
         ("foo=1", "no option 'foo'"),
     ],

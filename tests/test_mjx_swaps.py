@@ -88,7 +88,7 @@ def test_swap_is_undone():
     original = solver.jax
     with cholesky.factor_and_solves("unrolled"):
         assert solver.jax is not original and solver.jax.numpy is original.numpy
-        assert solver.jax.scipy.linalg.cho_factor.func is cholesky.cho_factor
+        assert solver.jax.scipy.linalg.cho_factor is cholesky.cho_factor
     assert solver.jax is original
 
 
@@ -99,19 +99,18 @@ def _spd(rng, batch: int, n: int) -> np.ndarray:
 
 @pytest.mark.parametrize("n", [1, 3, 16])
 @pytest.mark.parametrize("lower", [False, True])
-@pytest.mark.parametrize("kind", ["unrolled", "columns"])
-def test_jnp_cholesky_solves_as_lapack_does(n, lower, kind):
-    factor_of = functools.partial(cholesky.cho_factor, lower=lower, kind=kind)
-    solve = functools.partial(cholesky.cho_solve, kind=kind)
+def test_unrolled_cholesky_solves_as_lapack_does(n, lower):
     rng = np.random.default_rng(n)
     a, b, rhs = _spd(rng, 4, n), rng.normal(size=(4, n)).astype(np.float32), rng.normal(size=(n, 3)).astype(np.float32)
     want = np.linalg.solve(a.astype(np.float64), b[..., None].astype(np.float64))[..., 0]
-    under_vmap = jax.vmap(lambda x, y: solve(factor_of(x), y))(a, b)
+    under_vmap = jax.vmap(lambda x, y: cholesky.cho_solve(cholesky.cho_factor(x, lower=lower), y))(a, b)
     np.testing.assert_allclose(np.asarray(under_vmap), want, rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(solve(factor_of(a), b)), want, rtol=1e-4, atol=1e-5)
-    matrix = solve(factor_of(a[0]), rhs)
+    np.testing.assert_allclose(
+        np.asarray(cholesky.cho_solve(cholesky.cho_factor(a, lower=lower), b)), want, rtol=1e-4, atol=1e-5
+    )
+    matrix = cholesky.cho_solve(cholesky.cho_factor(a[0], lower=lower), rhs)
     np.testing.assert_allclose(np.asarray(matrix), np.linalg.solve(a[0], rhs), rtol=1e-4, atol=1e-5)
-    factor, is_lower = factor_of(a)
+    factor, is_lower = cholesky.cho_factor(a, lower=lower)
     lapack, _ = jax.scipy.linalg.cho_factor(a, lower=lower)
     triangle = np.tril if lower else np.triu
     assert is_lower == lower and not np.any(
@@ -120,15 +119,14 @@ def test_jnp_cholesky_solves_as_lapack_does(n, lower, kind):
     np.testing.assert_allclose(np.asarray(factor), triangle(np.asarray(lapack)), rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("kind", ["unrolled", "columns"])
-def test_jnp_cho_solve_reads_only_its_triangle(kind):
+def test_unrolled_cho_solve_reads_only_its_triangle():
     """MJX's put_data factors M with scipy, which leaves the other triangle as it was: it must not matter."""
     a = _spd(np.random.default_rng(0), 1, 5)[0]
-    upper = np.triu(np.asarray(cholesky.cho_factor(a, kind=kind)[0]))
+    upper = np.triu(np.asarray(cholesky.cho_factor(a)[0]))
     with_garbage = upper + np.tril(np.full_like(upper, 7.0), -1)
     b = np.arange(5, dtype=np.float32)
     np.testing.assert_allclose(
-        np.asarray(cholesky.cho_solve((with_garbage, False), b, kind=kind)), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5
+        np.asarray(cholesky.cho_solve((with_garbage, False), b)), np.linalg.solve(a, b), rtol=1e-4, atol=1e-5
     )
 
 
@@ -140,7 +138,7 @@ def _push_step_primitives(cholesky_kind: str) -> frozenset[str]:
 
 
 def test_cpu_rollout_holds_no_lapack_call_by_default():
-    assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "columns"
+    assert jax.default_backend() == "cpu" and cholesky.resolved("auto") == "unrolled"
     default = _primitives(_push_rollout_jaxpr())
     assert not {"cholesky", "triangular_solve"} & default
     # the step reaches MJX's dense Cholesky: with LAPACK's it calls it

@@ -29,7 +29,6 @@ for the duration of a trace (`envs.metaworld.mjx_swap`).
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 
 import jax
@@ -38,7 +37,7 @@ import jax.numpy as jnp
 from envs.metaworld.mjx_swap import swapped_jax
 from envs.xla_flags import command_buffers_capture_loops
 
-CHOLESKY_KINDS = ("auto", "lapack", "unrolled", "columns")  # the env option's choices
+CHOLESKY_KINDS = ("auto", "lapack", "unrolled")  # the env option's choices
 _MJX_MODULES = ("smooth", "solver")  # the MJX modules that call cho_factor / cho_solve in a dense step
 
 
@@ -48,14 +47,12 @@ def check_cholesky(kind: str) -> None:
 
 
 def resolved(kind: str) -> str:
-    """`auto` -> `columns` when jax traces for the CPU (the tests: the shortest compile), `unrolled` where XLA_FLAGS
-    capture while loops in command buffers, else `lapack`; the others as they are."""
+    """`auto` -> `unrolled` when jax traces for the CPU or XLA_FLAGS capture while loops in command buffers,
+    else `lapack`; the others as they are."""
     check_cholesky(kind)
     if kind != "auto":
         return kind
-    if jax.default_backend() == "cpu":
-        return "columns"
-    if command_buffers_capture_loops(os.environ.get("XLA_FLAGS", "")):
+    if jax.default_backend() == "cpu" or command_buffers_capture_loops(os.environ.get("XLA_FLAGS", "")):
         return "unrolled"
     return "lapack"
 
@@ -115,71 +112,28 @@ def _solve_factored(factor: jax.Array, rhs: jax.Array) -> jax.Array:
     return jnp.stack(x, axis=-2)
 
 
-def cholesky_lower_columns(a: jax.Array) -> jax.Array:
-    """`cholesky_lower` a column at a time: column j is a's column j (from the diagonal down) less
-    sum_k<j L[j:, k] L[j, k], each term one op over a vector of entries, so n^2 / 2 ops where entry by entry
-    takes n^3 / 6 (fewer to compile, each wider)."""
-    n = a.shape[-1]
-    columns: list[jax.Array] = []  # columns[k]: L[k:, k], (..., n - k)
-    for j in range(n):
-        column = a[..., j:, j]
-        for k in range(j):
-            column = column - columns[k][..., j - k :] * columns[k][..., j - k : j - k + 1]
-        diagonal = jnp.sqrt(column[..., :1])
-        columns.append(jnp.concatenate([diagonal, column[..., 1:] / diagonal], axis=-1))
-    zeros = jnp.zeros_like(a[..., 0, :])
-    return jnp.stack([jnp.concatenate([zeros[..., :j], c], axis=-1) for j, c in enumerate(columns)], axis=-1)
-
-
-def _solve_factored_columns(factor: jax.Array, rhs: jax.Array) -> jax.Array:
-    """`_solve_factored` a column at a time: each substitution step updates every row of the rest at once."""
-    n = factor.shape[-1]
-    rest, y = rhs, []
-    for k in range(n):  # L y = rhs
-        y.append(rest[..., k : k + 1, :] / factor[..., k : k + 1, k : k + 1])
-        rest = rest - factor[..., :, k : k + 1] * y[-1]
-    rest, x = jnp.concatenate(y, axis=-2), [None] * n
-    for i in reversed(range(n)):  # L^T x = y (row i of L is zero right of the diagonal)
-        x[i] = rest[..., i : i + 1, :] / factor[..., i : i + 1, i : i + 1]
-        rest = rest - jnp.swapaxes(factor[..., i : i + 1, :], -1, -2) * x[i]
-    return jnp.concatenate(x, axis=-2)
-
-
-# kind -> (lower factor of a, solve with it)
-_FACTORS = {"unrolled": (cholesky_lower, _solve_factored), "columns": (cholesky_lower_columns, _solve_factored_columns)}
-
-
-def cho_factor(
-    a: jax.Array, lower: bool = False, overwrite_a: bool = False, check_finite: bool = True, kind: str = "unrolled"
-):
+def cho_factor(a: jax.Array, lower: bool = False, overwrite_a: bool = False, check_finite: bool = True):
     """`jax.scipy.linalg.cho_factor`'s contract (the factor's other triangle is zero)."""
     del overwrite_a, check_finite
-    factor = _FACTORS[kind][0](a)
+    factor = cholesky_lower(a)
     return (factor if lower else jnp.swapaxes(factor, -1, -2)), lower
 
 
-def cho_solve(
-    c_and_lower, b: jax.Array, overwrite_b: bool = False, check_finite: bool = True, kind: str = "unrolled"
-) -> jax.Array:
+def cho_solve(c_and_lower, b: jax.Array, overwrite_b: bool = False, check_finite: bool = True) -> jax.Array:
     """`jax.scipy.linalg.cho_solve`'s contract: x with a x = b, a = L L^T, for b (n,) or (n, m)."""
     del overwrite_b, check_finite
     c, lower = c_and_lower
     factor = c if lower else jnp.swapaxes(c, -1, -2)
     vector = b.ndim == c.ndim - 1
-    x = _FACTORS[kind][1](factor, b[..., None] if vector else b)
+    x = _solve_factored(factor, b[..., None] if vector else b)
     return x[..., 0] if vector else x
 
 
 @contextlib.contextmanager
 def factor_and_solves(kind: str):
     """While tracing inside: MJX's dense Cholesky factor / solves as `kind` says (see the module doc)."""
-    kind = resolved(kind)
-    if kind == "lapack":
+    if resolved(kind) == "lapack":
         yield
         return
-    swaps = {
-        "cho_factor": functools.partial(cho_factor, kind=kind),
-        "cho_solve": functools.partial(cho_solve, kind=kind),
-    }
-    with swapped_jax(_MJX_MODULES, scipy_linalg=swaps):
+    with swapped_jax(_MJX_MODULES, scipy_linalg={"cho_factor": cho_factor, "cho_solve": cho_solve}):
         yield
