@@ -204,8 +204,9 @@ def test_launch_as_compiled_launches_each_program_once_it_has_compiled():
     launched = []
 
     def finish_in_order(order):  # each compile ends once the programs done before it have launched
+        deadline = time.monotonic() + 30  # a launch that never comes ends the wait, and the test fails
         for k, i in enumerate(order):
-            while len(launched) <= k:
+            while len(launched) <= k and time.monotonic() < deadline:
                 time.sleep(0.001)
             futures[i].set_result(i + 1)
 
