@@ -23,6 +23,16 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def programs_setting(text: str) -> str:
+    """An argparse `type`: a `--programs` value (`ate_jax.config.check_programs`)."""
+    from ate_jax.config import check_programs
+
+    try:
+        return check_programs(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def number(kind: type, minimum=0, strict: bool = True) -> Callable[[str], object]:
     """An argparse `type`: a finite int / float > minimum (>= with strict=False)."""
 

@@ -19,6 +19,24 @@ PROGRAMS = (
     "fused",
     "split",
 )  # how a chunk of iterations compiles (ate_jax.programs): not a field, the numbers don't depend on it
+GROUPED = "split:"  # `split:TASK+TASK,TASK+...`: split, the parts of each comma-separated group in one program
+
+
+def check_programs(text: str) -> str:
+    """A `--programs` value: one of PROGRAMS, or `split:` and groups of task names (each group's parts then
+    compile as one program; which tasks make a part is checked against the env, `ate_jax.programs`);
+    ValueError naming what is wrong."""
+    if text in PROGRAMS:
+        return text
+    if not text.startswith(GROUPED):
+        raise ValueError(f"programs={text!r}: expected one of {', '.join(PROGRAMS)}, or {GROUPED}TASK+TASK,TASK+...")
+    groups = [g.split("+") for g in text[len(GROUPED) :].split(",")]
+    if any(not name for g in groups for name in g):
+        raise ValueError(f"programs={text!r}: an empty task name or group")
+    names = [name for g in groups for name in g]
+    if len(set(names)) < len(names):
+        raise ValueError(f"programs={text!r}: a task named twice")
+    return text
 
 
 class ConfigError(ValueError):

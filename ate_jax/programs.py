@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ate_jax.config import PROGRAMS, to_dict
+from ate_jax.config import GROUPED, check_programs, to_dict
 from ate_jax.exported import ApartJob, ProgramExports
 from ate_jax.rollout import concatenate
 from ate_jax.train import Metrics, Trainer, TrainState
@@ -39,16 +39,43 @@ from ate_jax.train import Metrics, Trainer, TrainState
 
 def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
     """`fused` or `split` for this trainer (see the module doc)."""
-    if programs not in PROGRAMS:
-        raise ValueError(f"programs={programs!r}: expected one of {', '.join(PROGRAMS)}")
+    check_programs(programs)
     split_possible = trainer.env_sharding is None
-    if programs == "split" and not split_possible:
+    if programs.startswith("split") and not split_possible:
         raise ValueError(
-            "programs=split: the env axis is sharded over devices (train on several devices without --no-shard); use programs=fused"
+            f"programs={programs}: the env axis is sharded over devices (train on several devices without --no-shard); use programs=fused"
         )
     if programs == "auto":
         return "split" if split_possible and len(trainer.env.parts) > 1 else "fused"
-    return programs
+    return "split" if programs.startswith("split") else programs
+
+
+def part_groups(parts, programs: str = "split") -> list[tuple[int, ...]]:
+    """The split programs' parts (indices into `parts`): one each, or as `split:TASK+TASK,...` groups them,
+    a group's parts in one program, where XLA may step them at once (command buffers scheduled
+    concurrently). ValueError where a group splits a part or the groups miss or invent a task."""
+    if not programs.startswith(GROUPED):
+        return [(i,) for i in range(len(parts))]
+    tasks = [p.label.split("+") for p in parts]
+    of_task = {name: i for i, names in enumerate(tasks) for name in names}
+    order = ", ".join(p.label for p in parts)
+    groups = []
+    for text in programs[len(GROUPED) :].split(","):
+        names = text.split("+")
+        unknown = [n for n in names if n not in of_task]
+        if unknown:
+            raise ValueError(f"programs={programs}: no task {unknown[0]!r} (the parts in order: {order})")
+        group = tuple(sorted({of_task[n] for n in names}))
+        split_part = next((tasks[i] for i in group if not set(tasks[i]) <= set(names)), None)
+        if split_part is not None:
+            raise ValueError(
+                f"programs={programs}: {'+'.join(split_part)} step as one physics batch: keep them in one group"
+            )
+        groups.append(group)
+    missing = [names for i, names in enumerate(tasks) if all(i not in g for g in groups)]
+    if missing:
+        raise ValueError(f"programs={programs}: no group holds {'+'.join(missing[0])}")
+    return groups
 
 
 def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> Callable:
@@ -61,9 +88,11 @@ def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> C
     return lambda state, *args: jax.vmap(lambda s, on, *a: f(s, *a, on))(state, adversary_on, *args)
 
 
-def collect_program(trainer: Trainer, part: int, members: bool) -> Callable:
-    """The jitted rollout of `trainer.env.parts[part]`: a split chunk's program for that part."""
-    return jax.jit(functools.partial(trainer.collect, part=trainer.env.parts[part], members=members))
+def collect_program(trainer: Trainer, group: tuple[int, ...], members: bool) -> Callable:
+    """The jitted rollouts of `trainer.env.parts[i]` for i in `group`, a tuple of Batches: a split chunk's
+    program for those parts."""
+    parts = [trainer.env.parts[i] for i in group]
+    return jax.jit(lambda state: tuple(trainer.collect(state, part=p, members=members) for p in parts))
 
 
 def trace_processes(n_programs: int, setting: int | None = None) -> int:
@@ -190,18 +219,27 @@ class ChunkRunner:
             self._fused: dict[int, Callable] = {}
         else:
             parts = trainer.env.parts
+            self.groups = part_groups(parts, programs)
             # members: the env steps every member's envs as one batch (Trainer.collect), not vmapped
-            self._collect = [collect_program(trainer, i, members) for i in range(len(parts))]
+            self._collect = [collect_program(trainer, g, members) for g in self.groups]
             self._update = jax.jit(
                 _per_member(
-                    lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on
+                    lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(self._in_part_order(batches))),
+                    members,
+                    adversary_on,
                 )
             )
             self._split: tuple[list[Callable], Callable] | None = None
             # start_compile's compiles under way (the parts', then the update's), when they began, whom to tell
             self._compiling: list[concurrent.futures.Future] | None = None
             self._compile_t0, self._lowering_t0, self._report = 0.0, 0.0, None
-            self.part_labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
+            labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
+            self.part_labels = ["+".join(labels[i] for i in g) for g in self.groups]  # a label per program
+
+    def _in_part_order(self, outputs):
+        """The split programs' outputs (a tuple per group) as one list in the parts' order."""
+        by_part = {i: out for g, group_out in zip(self.groups, outputs) for i, out in zip(g, group_out)}
+        return [by_part[i] for i in sorted(by_part)]
 
     def compile(self, state: TrainState, n: int) -> None:
         """Compile ahead. Split: the programs compile as `compiling_in_order` compiles them, and `self.compile_seconds`
@@ -315,7 +353,7 @@ class ChunkRunner:
         jobs = [
             ApartJob(
                 self._export_name(name),
-                functools.partial(collect_program, self._trainer, i, self._members),
+                functools.partial(collect_program, self._trainer, self.groups[i], self._members),
                 (state,),
                 config,
                 constants,

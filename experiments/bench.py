@@ -64,7 +64,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
-from ate_jax.cli import OneLineParser, enable_program_caches  # noqa: E402
+from ate_jax.cli import OneLineParser, enable_program_caches, programs_setting  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
 from envs.metaworld import profile as stage_profile  # noqa: E402
@@ -84,6 +84,17 @@ def device_lock(path: str | None):
             yield
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def env_item(item: str, sizes: list[int]) -> tuple[str, list[int]]:
+    """An --envs item `SPEC[#LABEL][:N]` -> (`SPEC[#LABEL]`, the numbers of envs it runs at: N where given,
+    else `sizes`); ValueError naming a bad N."""
+    head, colon, n = item.rpartition(":")
+    if not colon:
+        return item, sizes
+    if not n.isdigit() or int(n) < 1:
+        raise ValueError(f"--envs {item}: expected a positive number of envs after ':'")
+    return head, [int(n)]
 
 
 def env_spec(spec: str) -> tuple[str, dict]:
@@ -669,7 +680,7 @@ def main(argv=None) -> int:
     p.add_argument(
         "--envs",
         default="push",
-        help="envs suite: comma-separated env names, each optionally NAME@KEY=VALUE[;KEY=VALUE] with the env's options (e.g. mt5@physics_batches=scene)",
+        help="envs suite: comma-separated env names, each optionally NAME@KEY=VALUE[;KEY=VALUE] with the env's options (e.g. mt5@physics_batches=scene), and :N to run it at N envs instead of --batch-sizes (e.g. mt5:15000,push:3000)",
     )
     p.add_argument("--batch-sizes", default="256,2048,8192", help="envs suite: comma-separated numbers of envs")
     p.add_argument("--steps", type=int, default=100, help="envs suite: steps per timed run")
@@ -737,8 +748,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--programs",
         default="auto",
-        choices=cfg.PROGRAMS,
-        help="train suite: how the chunk compiles (ate_jax.programs: fused, split, auto = split for MT5)",
+        type=programs_setting,
+        help="train suite: how the chunk compiles (ate_jax.programs: fused, split, split:TASK+TASK,... with those tasks' parts in one program, auto = split for MT5)",
     )
     p.add_argument(
         "--trace-processes",
@@ -770,17 +781,18 @@ def main(argv=None) -> int:
     do_envs, do_train = args.suite in ("envs", "all"), args.suite in ("train", "all")
 
     # every check before anything compiles
-    names, sizes, variants = [], [], {}
+    names, sizes, items, variants = [], [], [], {}
     if do_envs:
         names = _names(args.envs)
         try:
             variants = parse_variants(args.xla_variants)
-            for n in names:
+            sizes = [int(b) for b in args.batch_sizes.split(",")]
+            items = [env_item(n, sizes) for n in names]
+            for n, _ in items:
                 spec, _, label = n.partition("#")
                 env_spec(spec)
                 if label and label not in variants:
                     raise ValueError(f"--envs {n}: no --xla-variant named {label!r}")
-            sizes = [int(b) for b in args.batch_sizes.split(",")]
         except ValueError as e:
             p.error(str(e) if names else "--envs: give at least one env")
         _check_positive(p, (("--steps", args.steps), ("--jobs", args.jobs), *(("--batch-sizes", b) for b in sizes)))
@@ -813,7 +825,7 @@ def main(argv=None) -> int:
         p.error(f"--out {out}: is a folder")
     if args.check:
         plan = {
-            "envs": [f"{n}:{b}" for n in names for b in sizes],
+            "envs": [f"{n}:{b}" for n, item_sizes in items for b in item_sizes],
             "train": [t.preset for t in targets],
             "peer": peer_config is not None,
             "out": str(out),
@@ -835,8 +847,8 @@ def main(argv=None) -> int:
         out.with_suffix(".json").write_text(json.dumps(result, indent=1))
 
     if do_envs:
-        grid = [(name, n, args.profile and n == max(sizes)) for name in names for n in sizes]
-        if args.jobs > 1 or any("#" in n for n in names):  # a variant's flags need a process of its own
+        grid = [(name, n, args.profile and n == max(item_sizes)) for name, item_sizes in items for n in item_sizes]
+        if args.jobs > 1 or any("#" in n for n, _ in items):  # a variant's flags need a process of its own
             rows = env_throughputs_parallel(grid, args.steps, args.jobs, args.trace, variants)
         else:
             rows = []
@@ -846,7 +858,7 @@ def main(argv=None) -> int:
         result.update(envs=rows, native={})
         sections.append(envs_section(info, command, rows, {}))
         write()  # the MJX rows are kept if the native runs are cut short
-        native_names = sorted({n for n in names if n in catalog.TASKS})
+        native_names = sorted({n for n, _ in items if n in catalog.TASKS})
         native = (
             native_throughputs(native_names, args.native_steps, os.cpu_count() or 1)
             if args.native_steps and native_names

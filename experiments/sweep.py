@@ -43,8 +43,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
-from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, report  # noqa: E402
-from ate_jax.config import PROGRAMS  # noqa: E402
+from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, programs_setting, report  # noqa: E402
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args, is_writer  # noqa: E402
 from ate_jax.stopping import EXIT_OK, StopControl, run_interruptible  # noqa: E402
 from ate_jax.sweep import PROTOCOLS  # noqa: E402
@@ -155,8 +154,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--programs",
         default="auto",
-        choices=PROGRAMS,
-        help="how a chunk of iterations compiles: fused, split (per physics batch, in parallel) or auto (split for MT5; default)",
+        type=programs_setting,
+        help="how a chunk of iterations compiles: fused, split (per physics batch, in parallel), split:TASK+TASK,... (the parts of each group's tasks in one program) or auto (split for MT5; default)",
     )
     p.add_argument("--debug", action="store_true", help="tracebacks on errors")
     add_distributed_args(p)

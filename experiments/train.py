@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 from ate_jax import config as cfg
-from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, report
+from ate_jax.cli import OneLineParser, UsageError, enable_program_caches, number, programs_setting, report
 from ate_jax.distributed import add_distributed_args, check_distributed_args, initialize_from_args
 from ate_jax.stopping import EXIT_FAILED, EXIT_OK, StopControl, run_interruptible
 from envs import registry
@@ -134,8 +134,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--programs",
         default="auto",
-        choices=cfg.PROGRAMS,
-        help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) or auto (split where the env has several physics batches; default)",
+        type=programs_setting,
+        help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) split:TASK+TASK,... (as split, the parts of each group's tasks in one program, where command buffers may step them at once) or auto (split where the env has several physics batches; default)",
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     add_distributed_args(p)

@@ -100,12 +100,13 @@ def test_envs_suite_keeps_its_table_and_json(tmp_path):
 @pytest.mark.processes
 def test_an_xla_variant_runs_in_its_own_process_with_its_flags(tmp_path):
     out = tmp_path / "V.md"
-    argv = ["--envs", "pointmass,pointmass#dump", "--xla-variant", f"dump=--xla_dump_to={tmp_path / 'hlo'}"]
+    argv = ["--envs", "pointmass,pointmass#dump:16", "--xla-variant", f"dump=--xla_dump_to={tmp_path / 'hlo'}"]
     assert bench.main(argv + ["--batch-sizes", "8", "--steps", "5", "--native-steps", "0", "--out", str(out)]) == 0
     rows = json.loads(out.with_suffix(".json").read_text())["envs"]
     assert [r.get("variant") for r in rows] == [None, "dump"] and all(r["steps_per_s"] > 0 for r in rows)
+    assert [r["n_envs"] for r in rows] == [8, 16]  # `:16` runs that item at 16 envs, not --batch-sizes
     assert any((tmp_path / "hlo").iterdir())  # the variant's process compiled under its flags
-    assert "| pointmass [dump] | 8 | " in out.read_text()
+    assert "| pointmass [dump] | 16 | " in out.read_text()
 
 
 @pytest.mark.parametrize(
@@ -113,6 +114,7 @@ def test_an_xla_variant_runs_in_its_own_process_with_its_flags(tmp_path):
     [
         (["--suite", "envs", "--envs", "pointmass#cb"], "--envs pointmass#cb: no --xla-variant named 'cb'"),
         (["--suite", "envs", "--xla-variant", "cb"], "--xla-variant 'cb': expected LABEL=--xla_flag=value"),
+        (["--suite", "envs", "--envs", "pointmass:0"], "--envs pointmass:0: expected a positive number of envs"),
         (["--train-presets", "pointmass/nope"], "unknown preset 'pointmass/nope'"),
         (["--train-presets", "mt5/te-ppo/bogus"], "unknown preset 'mt5/te-ppo/bogus'"),
         (["--train-iterations", "0"], "--train-iterations must be >= 1, got 0"),

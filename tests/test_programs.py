@@ -5,15 +5,17 @@ The stand-in for MT5's physics batches is PointMass's four goals split into two 
 the split on real scenes."""
 
 import dataclasses
+import re
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ate_jax.config import preset
-from ate_jax.programs import ChunkRunner, resolve_programs
+from ate_jax.config import check_programs, preset
+from ate_jax.programs import ChunkRunner, part_groups, resolve_programs
 from ate_jax.rollout import concatenate, rollout
 from ate_jax.train import make_trainer
 from envs.base import EnvState
@@ -106,6 +108,42 @@ def test_split_chunks_give_the_fused_chunks_numbers():
     _close(got_state, want_state)
     again_state, _ = split(got_state, 1)  # compiled once: the next chunk reuses the programs
     assert int(again_state.iteration) == 3
+
+
+@pytest.mark.parametrize("groups", ["split:down+left,up+right", "split:left+up+down+right"])
+def test_parts_grouped_into_programs_give_the_split_numbers(groups):
+    """The parts in groups (one program holding both, or one each in the reverse order): each part's
+    rollout is the same function, and the update gets them in the parts' order."""
+    trainer = _trainer()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    grouped = ChunkRunner(trainer, groups)
+    assert grouped.program == "split"
+    assert grouped.part_labels == (["down+left", "up+right"] if "," in groups else ["up+right+down+left"])
+    want_state, want_metrics = ChunkRunner(trainer, "split")(state, 2)
+    got_state, got_metrics = grouped(state, 2, timed=True)
+    _close(got_state, want_state, atol=1e-6, rtol=1e-6)
+    _close_metrics(got_metrics, want_metrics)
+    assert set(grouped.seconds) == {*grouped.part_labels, "update"}
+
+
+MT5_PARTS = [SimpleNamespace(label=t) for t in ("push", "window-open+window-close", "drawer-open", "drawer-close")]
+
+
+@pytest.mark.parametrize(
+    "groups, message",
+    [
+        ("split:push+window-open+window-close", "no group holds drawer-open"),
+        ("split:push+window-open,window-close,drawer-open+drawer-close", "window-open+window-close step as one"),
+        ("split:push,north", "no task 'north' (the parts in order: push, window-open+window-close, drawer-open"),
+        ("split:push+push,window-open+window-close+drawer-open+drawer-close", "a task named twice"),
+        ("split:push,", "an empty task name or group"),
+        ("splits", "expected one of auto, fused, split, or split:TASK+TASK"),
+    ],
+)
+def test_a_bad_grouping_is_refused_with_the_reason(groups, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_programs(groups)
+        part_groups(MT5_PARTS, groups)
 
 
 def test_split_sweep_members_with_their_own_adversary_flags():
