@@ -11,6 +11,12 @@ the chunk's iterations. Every part draws its noise as a slice of the whole batch
 key, so the numbers are the fused program's (tests/test_programs.py). The price is one host round trip
 per part per iteration, which is nothing against an MT5 iteration.
 
+`split:TASK+TASK,...` (e.g. `split:push+window-open+window-close,drawer-open+drawer-close`): split, but each
+comma-separated group of consecutive parts is one program whose rollout steps them together, one scan over the
+episode (`SceneBatch.group`). Why: with command buffers scheduled concurrently, XLA ran the fused MT5 env step's
+four physics batches in 0.68x the time of their steps one after another, while programs of their own run in turn,
+and so did two scans in one program; a group steps its parts at once and still compiles beside the other groups.
+
 `auto` (the default): split where the batch has several parts and the env axis is not sharded over
 devices (`Trainer.env_sharding`), else fused.
 
@@ -51,9 +57,10 @@ def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
 
 
 def part_groups(parts, programs: str = "split") -> list[tuple[int, ...]]:
-    """The split programs' parts (indices into `parts`): one each, or as `split:TASK+TASK,...` groups them,
-    a group's parts in one program, where XLA may step them at once (command buffers scheduled
-    concurrently). ValueError where a group splits a part or the groups miss or invent a task."""
+    """The split programs' parts (indices into `parts`, in order): one each, or as `split:TASK+TASK,...`
+    groups them: a group's consecutive parts step together in one program's scan (the env's `group`), where
+    XLA may run their steps at once (command buffers scheduled concurrently). ValueError where a group splits
+    a part, skips one between its own, or the groups miss or invent a task."""
     if not programs.startswith(GROUPED):
         return [(i,) for i in range(len(parts))]
     tasks = [p.label.split("+") for p in parts]
@@ -71,11 +78,13 @@ def part_groups(parts, programs: str = "split") -> list[tuple[int, ...]]:
             raise ValueError(
                 f"programs={programs}: {'+'.join(split_part)} step as one physics batch: keep them in one group"
             )
+        if group != tuple(range(group[0], group[-1] + 1)):
+            raise ValueError(f"programs={programs}: a group's parts must be consecutive (the parts in order: {order})")
         groups.append(group)
     missing = [names for i, names in enumerate(tasks) if all(i not in g for g in groups)]
     if missing:
         raise ValueError(f"programs={programs}: no group holds {'+'.join(missing[0])}")
-    return groups
+    return sorted(groups)
 
 
 def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> Callable:
@@ -89,10 +98,11 @@ def _per_member(f: Callable, members: bool, adversary_on: jax.Array | None) -> C
 
 
 def collect_program(trainer: Trainer, group: tuple[int, ...], members: bool) -> Callable:
-    """The jitted rollouts of `trainer.env.parts[i]` for i in `group`, a tuple of Batches: a split chunk's
-    program for those parts."""
-    parts = [trainer.env.parts[i] for i in group]
-    return jax.jit(lambda state: tuple(trainer.collect(state, part=p, members=members) for p in parts))
+    """The jitted rollout of the consecutive parts `group` of `trainer.env.parts`, stepped together: a split
+    chunk's program for them."""
+    env = trainer.env
+    part = env.parts[group[0]] if len(group) == 1 else env.group(group[0], group[-1] + 1)
+    return jax.jit(functools.partial(trainer.collect, part=part, members=members))
 
 
 def trace_processes(n_programs: int, setting: int | None = None) -> int:
@@ -224,9 +234,7 @@ class ChunkRunner:
             self._collect = [collect_program(trainer, g, members) for g in self.groups]
             self._update = jax.jit(
                 _per_member(
-                    lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(self._in_part_order(batches))),
-                    members,
-                    adversary_on,
+                    lambda x, batches, on: trainer.iteration(x, on, batch=concatenate(batches)), members, adversary_on
                 )
             )
             self._split: tuple[list[Callable], Callable] | None = None
@@ -235,11 +243,6 @@ class ChunkRunner:
             self._compile_t0, self._lowering_t0, self._report = 0.0, 0.0, None
             labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
             self.part_labels = ["+".join(labels[i] for i in g) for g in self.groups]  # a label per program
-
-    def _in_part_order(self, outputs):
-        """The split programs' outputs (a tuple per group) as one list in the parts' order."""
-        by_part = {i: out for g, group_out in zip(self.groups, outputs) for i, out in zip(g, group_out)}
-        return [by_part[i] for i in sorted(by_part)]
 
     def compile(self, state: TrainState, n: int) -> None:
         """Compile ahead. Split: the programs compile as `compiling_in_order` compiles them, and `self.compile_seconds`

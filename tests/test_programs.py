@@ -112,13 +112,13 @@ def test_split_chunks_give_the_fused_chunks_numbers():
 
 @pytest.mark.parametrize("groups", ["split:down+left,up+right", "split:left+up+down+right"])
 def test_parts_grouped_into_programs_give_the_split_numbers(groups):
-    """The parts in groups (one program holding both, or one each in the reverse order): each part's
-    rollout is the same function, and the update gets them in the parts' order."""
+    """One program per part (the groups given in another order), or both parts in one program stepped
+    together: each part's envs, noise and resets are the same, and the update gets them in order."""
     trainer = _trainer()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     grouped = ChunkRunner(trainer, groups)
     assert grouped.program == "split"
-    assert grouped.part_labels == (["down+left", "up+right"] if "," in groups else ["up+right+down+left"])
+    assert grouped.part_labels == (["up+right", "down+left"] if "," in groups else ["up+right+down+left"])
     want_state, want_metrics = ChunkRunner(trainer, "split")(state, 2)
     got_state, got_metrics = grouped(state, 2, timed=True)
     _close(got_state, want_state, atol=1e-6, rtol=1e-6)
@@ -134,6 +134,7 @@ MT5_PARTS = [SimpleNamespace(label=t) for t in ("push", "window-open+window-clos
     [
         ("split:push+window-open+window-close", "no group holds drawer-open"),
         ("split:push+window-open,window-close,drawer-open+drawer-close", "window-open+window-close step as one"),
+        ("split:push+drawer-open,window-open+window-close+drawer-close", "a group's parts must be consecutive"),
         ("split:push,north", "no task 'north' (the parts in order: push, window-open+window-close, drawer-open"),
         ("split:push+push,window-open+window-close+drawer-open+drawer-close", "a task named twice"),
         ("split:push,", "an empty task name or group"),
@@ -144,6 +145,12 @@ def test_a_bad_grouping_is_refused_with_the_reason(groups, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         check_programs(groups)
         part_groups(MT5_PARTS, groups)
+
+
+def test_groups_of_consecutive_parts_come_in_the_parts_order():
+    text = "split:drawer-open+drawer-close,push+window-open+window-close"
+    assert part_groups(MT5_PARTS, text) == [(0, 1), (2, 3)]
+    assert part_groups(MT5_PARTS, "split") == [(0,), (1,), (2,), (3,)]
 
 
 def test_split_sweep_members_with_their_own_adversary_flags():

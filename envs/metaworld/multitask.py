@@ -90,31 +90,24 @@ class SceneBatch(TaskMajor):
             offset += self.n_variations[t]
         return jax.vmap(self.scenes[b].reset)(jnp.concatenate(reset_keys), jnp.concatenate(ids))
 
+    def group(self, first: int, stop: int) -> "SceneBatchGroup":
+        """Physics batches first .. stop - 1 stepped together, as one part (`ate_jax.programs`' groups)."""
+        return SceneBatchGroup(self, first, stop)
+
     def reset(self, key: jax.Array) -> SceneBatchState:
-        return SceneBatchState(tuple(self.reset_part(key, b) for b in range(len(self.scenes))))
+        return self.group(0, len(self.scenes)).reset(key)
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        return SceneBatchState(
-            tuple(
-                part.step(p, action[part.span[0] : part.span[0] + part.n_envs])
-                for part, p in zip(self.parts, state.parts)
-            )
-        )
+        return self.group(0, len(self.scenes)).step(state, action)
 
     def terms(self, state: SceneBatchState) -> dict[str, jax.Array]:
-        return concatenate_terms(
-            [part.terms(p) for part, p in zip(self.parts, state.parts)], [p.reward for p in state.parts]
-        )
+        return self.group(0, len(self.scenes)).terms(state)
 
 
-@dataclass(frozen=True)
-class SceneBatchPart:
-    """Physics batch `index` of a SceneBatch, with the BatchedEnv interface: its envs are the slice
-    `span[0] : span[0] + n_envs` of the whole batch, and it resets from the whole batch's key, so a
-    rollout of every part, concatenated, is the rollout of the whole batch (`ate_jax.rollout`)."""
+class _OfBatch:
+    """What a part of a SceneBatch (`batch`) shares with the whole: the task set and the episode length."""
 
     batch: SceneBatch
-    index: int
 
     @property
     def tasks(self) -> TaskSet:
@@ -123,6 +116,60 @@ class SceneBatchPart:
     @property
     def max_episode_steps(self) -> int:
         return self.batch.max_episode_steps
+
+
+@dataclass(frozen=True)
+class SceneBatchGroup(_OfBatch):
+    """Consecutive physics batches `first .. stop - 1` of a SceneBatch with the BatchPart interface: one
+    step steps each of them, so a rollout scans them together (where command buffers are scheduled
+    concurrently, XLA may run their steps at once); its envs are the slice of the whole batch that its
+    parts' slices make, and each part resets from the whole batch's key, as on its own."""
+
+    batch: SceneBatch
+    first: int
+    stop: int
+
+    @property
+    def parts(self) -> tuple["SceneBatchPart", ...]:
+        return self.batch.parts[self.first : self.stop]
+
+    @property
+    def n_envs(self) -> int:
+        return sum(p.n_envs for p in self.parts)
+
+    @property
+    def span(self) -> tuple[int, int]:
+        return self.parts[0].span
+
+    @property
+    def label(self) -> str:
+        return "+".join(p.label for p in self.parts)
+
+    @property
+    def task_ids(self) -> jax.Array:
+        return jnp.concatenate([p.task_ids for p in self.parts])
+
+    def reset(self, key: jax.Array) -> SceneBatchState:
+        return SceneBatchState(tuple(p.reset(key) for p in self.parts))
+
+    def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
+        starts = [p.span[0] - self.span[0] for p in self.parts]
+        return SceneBatchState(
+            tuple(p.step(s, action[a : a + p.n_envs]) for p, s, a in zip(self.parts, state.parts, starts))
+        )
+
+    def terms(self, state: SceneBatchState) -> dict[str, jax.Array]:
+        return concatenate_terms([p.terms(s) for p, s in zip(self.parts, state.parts)], [s.reward for s in state.parts])
+
+
+@dataclass(frozen=True)
+class SceneBatchPart(_OfBatch):
+    """Physics batch `index` of a SceneBatch, with the BatchedEnv interface: its envs are the slice
+    `span[0] : span[0] + n_envs` of the whole batch, and it resets from the whole batch's key, so a
+    rollout of every part, concatenated, is the rollout of the whole batch (`ate_jax.rollout`)."""
+
+    batch: SceneBatch
+    index: int
 
     @property
     def n_envs(self) -> int:
