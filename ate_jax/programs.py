@@ -56,6 +56,11 @@ def resolve_programs(trainer: Trainer, programs: str = "auto") -> str:
     return "split" if programs.startswith("split") else programs
 
 
+def part_label(part) -> str:
+    """A part's tasks' names, `+`-joined (MT5's parts: `push`, `window-open+window-close`, ...)."""
+    return getattr(part, "label", None) or "+".join(part.tasks.names)
+
+
 def part_groups(parts, programs: str = "split") -> list[tuple[int, ...]]:
     """The split programs' parts (indices into `parts`, in order): one each, or as `split:TASK+TASK,...`
     groups them: a group's consecutive parts step together in one program's scan (the env's `group`), where
@@ -63,9 +68,9 @@ def part_groups(parts, programs: str = "split") -> list[tuple[int, ...]]:
     a part, skips one between its own, or the groups miss or invent a task."""
     if not programs.startswith(GROUPED):
         return [(i,) for i in range(len(parts))]
-    tasks = [p.label.split("+") for p in parts]
+    tasks = [part_label(p).split("+") for p in parts]
     of_task = {name: i for i, names in enumerate(tasks) for name in names}
-    order = ", ".join(p.label for p in parts)
+    order = ", ".join(part_label(p) for p in parts)
     groups = []
     for text in programs[len(GROUPED) :].split(","):
         names = text.split("+")
@@ -241,7 +246,7 @@ class ChunkRunner:
             # start_compile's compiles under way (the parts', then the update's), when they began, whom to tell
             self._compiling: list[concurrent.futures.Future] | None = None
             self._compile_t0, self._lowering_t0, self._report = 0.0, 0.0, None
-            labels = [getattr(p, "label", f"part {i}") for i, p in enumerate(parts)]
+            labels = [part_label(p) for p in parts]
             self.part_labels = ["+".join(labels[i] for i in g) for g in self.groups]  # a label per program
 
     def compile(self, state: TrainState, n: int) -> None:

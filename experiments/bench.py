@@ -813,6 +813,10 @@ def main(argv=None) -> int:
         try:
             overrides = parse_overrides(args.sets)
             targets = plan_train(train_envs, algos, presets, args.seeds, overrides)
+            from ate_jax.programs import part_groups
+
+            for target in targets:  # a --programs grouping the env lacks fails before tracing
+                part_groups(target.trainer.env.parts, args.programs)
             if PEER_ENV in train_envs and not args.no_peer:
                 peer_config = cfg.preset(f"{PEER_ENV}/ate-ppo").replace(**overrides)
                 from experiments import brax_peer

@@ -465,6 +465,10 @@ def main(argv=None) -> int:
     initialize_from_args(args)  # several hosts: jax.distributed before any jax computation
     try:
         env, groups, trainers, out = build_plan(args)
+        from ate_jax.programs import part_groups
+
+        for trainer in trainers:  # a --programs grouping the env lacks fails before tracing
+            part_groups(trainer.env.parts, args.programs)
     except ValueError as e:  # UsageError, ConfigError and CheckpointError are ValueErrors
         return report(e, args.debug)
     argv = (

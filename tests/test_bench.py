@@ -127,6 +127,8 @@ def test_an_xla_variant_runs_in_its_own_process_with_its_flags(tmp_path):
         (["--set", "pr_lr=1e-3,1e-4"], "--set pr_lr: the bench takes one value per field"),
         (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
         (["--suite", "speed"], "invalid choice: 'speed'"),
+        (["--programs", "splits"], "programs='splits': expected one of auto, fused, split, or split:TASK+TASK"),
+        (["--programs", "split:up+nope"], "no task 'nope' (the parts in order: up+right+down+left)"),
     ],
 )
 def test_bad_input_fails_with_one_line_before_compiling(tmp_path, capsys, argv, message):

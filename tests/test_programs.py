@@ -154,18 +154,20 @@ def test_groups_of_consecutive_parts_come_in_the_parts_order():
 
 
 def test_split_sweep_members_with_their_own_adversary_flags():
-    """A fused TE-PPO + ATE-PPO sweep batch (members vmapped, adversary on / off per member)."""
+    """A fused TE-PPO + ATE-PPO sweep batch (members vmapped, adversary on / off per member), split per part
+    and with both parts in one group."""
     from ate_jax.sweep import _stack
 
     trainer = _trainer(n_epochs=2)
     state = _stack([jax.jit(trainer.init)(jax.random.PRNGKey(s)) for s in (0, 1)])
     flags = jnp.asarray([True, False])
     want = ChunkRunner(trainer, "fused", members=True, adversary_on=flags)(state, 2)
-    got = ChunkRunner(trainer, "split", members=True, adversary_on=flags)(state, 2)
-    assert got[1].train_return.shape == (2, 2, 4)  # [members, iterations, tasks]
-    _close(got[0], want[0])
-    _close_metrics(got[1], want[1])
-    assert float(jnp.abs(got[1].adversary.loss[1]).max()) == 0.0  # the TE-PPO member's adversary is dropped
+    for programs in ("split", "split:up+right+down+left"):
+        got = ChunkRunner(trainer, programs, members=True, adversary_on=flags)(state, 2)
+        assert got[1].train_return.shape == (2, 2, 4)  # [members, iterations, tasks]
+        _close(got[0], want[0])
+        _close_metrics(got[1], want[1])
+        assert float(jnp.abs(got[1].adversary.loss[1]).max()) == 0.0  # the TE-PPO member's adversary is dropped
 
 
 def test_auto_splits_only_a_batch_of_several_parts_on_an_unsharded_env_axis():

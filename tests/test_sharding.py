@@ -40,7 +40,10 @@ print("max_param_gap", json.dumps({"sweep": gap}))
 def max_param_gaps_on_4_devices(tmp_path_factory) -> dict:
     """Both scripts in one process on 4 forced CPU devices (one process start); the max parameter gap each prints."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+    # XLA's CPU collectives abort the process when a device's thread joins an all-reduce 40 s late, which the
+    # suite's other worker compiling beside this one on 2 cores once caused: wait as long as the test may run
+    flags = " --xla_force_host_platform_device_count=4 --xla_cpu_collective_call_terminate_timeout_seconds=900"
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + flags).strip()
     out = tmp_path_factory.mktemp("sharding")
     script = SCRIPT + "\n" + SINGLE_RUN_SCRIPT
     done = subprocess.run(

@@ -28,14 +28,33 @@ from envs.metaworld.scene import union_plan
 from envs.wrappers import AutoReset, EpisodeLimit, TaskMajor
 
 
+def _by_member(x: jax.Array, envs: int) -> jax.Array:
+    """[M * envs, ..] -> [M, envs, ..]."""
+    return x.reshape((x.shape[0] // envs, envs) + x.shape[1:])
+
+
+def _flat(x: jax.Array) -> jax.Array:
+    """[M, E, ..] -> [M * E, ..]."""
+    return x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
+
+
 @struct.dataclass
 class SceneBatchState:
-    """One batched EnvState per physics batch; the fields the trainer reads are concatenated views."""
+    """One batched EnvState per physics batch; the fields the trainer reads are concatenated views.
+
+    A sweep's rollout steps every member's envs as one batch (`ate_jax.rollout`: [M, E] flattened to M x E,
+    member by member), so each part's leaves hold M x `sizes[i]` envs, and a view joins the parts member by
+    member: member 0's envs of every part, then member 1's (without members, M = 1: the parts one after another)."""
 
     parts: tuple[EnvState, ...]
+    sizes: tuple[int, ...] = struct.field(pytree_node=False, default=())  # each part's envs per member
+
+    def join(self, xs: list[jax.Array]) -> jax.Array:
+        """The parts' [M * sizes[i], ..] leaves as the batch's [M * sum(sizes), ..], member by member."""
+        return _flat(jnp.concatenate([_by_member(x, n) for x, n in zip(xs, self.sizes)], axis=1))
 
     def _cat(self, name: str) -> jax.Array:
-        return jnp.concatenate([getattr(p, name) for p in self.parts], axis=0)
+        return self.join([getattr(p, name) for p in self.parts])
 
     @property
     def obs(self) -> jax.Array:
@@ -150,16 +169,19 @@ class SceneBatchGroup(_OfBatch):
         return jnp.concatenate([p.task_ids for p in self.parts])
 
     def reset(self, key: jax.Array) -> SceneBatchState:
-        return SceneBatchState(tuple(p.reset(key) for p in self.parts))
+        return SceneBatchState(tuple(p.reset(key) for p in self.parts), tuple(p.n_envs for p in self.parts))
 
     def step(self, state: SceneBatchState, action: jax.Array) -> SceneBatchState:
-        starts = [p.span[0] - self.span[0] for p in self.parts]
-        return SceneBatchState(
-            tuple(p.step(s, action[a : a + p.n_envs]) for p, s, a in zip(self.parts, state.parts, starts))
-        )
+        """`action` [M * n_envs, ..], member by member (M = 1 without a sweep's members)."""
+        by_member, first = _by_member(action, self.n_envs), [p.span[0] - self.span[0] for p in self.parts]
+        steps = [p.step(s, _flat(by_member[:, a : a + p.n_envs])) for p, s, a in zip(self.parts, state.parts, first)]
+        return state.replace(parts=tuple(steps))
 
     def terms(self, state: SceneBatchState) -> dict[str, jax.Array]:
-        return concatenate_terms([p.terms(s) for p, s in zip(self.parts, state.parts)], [s.reward for s in state.parts])
+        per_member = lambda tree, n: jax.tree.map(lambda x: _by_member(x, n), tree)
+        terms = [per_member(p.terms(s), p.n_envs) for p, s in zip(self.parts, state.parts)]
+        like = [_by_member(s.reward, p.n_envs) for p, s in zip(self.parts, state.parts)]
+        return jax.tree.map(_flat, concatenate_terms(terms, like, axis=1))
 
 
 @dataclass(frozen=True)
