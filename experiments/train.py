@@ -135,7 +135,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--programs",
         default="auto",
         type=programs_setting,
-        help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5) split:TASK+TASK,... (as split, the parts of each group's tasks in one program, where command buffers may step them at once) or auto (split where the env has several physics batches; default)",
+        help="how a chunk of iterations compiles: fused (one program), split (one program per physics batch and one for the update, compiled in parallel: MT5), split:TASK+TASK,... (as split, the parts of each group's tasks in one program, where command buffers may step them at once) or auto (split where the env has several physics batches; default)",
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     add_distributed_args(p)
