@@ -4,6 +4,7 @@
     python -m experiments.compare --ablation DIR --against V1[,V2] [--out FILE.md]
     python -m experiments.compare --transfer DIR [--out FILE.md]
     python -m experiments.compare --pool SWEEP,SWEEP[,...] --out FILE.md
+    python -m experiments.compare --versus SWEEP_A,SWEEP_B --out FILE.md
 
 Reads every member folder <algo>/s<seed>/ of the sweep: metrics.csv (the per-iteration log) and the
 evaluations that `experiments.evaluate` wrote there (eval-<backend>[-stochastic].json; the training's
@@ -33,6 +34,10 @@ sweeps (mean with a 95 % bootstrap interval, Welch's test over the runs, Fisher'
 each sweep's mean beside it, and the diagnostics' last values over all runs. It names the seeds that recur in
 several sweeps: the same seed under another float rounding is not an independent run, so its p-values are
 optimistic.
+
+--versus SWEEP_A,SWEEP_B: two compared sweeps of the same env (two protocols on the same seeds, say): each
+algorithm's native success in A against the same algorithm's in B, per task and mode (Welch's test over the
+seeds, Fisher's over the pooled episodes), and the ratio rows both sweeps have, per algorithm.
 """
 
 from __future__ import annotations
@@ -80,6 +85,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="compared sweeps (folders with comparison.json and evaluations.json) taken together; needs --out",
     )
     which.add_argument(
+        "--versus",
+        metavar="SWEEP,SWEEP",
+        help="two compared sweeps: each algorithm of the first against the same algorithm of the second; needs --out",
+    )
+    which.add_argument(
         "--ablation",
         metavar="DIR",
         help="a folder of sweeps, one variant each (DIR/<variant>/<algo>/s*/): a table of every variant against --against",
@@ -93,7 +103,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--out",
         default=None,
-        help="--ablation / --transfer / --pool: the table's Markdown file (default DIR/ablation.md or DIR/table.md; --pool: required; JSON beside it)",
+        help="--ablation / --transfer / --pool / --versus: the table's Markdown file (default DIR/ablation.md or DIR/table.md; --pool, --versus: required; JSON beside it)",
     )
     p.add_argument(
         "--paper-success",
@@ -505,26 +515,34 @@ def ratio_markdown(rows: dict, pooled: bool = False) -> list[str]:
     return lines
 
 
+def read_compared(folders: list[Path], flag: str) -> dict[str, tuple[dict, dict]]:
+    """Each compared sweep's (comparison.json, evaluations.json) by folder name, with native evaluations and the
+    same tasks; `flag` names the option in the one-line errors."""
+    read = {}
+    for folder in folders:
+        files = [folder / "comparison.json", folder / "evaluations.json"]
+        if not all(f.is_file() for f in files):
+            raise UsageError(f"{flag}: {folder} lacks comparison.json or evaluations.json (run --sweep on it first)")
+        comp, evals = (json.loads(f.read_text()) for f in files)
+        if "native" not in comp["comparison"]:
+            raise UsageError(f"{flag}: {folder} has no native evaluation")
+        read[folder.name] = (comp, evals)
+    if len(read) < len(folders):
+        raise UsageError(f"{flag}: two sweeps of the same folder name")
+    tasks = next(iter(read.values()))[0]["tasks"]
+    if any(comp["tasks"] != tasks for comp, _ in read.values()):
+        raise UsageError(f"{flag}: the sweeps' tasks differ")
+    return read
+
+
 def pool(folders: list[Path]) -> dict:
     """Compared sweeps taken together (see the module doc): per native mode and task each algorithm's runs over all
     `folders` with their summary, Welch's p and, stochastic, Fisher's over the summed episode counts; each sweep's
     mean; the diagnostics' last values over all runs; the seeds found in more than one sweep."""
     if len(folders) < 2:
         raise UsageError(f"--pool {','.join(map(str, folders))}: give at least two sweeps")
-    read = {}
-    for folder in folders:
-        files = [folder / "comparison.json", folder / "evaluations.json"]
-        if not all(f.is_file() for f in files):
-            raise UsageError(f"--pool: {folder} lacks comparison.json or evaluations.json (run --sweep on it first)")
-        comp, evals = (json.loads(f.read_text()) for f in files)
-        if "native" not in comp["comparison"]:
-            raise UsageError(f"--pool: {folder} has no native evaluation")
-        read[folder.name] = (comp, evals)
-    if len(read) < len(folders):
-        raise UsageError("--pool: two sweeps of the same folder name")
+    read = read_compared(folders, "--pool")
     tasks = next(iter(read.values()))[0]["tasks"]
-    if any(comp["tasks"] != tasks for comp, _ in read.values()):
-        raise UsageError("--pool: the sweeps' tasks differ")
     seeds = {algo: {} for algo in ALGOS}  # seed folder -> the sweeps that ran it
     for name, (_, evals) in read.items():
         for algo in ALGOS:
@@ -627,6 +645,85 @@ def pool_markdown(result: dict) -> str:
                 f"| {labels[key]} | {d['te-ppo']['mean']:.3g} | {d['ate-ppo']['mean']:.3g} | {stats.verdict(d['welch_p'])} |"
             )
     lines += ratio_markdown(result.get("ratio", {}), pooled=True)
+    return "\n".join(lines + [""])
+
+
+def versus(first: Path, second: Path) -> dict:
+    """Each algorithm of one compared sweep against the same algorithm of another (two protocols, say): per
+    native mode and task the two sweeps' per-seed success with Welch's p and, stochastic, Fisher's over the
+    pooled episodes; the ratio rows both have, per algorithm, with Welch's p (over log10 where the row says)."""
+    read = read_compared([first, second], "--versus")
+    (a, (comp_a, _)), (b, (comp_b, _)) = read.items()
+    native: dict = {}
+    for mode in MODES:
+        if not all(mode in c["comparison"]["native"] for c in (comp_a, comp_b)):
+            continue
+        native[mode] = {}
+        for task, cell_a in comp_a["comparison"]["native"][mode].items():
+            cell_b = comp_b["comparison"]["native"][mode][task]
+            native[mode][task] = {}
+            for algo in ALGOS:
+                x, y = cell_a[algo]["per_seed"], cell_b[algo]["per_seed"]
+                row = {a: cell_a[algo], b: cell_b[algo], "welch_p": stats.welch_p(x, y)}
+                if mode == "stochastic":
+                    counts = [[c["pooled"][algo][k] for k in ("successes", "episodes")] for c in (cell_a, cell_b)]
+                    row["pooled"] = {n: dict(zip(("successes", "episodes"), c)) for n, c in zip((a, b), counts)}
+                    row["fisher_p"] = stats.fisher_p(*counts[0], *counts[1])
+                native[mode][task][algo] = row
+    ratio = {}
+    for label, row_a in comp_a.get("ratio", {}).items():
+        row_b = comp_b.get("ratio", {}).get(label)
+        if row_b is None:
+            continue
+        ratio[label] = {}
+        for algo in [x for x in ALGOS if x in row_a["per_seed"] and x in row_b["per_seed"]]:
+            x, y = (np.asarray(r["per_seed"][algo]) for r in (row_a, row_b))
+            if row_a.get("log10"):
+                x, y = np.log10(x), np.log10(y)
+            ratio[label][algo] = {
+                a: row_a["per_seed"][algo],
+                b: row_b["per_seed"][algo],
+                "welch_p": stats.welch_p(list(x), list(y)),
+                **({"log10": True} if row_a.get("log10") else {}),
+            }
+    return {"sweeps": [a, b], "tasks": comp_a["tasks"], "native": native, "ratio": ratio}
+
+
+def versus_markdown(result: dict) -> str:
+    a, b = result["sweeps"]
+    lines = [f"# {a} against {b}: each algorithm under the two sweeps", ""]
+    lines.append(
+        f"Native metaworld success of each algorithm's seeds in {a} and in {b}: mean over seeds with a 95 % bootstrap "
+        "interval [low, high], Welch's t-test over the seeds, Fisher's exact test over the pooled episodes of the "
+        "stochastic evaluations. 'not significant' at p >= 0.05 (`python -m experiments.compare --versus`)."
+    )
+    names = {"te-ppo": "TE-PPO", "ate-ppo": "ATE-PPO"}
+    for mode, cells in result["native"].items():
+        lines += ["", f"## Success: native metaworld, {mode}", ""]
+        head = ["task"]
+        for algo in ALGOS:
+            head += [f"{names[algo]} {a}", f"{names[algo]} {b}", "Welch"]
+            head += ["Fisher (pooled)"] if mode == "stochastic" else []
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for task, per_algo in cells.items():
+            row = [task]
+            for algo in ALGOS:
+                c = per_algo[algo]
+                row += [_fmt(c[a]), _fmt(c[b]), stats.verdict(c["welch_p"])]
+                if mode == "stochastic":
+                    pooled = " vs ".join(f"{c['pooled'][n]['successes']}/{c['pooled'][n]['episodes']}" for n in (a, b))
+                    row.append(f"{pooled}, {stats.verdict(c['fisher_p'])}")
+            lines.append("| " + " | ".join(row) + " |")
+    if result["ratio"]:
+        lines += ["", "## The PPO ratio (per seed)", ""]
+        lines += [f"| quantity | algorithm | {a} | {b} | Welch |", "|---|---|---|---|---|"]
+        for label, per_algo in result["ratio"].items():
+            for algo in ALGOS:
+                if algo in per_algo:
+                    r = per_algo[algo]
+                    cells = [", ".join(f"{v:.3g}" for v in r[n]) for n in (a, b)]
+                    test = ("log10: " if r.get("log10") else "") + stats.verdict(r["welch_p"])
+                    lines.append(f"| {label} | {names[algo]} | {cells[0]} | {cells[1]} | {test} |")
     return "\n".join(lines + [""])
 
 
@@ -839,16 +936,20 @@ def main(argv=None) -> int:
         out.with_suffix(".json").write_text(relative(json.dumps(result, indent=1)))
         print(text)
         return 0
-    if args.pool:
+    if args.pool or args.versus:
+        flag, given = ("--pool", args.pool) if args.pool else ("--versus", args.versus)
+        folders = [Path(f) for f in given.split(",") if f]
         try:
             if not args.out:
-                raise UsageError("--pool: give --out FILE.md")
-            result = pool([Path(f) for f in args.pool.split(",") if f])
+                raise UsageError(f"{flag}: give --out FILE.md")
+            if args.versus and len(folders) != 2:
+                raise UsageError(f"--versus {given}: give two sweeps")
+            result = pool(folders) if args.pool else versus(*folders)
         except UsageError as e:
             return report(e, args.debug)
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        text = pool_markdown(result)
+        text = pool_markdown(result) if args.pool else versus_markdown(result)
         out.write_text(text)
         out.with_suffix(".json").write_text(json.dumps(result, indent=1))
         print(text, end="")

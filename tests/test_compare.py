@@ -253,9 +253,12 @@ def test_pooled_sweeps_are_every_run_together_and_the_committed_table_is_what_th
         (["--pool", "results/mt5-k50,results/mt5-k50-grouped"], "--pool: give --out FILE.md"),
         (["--pool", "results/mt5-k50", "--out", "x.md"], "give at least two sweeps"),
         (["--pool", "results/mt5-k50,results", "--out", "x.md"], "results lacks comparison.json"),
+        (["--versus", "results/mt5-k50-grouped,results/mt5-k50-s3"], "--versus: give --out FILE.md"),
+        (["--versus", "results/mt5-k50-grouped", "--out", "x.md"], "give two sweeps"),
+        (["--versus", "results/mt5-k50-s3,results", "--out", "x.md"], "--versus: results lacks comparison.json"),
     ],
 )
-def test_pool_refuses_bad_input_in_one_line(argv, message, capsys, tmp_path, monkeypatch):
+def test_pool_and_versus_refuse_bad_input_in_one_line(argv, message, capsys, tmp_path, monkeypatch):
     from pathlib import Path
 
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
@@ -263,3 +266,37 @@ def test_pool_refuses_bad_input_in_one_line(argv, message, capsys, tmp_path, mon
     assert compare.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and not (tmp_path / "x.md").exists(), err
+
+
+def test_versus_tests_each_algorithm_of_one_sweep_against_the_same_algorithm_of_another(tmp_path, capsys):
+    """--versus A,B: per algorithm, task and mode A's per-seed success against B's (Welch over the seeds, Fisher over
+    the pooled episodes), and the ratio rows per algorithm (Welch over log10 where the row is logarithmic);
+    results/mt5-paper-vs-tuned is what the paper-mode and the tuned MT5 sweeps of seeds 3-5 give."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    a, b = root / "results/mt5-k50-s3", root / "results/mt5-tuned"
+    result = compare.versus(a, b)
+    comps = [json.loads((f / "comparison.json").read_text()) for f in (a, b)]
+    native = [c["comparison"]["native"] for c in comps]
+    for algo in compare.ALGOS:
+        cell = result["native"]["stochastic"]["mean"][algo]
+        x, y = (n["stochastic"]["mean"][algo]["per_seed"] for n in native)
+        assert cell[a.name]["per_seed"] == x and cell[b.name]["per_seed"] == y
+        assert cell["welch_p"] == pytest.approx(stats.welch_p(x, y))
+        counts = [[n["stochastic"]["mean"]["pooled"][algo][k] for k in ("successes", "episodes")] for n in native]
+        assert cell["fisher_p"] == pytest.approx(stats.fisher_p(*counts[0], *counts[1]))
+    label = "largest adversary ratio mean logged"
+    row = result["ratio"][label]
+    assert list(row) == ["ate-ppo"] and row["ate-ppo"]["log10"]  # TE-PPO has no adversary
+    x, y = (np.log10(c["ratio"][label]["per_seed"]["ate-ppo"]) for c in comps)
+    assert row["ate-ppo"]["welch_p"] == pytest.approx(stats.welch_p(list(x), list(y)))
+    out = tmp_path / "mt5-paper-vs-tuned.md"
+    assert compare.main(["--versus", f"{a},{b}", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert json.loads(out.with_suffix(".json").read_text()) == json.loads(json.dumps(result))
+    assert f"| ATE-PPO {a.name} | ATE-PPO {b.name} | Welch |" in out.read_text()
+    assert out.read_text() == (root / "results/mt5-paper-vs-tuned.md").read_text()
+    assert json.loads(out.with_suffix(".json").read_text()) == json.loads(
+        (root / "results/mt5-paper-vs-tuned.json").read_text()
+    )

@@ -346,11 +346,17 @@ def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_pat
     assert len(list(out.glob("*-ppo/s*"))) == 6 and steps == {50}  # trained to the end
 
 
-@pytest.mark.parametrize("name", ["mt5-k50", "mt5-k50-grouped", "mt5-k50-s3"])
-def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name, tmp_path, capsys):
-    """runs-archive/<name>.tgz is a sweep of the current MT5 GPU preset (every member's config is the preset's,
-    but for the sweep script's log_every), and `experiments.compare --sweep` of it gives results/<name>'s
-    comparison.json and comparison.md."""
+TUNED_DEPARTURES = {"policy_latent": "reparameterized", "protagonist_old_policy": "rollout"}
+
+
+@pytest.mark.parametrize(
+    "name, departures",
+    [("mt5-k50", {}), ("mt5-k50-grouped", {}), ("mt5-k50-s3", {}), ("mt5-tuned", TUNED_DEPARTURES)],
+)
+def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name, departures, tmp_path, capsys):
+    """runs-archive/<name>.tgz is a sweep of the current MT5 GPU preset (every member's config is the preset's
+    with the sweep's `departures`, but for the sweep script's log_every), and `experiments.compare --sweep` of it
+    gives results/<name>'s comparison.json and comparison.md."""
     import tarfile
 
     from ate_jax import config as cfg
@@ -361,7 +367,8 @@ def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name,
     out = tmp_path / "runs" / name
     for run in out.glob("*-ppo/s*"):
         saved = cfg.from_dict(json.loads((run / "config.json").read_text())["config"])
-        assert saved.replace(log_every=cfg.Config().log_every) == cfg.preset(f"mt5/{run.parent.name}/gpu")
+        want = cfg.preset(f"mt5/{run.parent.name}/gpu").replace(**departures)
+        assert saved.replace(log_every=cfg.Config().log_every) == want
     assert compare.main(["--sweep", str(out), "--paper-success", "te-ppo=0.20,ate-ppo=0.41"]) == 0
     capsys.readouterr()
     committed = ROOT / "results" / name
