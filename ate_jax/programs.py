@@ -30,6 +30,7 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import os
+import threading
 import time
 from typing import Callable
 
@@ -130,6 +131,50 @@ def trace_processes(n_programs: int, setting: int | None = None) -> int:
     return n_programs if jax.default_backend() != "cpu" and (os.cpu_count() or 1) >= 8 else 0
 
 
+# jax's events of a compile that goes through the persistent compilation cache, recorded in the thread that compiles
+_CACHE_USED = "/jax/compilation_cache/compile_requests_use_cache"
+_CACHE_HIT = "/jax/compilation_cache/cache_hits"
+_CACHE_READ = "/jax/compilation_cache/cache_retrieval_time_sec"
+_compile_record = threading.local()  # the record of the compile this thread runs (`cache_record`)
+
+
+def _on_cache_event(event: str, **_) -> None:
+    record = getattr(_compile_record, "record", None)
+    if record is None:
+        return
+    if event == _CACHE_USED and "t0" in record:
+        record["cache"], record["cache_key_s"] = "miss", time.perf_counter() - record.pop("t0")
+    elif event == _CACHE_HIT:
+        record["cache"] = "hit"
+
+
+def _on_cache_duration(event: str, duration: float, **_) -> None:
+    record = getattr(_compile_record, "record", None)
+    if record is not None and event == _CACHE_READ:
+        record["cache_read_s"] = duration
+
+
+@functools.cache
+def _listen_to_cache_events() -> None:
+    jax.monitoring.register_event_listener(_on_cache_event)
+    jax.monitoring.register_event_duration_secs_listener(_on_cache_duration)
+
+
+def cache_record(compile_call: Callable[[], object]) -> tuple[object, dict]:
+    """`compile_call()` (one program's compile) and what jax's persistent cache did in it: {} where the cache was
+    not used, else `cache` "hit" or "miss", `cache_key_s` (from the call to the cache lookup, the cache key's hash of
+    the module included) and on a hit `cache_read_s` (reading the entry and XLA's loading of the executable), so
+    that a start from a carried cache shows whether it hit and where a hit's seconds go."""
+    _listen_to_cache_events()
+    _compile_record.record = record = {"t0": time.perf_counter()}
+    try:
+        out = compile_call()
+    finally:
+        _compile_record.record = None
+    record.pop("t0", None)
+    return out, record
+
+
 def compiling_in_order(
     lowerings: list[tuple[str, Callable]],
 ) -> tuple[list[concurrent.futures.Future], dict[str, dict[str, float]]]:
@@ -148,9 +193,9 @@ def compiling_in_order(
 
     def compile_one(name: str, program, trace_s: float):
         t0 = time.perf_counter()
-        out = program.compile()
+        out, cache = cache_record(program.compile)
         end = time.perf_counter()
-        seconds[name] = {"trace_s": trace_s, "compile_s": end - t0, "end_s": end - start}
+        seconds[name] = {"trace_s": trace_s, "compile_s": end - t0, "end_s": end - start, **cache}
         return out
 
     pool = concurrent.futures.ThreadPoolExecutor(max(1, len(lowerings)))
@@ -162,6 +207,14 @@ def compiling_in_order(
     finally:
         pool.shutdown(wait=False)  # its threads end with their compiles
     return futures, seconds
+
+
+def _cache_note(seconds: dict) -> str:
+    """What the persistent cache did in a program's compile, for the progress line (`cache_record`)."""
+    if seconds.get("cache") == "hit":
+        load = seconds.get("cache_read_s", float("nan"))
+        return f" (cache hit: {seconds['cache_key_s']:.1f} s to the lookup, {load:.1f} s to load)"
+    return " (cache miss)" if seconds.get("cache") == "miss" else ""
 
 
 def launch_as_compiled(futures: list[concurrent.futures.Future], launch: Callable[[int, Callable], object]) -> list:
@@ -313,7 +366,7 @@ class ChunkRunner:
             if self.traced_apart
             else ""
         )
-        each = ", ".join(f"{name} {t['compile_s']:.0f} s" for name, t in self.compile_seconds.items())
+        each = ", ".join(f"{name} {t['compile_s']:.0f} s{_cache_note(t)}" for name, t in self.compile_seconds.items())
         line = (
             f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s"
             f" (tracing {trace_s:.1f} s{loaded}{apart}; compiling {each})"

@@ -167,7 +167,7 @@ def test_tiny_run_writes_the_run_folder(tmp_path, capsys):
 @pytest.mark.processes
 def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
     """A cache copied to another folder (or carried to another machine) loads what it holds: no absolute path
-    of the folder may enter the programs' cache keys."""
+    of the folder may enter the programs' cache keys; `cache_record` tells the miss from the hit."""
     import os
     import shutil
     import subprocess
@@ -179,12 +179,14 @@ def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
         "from pathlib import Path\n"
         "from jax._src import monitoring\n"
         "from ate_jax.cli import enable_compile_cache\n"
+        "from ate_jax.programs import cache_record\n"
         "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0)\n"
         "events = []\n"
         "monitoring.register_event_listener(lambda event, **_: events.append(event))\n"
         "enable_compile_cache(Path(sys.argv[1]))\n"
-        "jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((8, 8))).block_until_ready()\n"
-        "print(events.count('/jax/compilation_cache/cache_hits'), events.count('/jax/compilation_cache/cache_misses'))\n"
+        "_, record = cache_record(jax.jit(lambda x: jnp.sin(x) @ x.T).lower(jnp.ones((8, 8))).compile)\n"
+        "print(events.count('/jax/compilation_cache/cache_hits'), events.count('/jax/compilation_cache/cache_misses'),\n"
+        "      record['cache'], record['cache_key_s'] >= 0, record.get('cache_read_s', -1) >= 0)\n"
     )
     environ = {k: v for k, v in os.environ.items() if k != "JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES"}  # the CLI sets it
 
@@ -198,9 +200,10 @@ def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
             timeout=300,
         )
         assert done.returncode == 0, done.stderr[-2000:]
-        return tuple(int(n) for n in done.stdout.split())
+        hits, misses, cache, *timed = done.stdout.split()
+        return int(hits), int(misses), cache, *timed
 
-    first = hits_and_misses(tmp_path / "here")
-    assert first[0] == 0 and first[1] > 0
+    first = hits_and_misses(tmp_path / "here")  # ate_jax.programs.cache_record sees its compile miss, then hit
+    assert first[0] == 0 and first[1] > 0 and first[2:] == ("miss", "True", "False")
     shutil.copytree(tmp_path / "here", tmp_path / "there")
-    assert hits_and_misses(tmp_path / "there") == (first[1], 0)
+    assert hits_and_misses(tmp_path / "there") == (first[1], 0, "hit", "True", "True")

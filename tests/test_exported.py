@@ -207,7 +207,8 @@ def test_an_entry_that_would_run_code_is_refused_and_traced_again(tmp_path):
 
 
 def test_a_second_training_run_beside_the_first_loads_its_traces(tmp_path, capsys, cli_cache_folder):
-    """The train CLI keeps the traces in <out's parent>/.jax-cache/exported and says what it loaded."""
+    """The train CLI keeps the traces in <out's parent>/.jax-cache/exported and says what it loaded, and that the
+    compilation cache served each compile."""
     from experiments import train as cli
     from tests.test_cli import TINY
 
@@ -218,6 +219,7 @@ def test_a_second_training_run_beside_the_first_loads_its_traces(tmp_path, capsy
     second = capsys.readouterr().out
     assert "compiled 2 programs in " in first and ", 0 loaded from exported traces; compiling " in first, first
     assert ", 2 loaded from exported traces; compiling " in second, second
+    assert second.count(" (cache hit: ") == 2, second  # and both programs' compiles hit the compilation cache
     assert len(list((tmp_path / ".jax-cache" / "exported").glob("*.exported"))) == 2  # the one part and the update
     summaries = [json.loads((tmp_path / run / "summary.json").read_text()) for run in ("a", "b")]
     assert summaries[0]["eval_return_mean"] == summaries[1]["eval_return_mean"]
