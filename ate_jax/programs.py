@@ -209,7 +209,7 @@ def compiling_in_order(
     return futures, seconds
 
 
-def _cache_note(seconds: dict) -> str:
+def cache_note(seconds: dict) -> str:
     """What the persistent cache did in a program's compile, for the progress line (`cache_record`)."""
     if seconds.get("cache") == "hit":
         load = seconds.get("cache_read_s", float("nan"))
@@ -366,7 +366,7 @@ class ChunkRunner:
             if self.traced_apart
             else ""
         )
-        each = ", ".join(f"{name} {t['compile_s']:.0f} s{_cache_note(t)}" for name, t in self.compile_seconds.items())
+        each = ", ".join(f"{name} {t['compile_s']:.0f} s{cache_note(t)}" for name, t in self.compile_seconds.items())
         line = (
             f"compiled {len(self.compile_seconds)} programs in {seconds:.1f} s"
             f" (tracing {trace_s:.1f} s{loaded}{apart}; compiling {each})"

@@ -65,6 +65,7 @@ import numpy as np  # noqa: E402
 
 from ate_jax import config as cfg  # noqa: E402
 from ate_jax.cli import OneLineParser, enable_program_caches, programs_setting  # noqa: E402
+from ate_jax.programs import cache_note  # noqa: E402
 from envs import registry  # noqa: E402
 from envs.metaworld import catalog  # noqa: E402
 from envs.metaworld import profile as stage_profile  # noqa: E402
@@ -645,7 +646,8 @@ def train_section(info: dict, command: str, rows: list[dict]) -> list[str]:
     for r in rows:  # split rows: each program's trace and compile seconds, and the timed calls' seconds by program
         if r.get("compile_s_per_program"):
             parts = ", ".join(
-                f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}" for name, t in r["compile_s_per_program"].items()
+                f"{name} {t['trace_s']:.3g} + {t['compile_s']:.3g}{cache_note(t)}"
+                for name, t in r["compile_s_per_program"].items()
             )
             lines.append(
                 f"{r['preset']}, trace (one program after another) + compile (in parallel threads) seconds by program: {parts}."

@@ -256,6 +256,15 @@ def test_split_rows_say_where_compile_and_iteration_go():
         )
     )
     assert "| 120.0 (split, 2 loaded) |" in loaded
+    hit = {"trace_s": 0.5, "compile_s": 11.4, "cache": "hit", "cache_key_s": 0.12, "cache_read_s": 11.25}
+    cached = "\n".join(
+        bench.train_section(
+            {"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"},
+            "cmd",
+            [{**row, "compile_s_per_program": {"push": hit}}],
+        )
+    )
+    assert "by program: push 0.5 + 11.4 (cache hit: 0.1 s to the lookup, 11.2 s to load)." in cached
     apart = {**row, "programs_traced_apart": {"collect-0-push-members": 40.5}, "trace_apart_s": 47.25}
     apart = "\n".join(
         bench.train_section({"backend": "cpu", "device": "cpu", "cpu_cores": 2, "jax": "0"}, "cmd", [apart])

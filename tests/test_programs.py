@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ate_jax.config import check_programs, preset
-from ate_jax.programs import ChunkRunner, _cache_note, part_groups, resolve_programs
+from ate_jax.programs import ChunkRunner, cache_note, part_groups, resolve_programs
 from ate_jax.rollout import concatenate, rollout
 from ate_jax.train import make_trainer
 from envs.base import EnvState
@@ -346,6 +346,6 @@ def test_a_restored_state_loads_the_program_its_fresh_state_compiled(tmp_path):
 def test_the_compile_line_says_what_the_persistent_cache_did():
     """Each program's compile in the progress line: a hit with its seconds to the lookup and to load, or a miss."""
     hit = {"cache": "hit", "cache_key_s": 1.23, "cache_read_s": 24.04, "compile_s": 25.5}
-    assert _cache_note(hit) == " (cache hit: 1.2 s to the lookup, 24.0 s to load)"
-    assert _cache_note({"cache": "miss", "cache_key_s": 0.1, "compile_s": 169.0}) == " (cache miss)"
-    assert _cache_note({"compile_s": 3.0}) == ""  # no persistent cache
+    assert cache_note(hit) == " (cache hit: 1.2 s to the lookup, 24.0 s to load)"
+    assert cache_note({"cache": "miss", "cache_key_s": 0.1, "compile_s": 169.0}) == " (cache miss)"
+    assert cache_note({"compile_s": 3.0}) == ""  # no persistent cache
