@@ -8,10 +8,12 @@
 # With --carried CACHE (the DIR/cache that r1 wrote, brought from another machine of the same kind) it runs only
 #   r3 from a copy of it in DIR/cache-carried, under the profiler as r2 (trace in DIR/trace-r3): the carried start.
 # On a GPU with the XLA flags and the grouped programs the MT5 sweep trains with (mt5_gpu_flags in common.sh).
-#   usage: scripts/bench_mt5_compile.sh [--out DIR] [--wheels DIR] [--algo ALGO] [--seeds N] [--runs "1 2"] [--carried CACHE]
+#   usage: scripts/bench_mt5_compile.sh [--out DIR] [--wheels DIR] [--algo ALGO] [--seeds N] [--runs "1 2"] [--programs SPEC] [--carried CACHE]
 #   --out DIR   where bench-mt5-r{0,1,2,3}.md (+ .json, .log) and the caches go (default runs/bench-mt5-compile);
 #               its cache folders must not exist yet, so that r0 and r1 start cold
 #   --runs LIST the runs to make, of 0 1 2 (default all three; "1 2" leaves out the in-turn cold start)
+#   --programs SPEC  the chunk's programs instead of the grouped ones (bench --programs, e.g. split: one per physics
+#               batch), to compare their start with the grouped programs'
 set -u
 NAME=bench-mt5-compile
 source "$(dirname "$0")/common.sh"
@@ -27,6 +29,7 @@ while [ $# -gt 0 ]; do
     --seeds) seeds=$2; shift 2 ;;
     --carried) carried=$2; shift 2 ;;
     --runs) runs=$2; shift 2 ;;
+    --programs) MT5_PROGRAMS=(--programs "$2"); shift 2 ;;
     *) echo "error: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done

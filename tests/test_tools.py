@@ -435,6 +435,10 @@ def test_the_mt5_compile_bench_calls_are_accepted(capsys, tmp_path):
     ), calls
     code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", str(tmp_path / "two"), "--runs", "1 2")
     assert code == 0 and [c[c.index("--out") + 1].rsplit("-", 1)[1] for c in calls] == ["r1.md", "r2.md"], log
+    code, log, calls = run_script(
+        tmp_path, "bench_mt5_compile.sh", "--out", str(tmp_path / "split"), "--programs", "split"
+    )
+    assert code == 0 and len(calls) == 3 and all(last(c, "--programs") == "split" for c in calls), log
     for runs, error in (("2", "run 2 loads the cache that run 1 writes"), ("1 4", "each run is 0, 1 or 2")):
         code, log, calls = run_script(tmp_path, "bench_mt5_compile.sh", "--out", str(tmp_path / "bad"), "--runs", runs)
         assert code == 2 and error in log and len(log.strip().splitlines()) == 1 and calls == [], log
