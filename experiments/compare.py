@@ -476,12 +476,22 @@ def ratio_diagnostics(logs: dict[str, list[dict[str, np.ndarray]]], runs_of: dic
     return {label: with_welch(row) for label, row in rows.items()}
 
 
+def ratio_welch_p(row: dict, a: list[float], b: list[float]) -> float:
+    """Welch's p of two sets of a ratio row's values, over log10 where the row says so."""
+    scale = np.log10 if row.get("log10") else np.asarray
+    return stats.welch_p(list(scale(a)), list(scale(b)))
+
+
+def ratio_test_text(row: dict) -> str:
+    """A ratio row's Welch verdict as the tables print it."""
+    return ("log10: " if row.get("log10") else "") + stats.verdict(row["welch_p"])
+
+
 def with_welch(row: dict) -> dict:
     """A ratio row with Welch's test of its two algorithms' values (over log10 where the row says so), if both."""
     if len(row["per_seed"]) < 2:
         return row
-    a, b = (np.log10(row["per_seed"][x]) if row.get("log10") else row["per_seed"][x] for x in ALGOS)
-    return row | {"welch_p": stats.welch_p(list(a), list(b))}
+    return row | {"welch_p": ratio_welch_p(row, *(row["per_seed"][x] for x in ALGOS))}
 
 
 def ratio_markdown(rows: dict, pooled: bool = False) -> list[str]:
@@ -506,7 +516,7 @@ def ratio_markdown(rows: dict, pooled: bool = False) -> list[str]:
 
     for label, row in rows.items():
         cells = [cell(row["per_seed"][a]) if a in row["per_seed"] else "-" for a in ALGOS]
-        test = ("log10: " if row.get("log10") else "") + stats.verdict(row["welch_p"]) if "welch_p" in row else ""
+        test = ratio_test_text(row) if "welch_p" in row else ""
         line = f"| {label} | {cells[0]} | {cells[1]} | {test} |"
         if ranked:
             r = row.get("spearman_with_success", {}).get("ate-ppo", {})
@@ -677,13 +687,11 @@ def versus(first: Path, second: Path) -> dict:
             continue
         ratio[label] = {}
         for algo in [x for x in ALGOS if x in row_a["per_seed"] and x in row_b["per_seed"]]:
-            x, y = (np.asarray(r["per_seed"][algo]) for r in (row_a, row_b))
-            if row_a.get("log10"):
-                x, y = np.log10(x), np.log10(y)
+            x, y = row_a["per_seed"][algo], row_b["per_seed"][algo]
             ratio[label][algo] = {
-                a: row_a["per_seed"][algo],
-                b: row_b["per_seed"][algo],
-                "welch_p": stats.welch_p(list(x), list(y)),
+                a: x,
+                b: y,
+                "welch_p": ratio_welch_p(row_a, x, y),
                 **({"log10": True} if row_a.get("log10") else {}),
             }
     return {"sweeps": [a, b], "tasks": comp_a["tasks"], "native": native, "ratio": ratio}
@@ -722,8 +730,7 @@ def versus_markdown(result: dict) -> str:
                 if algo in per_algo:
                     r = per_algo[algo]
                     cells = [", ".join(f"{v:.3g}" for v in r[n]) for n in (a, b)]
-                    test = ("log10: " if r.get("log10") else "") + stats.verdict(r["welch_p"])
-                    lines.append(f"| {label} | {names[algo]} | {cells[0]} | {cells[1]} | {test} |")
+                    lines.append(f"| {label} | {names[algo]} | {cells[0]} | {cells[1]} | {ratio_test_text(r)} |")
     return "\n".join(lines + [""])
 
 
