@@ -68,13 +68,20 @@ def enable_compile_cache(results_root: Path) -> Path | None:
 
     XLA's own caches beside it stay off (unless JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES says otherwise): jax writes
     the autotune cache's absolute path into every program's cache key, so a cache moved to another folder or
-    machine would miss on every program. A hit needs no autotuning anyway; only a miss loses it."""
+    machine would miss on every program. A hit needs no autotuning anyway; only a miss loses it.
+
+    Each op's location keeps its own source line, not the Python traceback that led to it (unless
+    JAX_INCLUDE_FULL_TRACEBACKS_IN_LOCATIONS says otherwise): loading a GPU executable, a cache hit's whole cost,
+    formats every instruction's metadata into XLA's trace annotations, and MJX's nested loops with full
+    tracebacks make that most of the load."""
     import os
 
     import jax
 
     if not os.environ.get("JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES"):
         jax.config.update("jax_persistent_cache_enable_xla_caches", "none")
+    if not os.environ.get("JAX_INCLUDE_FULL_TRACEBACKS_IN_LOCATIONS"):
+        jax.config.update("jax_include_full_tracebacks_in_locations", False)
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
         return None
     folder = Path(results_root) / COMPILE_CACHE_NAME

@@ -44,6 +44,7 @@ _JAX_SETTINGS = (
     "jax_default_matmul_precision",
     "jax_threefry_partitionable",
     "jax_default_prng_impl",
+    "jax_include_full_tracebacks_in_locations",
 )
 _SOURCE_PACKAGES = ("ate_jax", "envs")
 # how long `ProgramExports.export_apart` waits for its workers: an MT5 part traces in 10-14 s on the H100 host and in

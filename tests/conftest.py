@@ -29,6 +29,7 @@ if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
     # as ate_jax.cli.enable_compile_cache sets it: one cache key per program, before and after a CLI call
     os.environ.setdefault("JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES", "none")
+    os.environ.setdefault("JAX_INCLUDE_FULL_TRACEBACKS_IN_LOCATIONS", "false")
 
 from envs.xla_flags import set_mjx_cpu_flags  # noqa: E402
 

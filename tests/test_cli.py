@@ -184,11 +184,17 @@ def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
         "events = []\n"
         "monitoring.register_event_listener(lambda event, **_: events.append(event))\n"
         "enable_compile_cache(Path(sys.argv[1]))\n"
-        "_, record = cache_record(jax.jit(lambda x: jnp.sin(x) @ x.T).lower(jnp.ones((8, 8))).compile)\n"
+        "def inner(x): return jnp.sin(x) @ x.T\n"
+        "def outer(x): return inner(x)\n"
+        "lowered = jax.jit(outer).lower(jnp.ones((8, 8)))\n"
+        "_, record = cache_record(lowered.compile)\n"
         "print(events.count('/jax/compilation_cache/cache_hits'), events.count('/jax/compilation_cache/cache_misses'),\n"
-        "      record['cache'], record['cache_key_s'] >= 0, record.get('cache_read_s', -1) >= 0)\n"
+        "      record['cache'], record['cache_key_s'] >= 0, record.get('cache_read_s', -1) >= 0,\n"
+        "      lowered.as_text(debug_info=True).count('callsite('))\n"
     )
-    environ = {k: v for k, v in os.environ.items() if k != "JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES"}  # the CLI sets it
+    # the CLI sets both; a location without the traceback to it names no call site
+    cli_settings = ("JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES", "JAX_INCLUDE_FULL_TRACEBACKS_IN_LOCATIONS")
+    environ = {k: v for k, v in os.environ.items() if k not in cli_settings}
 
     def hits_and_misses(root: Path) -> tuple[int, ...]:
         done = subprocess.run(
@@ -204,6 +210,6 @@ def test_the_compile_cache_still_hits_once_moved(tmp_path, cli_cache_folder):
         return int(hits), int(misses), cache, *timed
 
     first = hits_and_misses(tmp_path / "here")  # ate_jax.programs.cache_record sees its compile miss, then hit
-    assert first[0] == 0 and first[1] > 0 and first[2:] == ("miss", "True", "False")
+    assert first[0] == 0 and first[1] > 0 and first[2:] == ("miss", "True", "False", "0")
     shutil.copytree(tmp_path / "here", tmp_path / "there")
-    assert hits_and_misses(tmp_path / "there") == (first[1], 0, "hit", "True", "True")
+    assert hits_and_misses(tmp_path / "there") == (first[1], 0, "hit", "True", "True", "0")

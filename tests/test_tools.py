@@ -349,18 +349,12 @@ def test_the_committed_mt5_checkpoints_resume_as_the_script_resumes_them(tmp_pat
 TUNED_DEPARTURES = {"policy_latent": "reparameterized", "protagonist_old_policy": "rollout"}
 
 
-@pytest.mark.parametrize(
-    "name, departures",
-    [("mt5-k50", {}), ("mt5-k50-grouped", {}), ("mt5-k50-s3", {}), ("mt5-tuned", TUNED_DEPARTURES)],
-)
-def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name, departures, tmp_path, capsys):
-    """runs-archive/<name>.tgz is a sweep of the current MT5 GPU preset (every member's config is the preset's
-    with the sweep's `departures`, but for the sweep script's log_every), and `experiments.compare --sweep` of it
-    gives results/<name>'s comparison.json and comparison.md."""
+def unpacked_mt5_sweep(name: str, departures: dict, tmp_path):
+    """runs-archive/<name>.tgz unpacked in tmp_path; every member's config is the MT5 GPU preset's with the sweep's
+    `departures`, but for the sweep script's log_every. Returns the sweep folder."""
     import tarfile
 
     from ate_jax import config as cfg
-    from experiments import compare
 
     with tarfile.open(ROOT / "runs-archive" / f"{name}.tgz") as tar:
         tar.extractall(tmp_path, filter="data")
@@ -369,6 +363,31 @@ def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name,
         saved = cfg.from_dict(json.loads((run / "config.json").read_text())["config"])
         want = cfg.preset(f"mt5/{run.parent.name}/gpu").replace(**departures)
         assert saved.replace(log_every=cfg.Config().log_every) == want
+    return out
+
+
+def test_the_archived_unfinished_tuned_sweep_resumes_at_iteration_12(tmp_path):
+    """runs-archive/mt5-tuned-s0.tgz, seeds 0-2 under the tuned departures stopped by --minutes, holds every member's
+    checkpoint at iteration 12, from which `scripts/mt5_sweep.sh --out runs/mt5-tuned-s0` goes on."""
+    from ate_jax import checkpoint
+
+    out = unpacked_mt5_sweep("mt5-tuned-s0", TUNED_DEPARTURES, tmp_path)
+    members = sorted(f"{d.parent.name}/{d.name}" for d in out.glob("*-ppo/s*"))
+    assert members == [f"{algo}/s{seed}" for algo in ("ate-ppo", "te-ppo") for seed in range(3)]
+    assert {checkpoint.latest_step(out / m / "checkpoints") for m in members} == {12}
+
+
+@pytest.mark.parametrize(
+    "name, departures",
+    [("mt5-k50", {}), ("mt5-k50-grouped", {}), ("mt5-k50-s3", {}), ("mt5-tuned", TUNED_DEPARTURES)],
+)
+def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name, departures, tmp_path, capsys):
+    """runs-archive/<name>.tgz is a sweep of the current MT5 GPU preset (every member's config is the preset's
+    with the sweep's `departures`, but for the sweep script's log_every), and `experiments.compare --sweep` of it
+    gives results/<name>'s comparison.json and comparison.md."""
+    from experiments import compare
+
+    out = unpacked_mt5_sweep(name, departures, tmp_path)
     assert compare.main(["--sweep", str(out), "--paper-success", "te-ppo=0.20,ate-ppo=0.41"]) == 0
     capsys.readouterr()
     committed = ROOT / "results" / name
