@@ -57,6 +57,19 @@ def welch_p(a, b) -> float:
     return float(sps.ttest_ind(a, b, equal_var=False).pvalue)
 
 
+def welch_difference_ci(a, b, level: float = 0.95) -> tuple[float, float]:
+    """Welch's interval of mean(a) - mean(b): the t interval with Welch-Satterthwaite degrees of freedom; the
+    difference itself where both samples are constant, (nan, nan) under 2 values a side."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.size < 2 or b.size < 2:
+        return float("nan"), float("nan")
+    if np.ptp(a) == 0 and np.ptp(b) == 0:
+        difference = float(a[0] - b[0])
+        return difference, difference
+    interval = sps.ttest_ind(a, b, equal_var=False).confidence_interval(level)
+    return float(interval.low), float(interval.high)
+
+
 def spearman(a, b) -> tuple[float, float]:
     """Spearman's rank correlation of paired values and its two-sided p; (nan, nan) where either is constant or
     there are fewer than 3 pairs."""

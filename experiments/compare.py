@@ -5,6 +5,7 @@
     python -m experiments.compare --transfer DIR [--out FILE.md]
     python -m experiments.compare --pool SWEEP,SWEEP[,...] --out FILE.md
     python -m experiments.compare --versus SWEEP_A,SWEEP_B --out FILE.md
+    python -m experiments.compare --effects COMPARED,COMPARED[,...] --out FILE.md [--paper-success te-ppo=0.20,ate-ppo=0.41]
 
 Reads every member folder <algo>/s<seed>/ of the sweep: metrics.csv (the per-iteration log) and the
 evaluations that `experiments.evaluate` wrote there (eval-<backend>[-stochastic].json; the training's
@@ -38,6 +39,11 @@ optimistic.
 --versus SWEEP_A,SWEEP_B: two compared sweeps of the same env (two protocols on the same seeds, say): each
 algorithm's native success in A against the same algorithm's in B, per task and mode (Welch's test over the
 seeds, Fisher's over the pooled episodes), and the ratio rows both sweeps have, per algorithm.
+
+--effects COMPARED,...: compared sweeps (folders with comparison.json) or --pool tables (their .json): for each, per
+evaluation, the mean success over tasks as ATE-PPO minus TE-PPO with Welch's 95 % interval over the seeds, the
+range of effects the seeds leave open ("not significant" says only that 0 is inside it). With --paper-success,
+native rows say whether the paper's difference lies inside the interval or beyond it.
 """
 
 from __future__ import annotations
@@ -90,6 +96,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="two compared sweeps: each algorithm of the first against the same algorithm of the second; needs --out",
     )
     which.add_argument(
+        "--effects",
+        metavar="COMPARED,COMPARED",
+        help="compared sweeps (folders with comparison.json) or --pool tables (.json): each one's success difference ATE-PPO - TE-PPO with Welch's 95 %% interval; needs --out",
+    )
+    which.add_argument(
         "--ablation",
         metavar="DIR",
         help="a folder of sweeps, one variant each (DIR/<variant>/<algo>/s*/): a table of every variant against --against",
@@ -103,7 +114,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--out",
         default=None,
-        help="--ablation / --transfer / --pool / --versus: the table's Markdown file (default DIR/ablation.md or DIR/table.md; --pool, --versus: required; JSON beside it)",
+        help="--ablation / --transfer / --pool / --versus / --effects: the table's Markdown file (default DIR/ablation.md or DIR/table.md; --pool, --versus, --effects: required; JSON beside it)",
     )
     p.add_argument(
         "--paper-success",
@@ -113,6 +124,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument("--debug", action="store_true")
     return p.parse_args(argv)
+
+
+def paper_success(given: str) -> dict[str, float]:
+    """--paper-success ALGO=X,... as {algo: X}."""
+    try:
+        return {k: float(v) for k, v in (item.split("=") for item in given.split(",") if item)}
+    except ValueError:
+        raise UsageError(f"--paper-success {given}: give ALGO=X,... (e.g. te-ppo=0.20,ate-ppo=0.41)") from None
 
 
 def members(sweep: Path) -> dict[str, list[Path]]:
@@ -734,6 +753,98 @@ def versus_markdown(result: dict) -> str:
     return "\n".join(lines + [""])
 
 
+def success_samples(source: Path) -> tuple[str, dict]:
+    """A compared sweep's (its folder's comparison.json) or a --pool table's (FILE.json) per-seed mean success:
+    (name, {backend: {mode: {algo: values}}})."""
+    file = source / "comparison.json" if source.is_dir() else source
+    if not file.is_file() or file.suffix != ".json":
+        raise UsageError(f"--effects: {source} is neither a compared sweep (no comparison.json) nor a --pool .json")
+    try:
+        read = json.loads(file.read_text())
+    except json.JSONDecodeError as e:
+        raise UsageError(f"--effects: {file} is no JSON ({e.msg}, line {e.lineno})") from None
+    if not isinstance(read, dict):
+        raise UsageError(f"--effects: {file} is neither comparison.json nor a --pool table")
+    if "comparison" in read:
+        backends, key = read["comparison"], "per_seed"
+    elif "sweeps" in read and "native" in read:
+        backends, key = {"native": read["native"]}, "per_run"
+    else:
+        raise UsageError(f"--effects: {file} is neither comparison.json nor a --pool table")
+    samples = {
+        backend: {mode: {algo: cells["mean"][algo][key] for algo in ALGOS} for mode, cells in modes.items()}
+        for backend, modes in backends.items()
+        if backend != "mjx_minus_native"
+    }
+    return (source.name if source.is_dir() else source.stem), samples
+
+
+def effects(sources: list[Path], paper: dict[str, float]) -> dict:
+    """Per source and evaluation the mean success of each algorithm, ATE-PPO minus TE-PPO with Welch's 95 %
+    interval and p, and (native rows, given the paper's figures) where the paper's difference falls."""
+    claimed = paper["ate-ppo"] - paper["te-ppo"] if paper else None
+    rows = []
+    for source in sources:
+        name, samples = success_samples(source)
+        for backend, modes in samples.items():
+            for mode, values in modes.items():
+                te, ate = (np.asarray(values[algo], np.float64) for algo in ALGOS)
+                low, high = stats.welch_difference_ci(ate, te)
+                row = {
+                    "source": name,
+                    "backend": backend,
+                    "mode": mode,
+                    "seeds": {"te-ppo": int(te.size), "ate-ppo": int(ate.size)},
+                    "te-ppo": float(te.mean()),
+                    "ate-ppo": float(ate.mean()),
+                    "difference": float(ate.mean() - te.mean()),
+                    "ci_low": low,
+                    "ci_high": high,
+                    "welch_p": stats.welch_p(ate, te),
+                }
+                if claimed is not None and backend == "native":
+                    row["paper_difference"] = claimed
+                    row["paper_inside"] = bool(low <= claimed <= high)
+                rows.append(row)
+    return {"sources": [str(source) for source in sources], "paper_success": paper, "rows": rows}
+
+
+def effects_markdown(result: dict) -> str:
+    paper = result["paper_success"]
+    lines = ["# The adversary's effect on success: ATE-PPO minus TE-PPO", ""]
+    lines.append(
+        "Mean success over tasks per seed, each algorithm's mean over seeds, and their difference ATE-PPO - TE-PPO "
+        "with Welch's 95 % interval (t with Welch-Satterthwaite degrees of freedom): the effects these seeds leave "
+        "open. 'not significant' at p >= 0.05 says only that 0 is inside the interval "
+        "(`python -m experiments.compare --effects`)."
+    )
+    if paper:
+        lines += [
+            "",
+            f"The paper's MT5 success, TE-PPO {paper['te-ppo']:.2f} and ATE-PPO {paper['ate-ppo']:.2f}, is a difference "
+            f"of {paper['ate-ppo'] - paper['te-ppo']:+.2f}; the last column says where it falls for native rows.",
+        ]
+    head = ["results", "evaluation", "seeds (TE / ATE)", "TE-PPO", "ATE-PPO", "ATE - TE [95 % CI]", "Welch"]
+    head += ["the paper's difference"] if paper else []
+    lines += ["", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    where = {"native": "native metaworld", "mjx": "the trainer's (JAX env)"}
+    for r in result["rows"]:
+        cells = [
+            r["source"],
+            f"{where[r['backend']]}, {r['mode']}",
+            f"{r['seeds']['te-ppo']} / {r['seeds']['ate-ppo']}",
+            f"{r['te-ppo']:.2f}",
+            f"{r['ate-ppo']:.2f}",
+            f"{r['difference']:+.2f} [{r['ci_low']:+.2f}, {r['ci_high']:+.2f}]",
+            stats.verdict(r["welch_p"]),
+        ]
+        if paper:
+            side = "inside" if r.get("paper_inside") else ("beyond the interval" if "paper_inside" in r else "")
+            cells.append(side)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines + [""])
+
+
 def relative(text: str) -> str:
     """Paths under the current folder as they read from it, so the tables name no machine's folders."""
     return text.replace(str(Path.cwd()) + "/", "")
@@ -943,6 +1054,23 @@ def main(argv=None) -> int:
         out.with_suffix(".json").write_text(relative(json.dumps(result, indent=1)))
         print(text)
         return 0
+    if args.effects:
+        try:
+            if not args.out:
+                raise UsageError("--effects: give --out FILE.md")
+            paper = paper_success(args.paper_success)
+            if paper and set(paper) != set(ALGOS):
+                raise UsageError(f"--paper-success {args.paper_success}: give te-ppo=X,ate-ppo=Y")
+            result = effects([Path(f) for f in args.effects.split(",") if f], paper)
+        except UsageError as e:
+            return report(e, args.debug)
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        text = effects_markdown(result)
+        out.write_text(text)
+        out.with_suffix(".json").write_text(json.dumps(result, indent=1))
+        print(text, end="")
+        return 0
     if args.pool or args.versus:
         flag, given = ("--pool", args.pool) if args.pool else ("--versus", args.versus)
         folders = [Path(f) for f in given.split(",") if f]
@@ -979,12 +1107,8 @@ def main(argv=None) -> int:
         if not sweep.is_dir():
             raise UsageError(f"--sweep {sweep}: no such folder")
         runs_of = members(sweep)
-        paper = (
-            {k: float(v) for k, v in (item.split("=") for item in args.paper_success.split(",") if item)}
-            if args.paper_success
-            else {}
-        )
-    except (ValueError, UsageError) as e:
+        paper = paper_success(args.paper_success)
+    except UsageError as e:
         return report(e, args.debug)
     evals = {algo: [read_evaluations(run) for run in runs] for algo, runs in runs_of.items()}
     logs = {algo: [read_metrics(run) for run in runs] for algo, runs in runs_of.items()}

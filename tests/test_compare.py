@@ -32,6 +32,20 @@ def test_tests_separate_what_differs_and_not_what_does_not():
     assert "not significant" in stats.verdict(0.3) and "not significant" not in stats.verdict(0.01)
 
 
+def test_welch_interval_of_a_difference_is_the_welch_satterthwaite_t_interval():
+    from scipy import stats as sps
+
+    a, b = np.array([0.2, 0.4, 0.3, 0.5]), np.array([0.1, 0.1, 0.3])
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    half = sps.t.ppf(0.975, df) * np.sqrt(va + vb)
+    d = a.mean() - b.mean()
+    assert stats.welch_difference_ci(a, b) == pytest.approx((d - half, d + half))
+    assert stats.welch_difference_ci(a, b, level=0.5)[1] < d + half  # a lower level, a narrower interval
+    assert stats.welch_difference_ci([0.2, 0.2], [0.0, 0.0]) == (pytest.approx(0.2), pytest.approx(0.2))
+    assert all(np.isnan(stats.welch_difference_ci([0.2], [0.0, 0.1])))
+
+
 def test_rank_correlation_sees_a_monotone_relation_and_none_in_a_constant():
     rho, p = stats.spearman([1, 10, 1000, 100], [0.1, 0.2, 0.4, 0.3])
     assert rho == pytest.approx(1.0) and p < 0.01
@@ -256,9 +270,17 @@ def test_pooled_sweeps_are_every_run_together_and_the_committed_table_is_what_th
         (["--versus", "results/mt5-k50-grouped,results/mt5-k50-s3"], "--versus: give --out FILE.md"),
         (["--versus", "results/mt5-k50-grouped", "--out", "x.md"], "give two sweeps"),
         (["--versus", "results/mt5-k50-s3,results", "--out", "x.md"], "--versus: results lacks comparison.json"),
+        (["--effects", "results/mt5-tuned"], "--effects: give --out FILE.md"),
+        (["--effects", "results", "--out", "x.md"], "--effects: results is neither a compared sweep"),
+        (["--effects", "results/mt5.md", "--out", "x.md"], "--effects: results/mt5.md is neither"),
+        (
+            ["--effects", "results/mt5-tuned", "--out", "x.md", "--paper-success", "ate-ppo=0.41"],
+            "give te-ppo=X,ate-ppo=Y",
+        ),
+        (["--effects", "results/mt5-tuned", "--out", "x.md", "--paper-success", "te-ppo=high"], "give ALGO=X,..."),
     ],
 )
-def test_pool_and_versus_refuse_bad_input_in_one_line(argv, message, capsys, tmp_path, monkeypatch):
+def test_pool_versus_and_effects_refuse_bad_input_in_one_line(argv, message, capsys, tmp_path, monkeypatch):
     from pathlib import Path
 
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
@@ -300,3 +322,38 @@ def test_versus_tests_each_algorithm_of_one_sweep_against_the_same_algorithm_of_
     assert json.loads(out.with_suffix(".json").read_text()) == json.loads(
         (root / "results/mt5-paper-vs-tuned.json").read_text()
     )
+
+
+def test_effects_give_each_difference_with_its_welch_interval_and_the_committed_table(tmp_path, capsys, monkeypatch):
+    """--effects: per compared sweep (or --pool table) and evaluation, ATE-PPO's mean success over seeds minus
+    TE-PPO's with Welch's interval and p, and for native rows whether the paper's difference lies inside;
+    results/effects is what the committed comparisons give."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sources = [root / "results/mt5-tuned", root / "results/mt5-seeds-0-5.json"]
+    result = compare.effects(sources, {"te-ppo": 0.20, "ate-ppo": 0.41})
+    tuned = json.loads((sources[0] / "comparison.json").read_text())["comparison"]
+    row = next(
+        r
+        for r in result["rows"]
+        if r["source"] == "mt5-tuned" and (r["backend"], r["mode"]) == ("native", "stochastic")
+    )
+    te, ate = (tuned["native"]["stochastic"]["mean"][algo]["per_seed"] for algo in compare.ALGOS)
+    assert row["difference"] == pytest.approx(np.mean(ate) - np.mean(te))
+    assert (row["ci_low"], row["ci_high"]) == pytest.approx(stats.welch_difference_ci(ate, te))
+    assert row["welch_p"] == pytest.approx(stats.welch_p(ate, te)) and row["paper_difference"] == pytest.approx(0.21)
+    assert row["paper_inside"] == (row["ci_low"] <= 0.21 <= row["ci_high"])
+    pooled = [r for r in result["rows"] if r["source"] == "mt5-seeds-0-5"]
+    assert {(r["backend"], r["mode"]) for r in pooled} == {("native", "deterministic"), ("native", "stochastic")}
+    assert all(r["seeds"] == {"te-ppo": 6, "ate-ppo": 6} for r in pooled)
+    assert not any("paper_inside" in r for r in result["rows"] if r["backend"] == "mjx")
+    committed = root / "results/effects.md"
+    made = json.loads(committed.with_suffix(".json").read_text())
+    paper = ",".join(f"{algo}={x}" for algo, x in made["paper_success"].items())
+    out = tmp_path / "effects.md"
+    monkeypatch.chdir(root)
+    assert compare.main(["--effects", ",".join(made["sources"]), "--paper-success", paper, "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert out.read_text() == committed.read_text()
+    assert json.loads(out.with_suffix(".json").read_text()) == made
