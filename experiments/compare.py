@@ -1054,37 +1054,28 @@ def main(argv=None) -> int:
         out.with_suffix(".json").write_text(relative(json.dumps(result, indent=1)))
         print(text)
         return 0
-    if args.effects:
-        try:
-            if not args.out:
-                raise UsageError("--effects: give --out FILE.md")
-            paper = paper_success(args.paper_success)
-            if paper and set(paper) != set(ALGOS):
-                raise UsageError(f"--paper-success {args.paper_success}: give te-ppo=X,ate-ppo=Y")
-            result = effects([Path(f) for f in args.effects.split(",") if f], paper)
-        except UsageError as e:
-            return report(e, args.debug)
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        text = effects_markdown(result)
-        out.write_text(text)
-        out.with_suffix(".json").write_text(json.dumps(result, indent=1))
-        print(text, end="")
-        return 0
-    if args.pool or args.versus:
-        flag, given = ("--pool", args.pool) if args.pool else ("--versus", args.versus)
+    if args.pool or args.versus or args.effects:
+        flag, given = next(
+            (f"--{name}", getattr(args, name)) for name in ("pool", "versus", "effects") if getattr(args, name)
+        )
         folders = [Path(f) for f in given.split(",") if f]
         try:
             if not args.out:
                 raise UsageError(f"{flag}: give --out FILE.md")
             if args.versus and len(folders) != 2:
                 raise UsageError(f"--versus {given}: give two sweeps")
-            result = pool(folders) if args.pool else versus(*folders)
+            if args.effects:
+                paper = paper_success(args.paper_success)
+                if paper and set(paper) != set(ALGOS):
+                    raise UsageError(f"--paper-success {args.paper_success}: give te-ppo=X,ate-ppo=Y")
+                result, write = effects(folders, paper), effects_markdown
+            else:
+                result, write = (pool(folders), pool_markdown) if args.pool else (versus(*folders), versus_markdown)
         except UsageError as e:
             return report(e, args.debug)
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        text = pool_markdown(result) if args.pool else versus_markdown(result)
+        text = write(result)
         out.write_text(text)
         out.with_suffix(".json").write_text(json.dumps(result, indent=1))
         print(text, end="")
