@@ -763,11 +763,10 @@ def success_samples(source: Path) -> tuple[str, dict]:
         read = json.loads(file.read_text())
     except json.JSONDecodeError as e:
         raise UsageError(f"--effects: {file} is no JSON ({e.msg}, line {e.lineno})") from None
-    if not isinstance(read, dict):
-        raise UsageError(f"--effects: {file} is neither comparison.json nor a --pool table")
-    if "comparison" in read:
+    fields = set(read) if isinstance(read, dict) else set()
+    if "comparison" in fields:
         backends, key = read["comparison"], "per_seed"
-    elif "sweeps" in read and "native" in read:
+    elif {"sweeps", "native"} <= fields:
         backends, key = {"native": read["native"]}, "per_run"
     else:
         raise UsageError(f"--effects: {file} is neither comparison.json nor a --pool table")
