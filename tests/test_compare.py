@@ -218,8 +218,7 @@ INDEPENDENT = ["results/mt5-k50-grouped", "results/mt5-k50-s3"]  # seeds 0-2 and
 
 def test_pooled_sweeps_are_every_run_together_and_the_committed_table_is_what_they_give(tmp_path, capsys):
     """--pool: each algorithm's runs are the sweeps' per-seed values in turn, Welch over them, Fisher over the summed
-    episodes, the seeds repeated across sweeps named, the ratio rows' runs in turn; results/mt5-seeds-0-5.json is
-    what the two MT5 sweeps of one code give."""
+    episodes, the seeds repeated across sweeps named, the ratio rows' runs in turn."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
@@ -252,13 +251,27 @@ def test_pooled_sweeps_are_every_run_together_and_the_committed_table_is_what_th
             "last_per_seed"
         ]
     )
-    out = tmp_path / "mt5-seeds-0-5.md"
-    assert compare.main(["--pool", ",".join(str(root / f) for f in INDEPENDENT), "--out", str(out)]) == 0
+
+
+@pytest.mark.parametrize(
+    "flag, sources, table",
+    [
+        ("--pool", INDEPENDENT, "mt5-seeds-0-5"),
+        ("--pool", ["results/mt5-tuned-s0", "results/mt5-tuned"], "mt5-tuned-seeds-0-5"),
+        ("--versus", ["results/mt5-k50-s3", "results/mt5-tuned"], "mt5-paper-vs-tuned"),
+        ("--versus", ["results/mt5-k50-grouped", "results/mt5-tuned-s0"], "mt5-paper-vs-tuned-s0"),
+    ],
+)
+def test_the_committed_pooled_and_versus_tables_are_what_their_sweeps_give(flag, sources, table, tmp_path, capsys):
+    """results/<table>.md and .json are what --pool or --versus of the committed comparisons give."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / f"{table}.md"
+    assert compare.main([flag, ",".join(str(root / f) for f in sources), "--out", str(out)]) == 0
     capsys.readouterr()
-    assert json.loads(out.with_suffix(".json").read_text()) == json.loads(
-        (root / "results/mt5-seeds-0-5.json").read_text()
-    )
-    assert out.read_text() == (root / "results/mt5-seeds-0-5.md").read_text()
+    assert json.loads(out.with_suffix(".json").read_text()) == json.loads((root / f"results/{table}.json").read_text())
+    assert out.read_text() == (root / f"results/{table}.md").read_text()
 
 
 @pytest.mark.parametrize(
@@ -292,8 +305,7 @@ def test_pool_versus_and_effects_refuse_bad_input_in_one_line(argv, message, cap
 
 def test_versus_tests_each_algorithm_of_one_sweep_against_the_same_algorithm_of_another(tmp_path, capsys):
     """--versus A,B: per algorithm, task and mode A's per-seed success against B's (Welch over the seeds, Fisher over
-    the pooled episodes), and the ratio rows per algorithm (Welch over log10 where the row is logarithmic);
-    results/mt5-paper-vs-tuned is what the paper-mode and the tuned MT5 sweeps of seeds 3-5 give."""
+    the pooled episodes), and the ratio rows per algorithm (Welch over log10 where the row is logarithmic)."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
@@ -318,10 +330,6 @@ def test_versus_tests_each_algorithm_of_one_sweep_against_the_same_algorithm_of_
     capsys.readouterr()
     assert json.loads(out.with_suffix(".json").read_text()) == json.loads(json.dumps(result))
     assert f"| ATE-PPO {a.name} | ATE-PPO {b.name} | Welch |" in out.read_text()
-    assert out.read_text() == (root / "results/mt5-paper-vs-tuned.md").read_text()
-    assert json.loads(out.with_suffix(".json").read_text()) == json.loads(
-        (root / "results/mt5-paper-vs-tuned.json").read_text()
-    )
 
 
 def test_effects_give_each_difference_with_its_welch_interval_and_the_committed_table(tmp_path, capsys, monkeypatch):

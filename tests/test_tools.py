@@ -366,20 +366,15 @@ def unpacked_mt5_sweep(name: str, departures: dict, tmp_path):
     return out
 
 
-def test_the_archived_unfinished_tuned_sweep_resumes_at_iteration_12(tmp_path):
-    """runs-archive/mt5-tuned-s0.tgz, seeds 0-2 under the tuned departures stopped by --minutes, holds every member's
-    checkpoint at iteration 12, from which `scripts/mt5_sweep.sh --out runs/mt5-tuned-s0` goes on."""
-    from ate_jax import checkpoint
-
-    out = unpacked_mt5_sweep("mt5-tuned-s0", TUNED_DEPARTURES, tmp_path)
-    members = sorted(f"{d.parent.name}/{d.name}" for d in out.glob("*-ppo/s*"))
-    assert members == [f"{algo}/s{seed}" for algo in ("ate-ppo", "te-ppo") for seed in range(3)]
-    assert {checkpoint.latest_step(out / m / "checkpoints") for m in members} == {12}
-
-
 @pytest.mark.parametrize(
     "name, departures",
-    [("mt5-k50", {}), ("mt5-k50-grouped", {}), ("mt5-k50-s3", {}), ("mt5-tuned", TUNED_DEPARTURES)],
+    [
+        ("mt5-k50", {}),
+        ("mt5-k50-grouped", {}),
+        ("mt5-k50-s3", {}),
+        ("mt5-tuned", TUNED_DEPARTURES),
+        ("mt5-tuned-s0", TUNED_DEPARTURES),
+    ],
 )
 def test_the_committed_mt5_k50_comparison_is_what_the_archived_sweep_gives(name, departures, tmp_path, capsys):
     """runs-archive/<name>.tgz is a sweep of the current MT5 GPU preset (every member's config is the preset's
@@ -567,3 +562,35 @@ def test_apart_check_finds_the_worker_traced_results_equal(tmp_path):
     assert here["traced_apart"] == {} and here["child_processes"] == 0
     assert len(apart["traced_apart"]) == 1 and apart["child_processes"] >= 1 and apart["max_rss_gb_largest_child"] > 0
     assert report["leaves"] > 10 and report["bit_equal"] and report["max_abs_difference"] == 0.0
+
+
+def test_slim_wheels_drops_mjx_test_models_and_their_record_lines(tmp_path):
+    """tools/slim_wheels.py on a stand-in mujoco_mjx wheel: the test models and their RECORD lines go, every other
+    member and its bytes stay, and a second pass changes nothing."""
+    import runpy
+    import struct
+    import zipfile
+
+    tool = runpy.run_path("tools/slim_wheels.py")
+    small_png = b"\x89PNG\r\n\x1a\n" + b"\x00\x00\x00\rIHDR" + struct.pack(">II", 8, 4) + b"rest"
+    members = {
+        "mujoco/mjx/__init__.py": b"x = 1\n",
+        "mujoco/mjx/test_data/humanoid.xml": b"<mujoco/>",
+        "mujoco/mjx/test_data/assets/body.stl": b"\x00" * 1000,
+        "mujoco/mjx/texture.png": small_png,
+    }
+    record = "".join(f"{name},sha256=0,1\n" for name in members)
+    wheel = tmp_path / "mujoco_mjx-9.9-py3-none-any.whl"
+    with zipfile.ZipFile(wheel, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+        z.writestr("mujoco_mjx-9.9.dist-info/RECORD", record)
+    tool["slim"](wheel)
+    tool["slim"](wheel)
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+        kept_record = z.read("mujoco_mjx-9.9.dist-info/RECORD").decode()
+        assert z.read("mujoco/mjx/texture.png") == small_png and z.read("mujoco/mjx/__init__.py") == b"x = 1\n"
+    assert names == {"mujoco/mjx/__init__.py", "mujoco/mjx/texture.png", "mujoco_mjx-9.9.dist-info/RECORD"}
+    assert "test_data" not in kept_record and kept_record.count("\n") == 2
+    assert tool["png_size"](small_png) == (8, 4)
