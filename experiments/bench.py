@@ -504,12 +504,27 @@ def run_train_suite(
 # ------------------------------------------------------------------ output
 
 
+def host_cpu() -> str:
+    """The host CPU's model name (XLA compiles on it), or the platform's processor string where /proc has none."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
 def machine() -> dict:
     dev = jax.devices()[0]
     return {
         "backend": jax.default_backend(),
         "device": dev.device_kind,
         "devices": len(jax.devices()),
+        # part of every program's persistent-cache key, with the platform: a cache carried to a machine whose
+        # version string differs misses
+        "platform_version": dev.client.platform_version,
+        "cpu": host_cpu(),
         "cpu_cores": os.cpu_count(),
         "jax": jax.__version__,
         "host": platform.node(),

@@ -21,7 +21,12 @@ if [ $_sourced = 0 ]; then
   done
 fi
 _setup() {
-  command -v nvidia-smi > /dev/null 2>&1 && nvidia-smi -L
+  # the card, its driver and the host's CPU in every log: XLA's cache key holds the platform's version, and the
+  # compile runs on the host
+  if command -v nvidia-smi > /dev/null 2>&1; then
+    nvidia-smi --query-gpu=index,name,uuid,driver_version --format=csv,noheader
+    grep -m1 '^model name' /proc/cpuinfo 2> /dev/null
+  fi
   if [ -n "${WHEELS:-}" ]; then
     if ! ls "$WHEELS"/*.whl > /dev/null 2>&1; then echo "error: no .whl files in $WHEELS" >&2; return 1; fi
     # --no-deps: the folder holds what the machine lacks, and pip would refuse a wheel whose declared

@@ -286,3 +286,13 @@ def test_a_failed_workers_row_names_its_exception_not_jaxs_note_after_it():
     assert bench._error_line(stderr) == "TypeError: compute_on() missing 2 required keyword-only arguments"
     assert bench._error_line("warning: x\nsegfault somewhere\n") == "segfault somewhere"
     assert bench._error_line("") is None
+
+
+def test_machine_names_what_a_compile_cache_key_holds_and_the_host_cpu():
+    """The machine record carries the platform's version string (hashed into every program's cache key) and the
+    host CPU that compiles: what tells two machines of one device kind apart when a carried cache misses."""
+    import jax
+
+    info = bench.machine()
+    assert info["platform_version"] == jax.devices()[0].client.platform_version and info["platform_version"]
+    assert isinstance(info["cpu"], str) and info["cpu"] == bench.host_cpu()
