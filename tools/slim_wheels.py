@@ -69,7 +69,7 @@ def main() -> int:
     if not wheels:
         print(
             f"no metaworld or mujoco_mjx wheel in {folder}: download the wheels there first "
-            "(../shared/tools/gpu-wheels.sh)",
+            "(pip download metaworld mujoco-mjx)",
             file=sys.stderr,
         )
         return 1
